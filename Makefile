@@ -1,0 +1,37 @@
+# Two commands on a fresh machine:  make demo  |  make test
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(VENV)/bin/pip
+# torch/torchvision pinned to the wheels this project is developed against (x86_64, Python 3.11).
+TORCH_PINS ?= torch==2.14.1 torchvision==0.29.1
+
+.PHONY: demo test lint venv-core venv-full clean
+
+$(VENV)/bin/activate:
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+
+$(VENV)/.core-stamp: $(VENV)/bin/activate pyproject.toml
+	$(PIP) install -q -e .
+	touch $@
+
+$(VENV)/.full-stamp: $(VENV)/bin/activate pyproject.toml
+	$(PIP) install -q $(TORCH_PINS)
+	$(PIP) install -q -e ".[reid,dev]" $(TORCH_PINS)
+	touch $(VENV)/.core-stamp $@
+
+venv-core: $(VENV)/.core-stamp
+venv-full: $(VENV)/.full-stamp
+
+demo: $(VENV)/.core-stamp
+	$(VENV)/bin/reidmot demo --out results/demo
+
+test: $(VENV)/.full-stamp
+	$(PY) -m pytest -n 2 tests
+
+lint: $(VENV)/.full-stamp
+	$(VENV)/bin/ruff check src tests benchmarks
+
+clean:
+	rm -rf $(VENV) results build *.egg-info

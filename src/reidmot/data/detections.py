@@ -1,0 +1,294 @@
+"""3D detections: the core ``Detections3D`` type and readers for detection files.
+
+Boxes are ``[x, y, z, ry, l, w, h]`` in the rectified camera frame (x right, y down, z forward,
+metres; ``(x, y, z)`` the bottom centre; ``ry`` radians about the camera y axis).
+
+Two file formats are read:
+
+* **AB3DMOT** (comma-separated, 15 columns, one file per sequence):
+  ``frame, type, x1, y1, x2, y2, score, h, w, l, x, y, z, ry, alpha`` with
+  ``type`` 1 = Pedestrian, 2 = Car, 3 = Cyclist.
+* **KITTI label with a score** (space-separated, 18 columns, tracking layout):
+  ``frame track_id type truncated occluded alpha x1 y1 x2 y2 h w l x y z ry score``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from reidmot.data.errors import DataFormatError
+from reidmot.geometry.boxes import boxes_from_kitti_hwlxyzr
+
+AB3DMOT_TYPES = {1: "Pedestrian", 2: "Car", 3: "Cyclist"}
+AB3DMOT_TYPE_IDS = {v: k for k, v in AB3DMOT_TYPES.items()}
+AB3DMOT_COLUMNS = ("frame", "type", "x1", "y1", "x2", "y2", "score", "h", "w", "l", "x", "y", "z", "ry", "alpha")
+
+
+@dataclass
+class Detections3D:
+    """The detections of one frame.
+
+    Attributes:
+        boxes: ``(n, 7)`` ``[x, y, z, ry, l, w, h]``, camera frame, bottom centre, metres/radians.
+        scores: ``(n,)`` detector confidences (any real scale; PointRCNN's are logits).
+        labels: ``(n,)`` class names (``"Pedestrian"``…).
+        boxes2d: optional ``(n, 4)`` ``[x1, y1, x2, y2]`` image boxes in pixels (NaN where unknown).
+        alphas: optional ``(n,)`` observation angles (radians).
+        embeddings: optional ``(n, d)`` L2-normalised appearance embeddings (NaN rows: none).
+
+    Validated on construction: finite boxes, sizes > 0, consistent lengths.
+    """
+
+    boxes: np.ndarray
+    scores: np.ndarray | None = None
+    labels: np.ndarray | None = None
+    boxes2d: np.ndarray | None = None
+    alphas: np.ndarray | None = None
+    embeddings: np.ndarray | None = None
+    source: str = field(default="", repr=False)
+
+    def __post_init__(self):
+        b = np.asarray(self.boxes, dtype=np.float64)
+        if b.size == 0:
+            b = b.reshape(0, 7)
+        if b.ndim != 2 or b.shape[1] != 7:
+            raise ValueError(f"{self._where()}boxes must have shape (n, 7) [x, y, z, ry, l, w, h], got {b.shape}")
+        n = b.shape[0]
+        bad = ~np.all(np.isfinite(b), axis=1)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"{self._where()}box {i} has a non-finite value: {b[i].tolist()}")
+        bad = np.any(b[:, 4:7] <= 0, axis=1)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"{self._where()}box {i} has a non-positive size (l, w, h) = {b[i, 4:7].tolist()}")
+        self.boxes = b
+        self.scores = self._column(self.scores, "scores", np.ones(n), (n,))
+        self.labels = np.asarray(
+            self.labels if self.labels is not None else ["Pedestrian"] * n, dtype=object
+        ).reshape(n)
+        self.boxes2d = self._column(self.boxes2d, "boxes2d", np.full((n, 4), np.nan), (n, 4))
+        self.alphas = self._column(self.alphas, "alphas", np.full(n, np.nan), (n,))
+        if self.embeddings is not None:
+            e = np.asarray(self.embeddings, dtype=np.float32)
+            if e.ndim != 2 or e.shape[0] != n:
+                raise ValueError(f"{self._where()}embeddings must have shape ({n}, d), got {e.shape}")
+            self.embeddings = e
+
+    def _where(self) -> str:
+        return f"{self.source}: " if self.source else ""
+
+    def _column(self, value, name, default, shape):
+        if value is None:
+            return default
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != shape:
+            raise ValueError(f"{self._where()}{name} must have shape {shape}, got {arr.shape}")
+        return arr
+
+    def __len__(self) -> int:
+        return self.boxes.shape[0]
+
+    @classmethod
+    def empty(cls) -> Detections3D:
+        return cls(np.zeros((0, 7)))
+
+    def subset(self, mask_or_index) -> Detections3D:
+        """The detections selected by a boolean mask or an index array."""
+        idx = np.asarray(mask_or_index)
+        return Detections3D(
+            boxes=self.boxes[idx],
+            scores=self.scores[idx],
+            labels=self.labels[idx],
+            boxes2d=self.boxes2d[idx],
+            alphas=self.alphas[idx],
+            embeddings=None if self.embeddings is None else self.embeddings[idx],
+            source=self.source,
+        )
+
+
+@dataclass
+class SequenceDetections:
+    """All detections of a sequence, indexed by frame (frames without detections give empty sets)."""
+
+    frames: dict[int, Detections3D]
+    path: str = ""
+
+    def __getitem__(self, frame: int) -> Detections3D:
+        return self.frames.get(int(frame), Detections3D.empty())
+
+    @property
+    def max_frame(self) -> int:
+        return max(self.frames) if self.frames else -1
+
+    def __len__(self) -> int:
+        return sum(len(d) for d in self.frames.values())
+
+
+def _float(path, lineno, name, token) -> float:
+    try:
+        v = float(token)
+    except ValueError:
+        raise DataFormatError(path, lineno, name, f"expected a number, got {token!r}") from None
+    return v
+
+
+def _group(path, rows: list[tuple[int, np.ndarray, float, str, np.ndarray, float, int]]):
+    by_frame: dict[int, list] = {}
+    for row in rows:
+        by_frame.setdefault(row[0], []).append(row)
+    frames = {}
+    for f, rs in sorted(by_frame.items()):
+        frames[f] = Detections3D(
+            boxes=np.stack([r[1] for r in rs]),
+            scores=np.array([r[2] for r in rs]),
+            labels=np.array([r[3] for r in rs], dtype=object),
+            boxes2d=np.stack([r[4] for r in rs]),
+            alphas=np.array([r[5] for r in rs]),
+            source=f"{path} frame {f}",
+        )
+    return SequenceDetections(frames, str(path))
+
+
+def _check_box(path, lineno, hwl_xyz_ry: np.ndarray):
+    names = ("h", "w", "l", "x", "y", "z", "ry")
+    for name, v in zip(names, hwl_xyz_ry, strict=True):
+        if not np.isfinite(v):
+            raise DataFormatError(path, lineno, name, f"non-finite value {v}")
+    for name, v in zip(names[:3], hwl_xyz_ry[:3], strict=True):
+        if v <= 0:
+            raise DataFormatError(path, lineno, name, f"box size must be > 0, got {v}")
+
+
+def read_ab3dmot_detections(
+    path,
+    classes: Iterable[str] | None = ("Pedestrian",),
+    min_score: float | None = None,
+    max_frame: int | None = None,
+) -> SequenceDetections:
+    """Read one sequence's detections in AB3DMOT's 15-column comma-separated format.
+
+    Args:
+        path: the file (e.g. ``pointrcnn_Pedestrian/0001.txt``).
+        classes: class names to keep (``None`` keeps all).
+        min_score: drop detections with a lower score (``None`` keeps all).
+        max_frame: if given, a frame index above it is an error (frames out of range).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"detection file not found: {path}")
+    keep = None if classes is None else set(classes)
+    rows = []
+    with open(path) as fh:
+        for lineno, line in enumerate(fh, 1):
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            tok = [t.strip() for t in line.split(",")]
+            if len(tok) != 15:
+                raise DataFormatError(path, lineno, None, f"expected 15 comma-separated columns, got {len(tok)}")
+            vals = [_float(path, lineno, name, t) for name, t in zip(AB3DMOT_COLUMNS, tok, strict=True)]
+            frame = vals[0]
+            if frame != int(frame) or frame < 0:
+                raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
+            if max_frame is not None and frame > max_frame:
+                raise DataFormatError(path, lineno, "frame", f"frame {int(frame)} is beyond the sequence's last frame {max_frame}")
+            tid = int(vals[1])
+            if tid not in AB3DMOT_TYPES:
+                raise DataFormatError(path, lineno, "type", f"expected 1, 2 or 3, got {tok[1]!r}")
+            label = AB3DMOT_TYPES[tid]
+            if not np.isfinite(vals[6]):
+                raise DataFormatError(path, lineno, "score", f"non-finite value {tok[6]!r}")
+            raw = np.array(vals[7:14])
+            _check_box(path, lineno, raw)
+            if keep is not None and label not in keep:
+                continue
+            if min_score is not None and vals[6] < min_score:
+                continue
+            rows.append((int(frame), boxes_from_kitti_hwlxyzr(raw)[0], vals[6], label, np.array(vals[2:6]), vals[14], lineno))
+    return _group(path, rows)
+
+
+KITTI_SCORE_COLUMNS = (
+    "frame", "track_id", "type", "truncated", "occluded", "alpha", "x1", "y1", "x2", "y2",
+    "h", "w", "l", "x", "y", "z", "ry", "score",
+)
+
+
+def read_kitti_detections(
+    path,
+    classes: Iterable[str] | None = ("Pedestrian",),
+    min_score: float | None = None,
+    max_frame: int | None = None,
+) -> SequenceDetections:
+    """Read detections in KITTI tracking label format with an 18th score column."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"detection file not found: {path}")
+    keep = None if classes is None else set(classes)
+    rows = []
+    with open(path) as fh:
+        for lineno, line in enumerate(fh, 1):
+            tok = line.split()
+            if not tok or tok[0].startswith("#"):
+                continue
+            if len(tok) != 18:
+                raise DataFormatError(path, lineno, None, f"expected 18 space-separated columns (KITTI + score), got {len(tok)}")
+            label = tok[2]
+            vals = {n: (t if n == "type" else _float(path, lineno, n, t)) for n, t in zip(KITTI_SCORE_COLUMNS, tok, strict=True)}
+            frame = vals["frame"]
+            if frame != int(frame) or frame < 0:
+                raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
+            if max_frame is not None and frame > max_frame:
+                raise DataFormatError(path, lineno, "frame", f"frame {int(frame)} is beyond the sequence's last frame {max_frame}")
+            raw = np.array([vals[k] for k in ("h", "w", "l", "x", "y", "z", "ry")])
+            if not np.isfinite(vals["score"]):
+                raise DataFormatError(path, lineno, "score", f"non-finite value {tok[17]!r}")
+            if label == "DontCare":
+                continue
+            _check_box(path, lineno, raw)
+            if keep is not None and label not in keep:
+                continue
+            if min_score is not None and vals["score"] < min_score:
+                continue
+            rows.append((int(frame), boxes_from_kitti_hwlxyzr(raw)[0], vals["score"], label,
+                         np.array([vals[k] for k in ("x1", "y1", "x2", "y2")]), vals["alpha"], lineno))
+    return _group(path, rows)
+
+
+def read_detections(path, **kwargs) -> SequenceDetections:
+    """Read a detection file, choosing the format from its first data line (commas → AB3DMOT)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"detection file not found: {path}")
+    with open(path) as fh:
+        for line in fh:
+            if line.strip() and not line.startswith("#"):
+                if "," in line:
+                    return read_ab3dmot_detections(path, **kwargs)
+                return read_kitti_detections(path, **kwargs)
+    return SequenceDetections({}, str(path))
+
+
+def write_ab3dmot_detections(path, detections: SequenceDetections | dict[int, Detections3D]) -> None:
+    """Write detections in AB3DMOT's 15-column format, atomically."""
+    from reidmot.data.atomic import atomic_write_text
+
+    frames = detections.frames if isinstance(detections, SequenceDetections) else detections
+    lines = []
+    for f in sorted(frames):
+        d = frames[f]
+        for i in range(len(d)):
+            x, y, z, ry, l, w, h = d.boxes[i]
+            tid = AB3DMOT_TYPE_IDS.get(str(d.labels[i]), 1)
+            b2 = np.nan_to_num(d.boxes2d[i], nan=-1.0)
+            alpha = 0.0 if not np.isfinite(d.alphas[i]) else d.alphas[i]
+            lines.append(
+                f"{f},{tid},{b2[0]:.4f},{b2[1]:.4f},{b2[2]:.4f},{b2[3]:.4f},{d.scores[i]:.6f},"
+                f"{h:.4f},{w:.4f},{l:.4f},{x:.4f},{y:.4f},{z:.4f},{ry:.4f},{alpha:.4f}"
+            )
+    atomic_write_text(path, "\n".join(lines) + ("\n" if lines else ""))
