@@ -1,0 +1,1 @@
+"""Command-line front ends for tracking and evaluation (``track``, ``eval``, ``run``, ``demo``)."""

@@ -1,0 +1,1 @@
+"""LiDAR detectors: the detector interface, precomputed detections, PointPillars."""

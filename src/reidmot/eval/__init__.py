@@ -1,0 +1,1 @@
+"""Evaluation: TrackEval wrapper, ReID metrics, tables."""

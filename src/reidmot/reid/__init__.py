@@ -1,0 +1,1 @@
+"""ReID: backbones, BNNeck heads, losses, samplers, training, evaluation, embedders (torch / onnxruntime)."""

@@ -1,0 +1,1 @@
+"""Experiment grids that reproduce and extend the paper's tables and figures."""

@@ -1,0 +1,1 @@
+"""Tracking: Kalman filter, appearance memory, association, tracker (NumPy/SciPy only: no torch)."""

@@ -1,0 +1,1 @@
+"""Plots, image and bird's-eye-view rendering."""
