@@ -1,0 +1,254 @@
+"""PointPillars as a tracker-ready detector: raw LiDAR scan → camera-frame :class:`Detections3D`.
+
+Per scan (``detect_scan``):
+
+1. (``fov_points_only``) keep the points that project into the image, as OpenPCDet does on KITTI;
+2. pillarise (torch), run the network, decode boxes in the LiDAR frame
+   (``[x, y, z, dx, dy, dz, heading]``, gravity centre);
+3. post-process like OpenPCDet (sigmoid, best class per anchor, score ≥ ``score_thresh``,
+   top ``nms_pre_max``, class-agnostic rotated BEV NMS at ``nms_thresh``, ``nms_post_max`` kept);
+4. convert to the rectified camera frame (``[x, y, z, ry, l, w, h]``, bottom centre) through the
+   calibration, keep boxes in the camera's field of view (centre in front of the camera and a
+   valid projected 2D box), project their 2D boxes (clipped to the image when its size is known),
+   compute the observation angle ``alpha = ry - atan2(x, z)``, and keep the requested classes.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from reidmot.data.detections import Detections3D, SequenceDetections
+from reidmot.data.kitti import Sequence, read_velodyne
+from reidmot.detection.checkpoint import config_from_checkpoint, load_weights, read_checkpoint
+from reidmot.detection.config import PointPillarsConfig
+from reidmot.detection.nms import nms_rotated_bev
+from reidmot.detection.pillars import pillarize
+from reidmot.detection.pointpillars import PointPillars
+from reidmot.geometry.boxes import wrap_angle
+from reidmot.geometry.frames import Calibration
+from reidmot.geometry.projection import project_boxes_to_image
+
+
+@dataclass
+class StageTimes:
+    """Accumulated wall-clock seconds per stage (pillarisation, network, post-processing)."""
+
+    pillarize: float = 0.0
+    network: float = 0.0
+    postprocess: float = 0.0
+    scans: int = 0
+    per_scan: list = field(default_factory=list)
+
+    def add(self, p: float, n: float, q: float) -> None:
+        self.pillarize += p
+        self.network += n
+        self.postprocess += q
+        self.scans += 1
+        self.per_scan.append((p, n, q))
+
+    def ms_per_scan(self) -> dict[str, float]:
+        k = max(self.scans, 1)
+        return {
+            "pillarize_ms": 1000 * self.pillarize / k,
+            "network_ms": 1000 * self.network / k,
+            "postprocess_ms": 1000 * self.postprocess / k,
+            "total_ms": 1000 * (self.pillarize + self.network + self.postprocess) / k,
+        }
+
+
+def fov_mask(points: np.ndarray, calib: Calibration, image_size: tuple[int, int]) -> np.ndarray:
+    """Points (LiDAR frame) that project inside the ``(width, height)`` image with depth ≥ 0."""
+    rect = calib.lidar_to_rect(points[:, :3])
+    uv, depth = calib.rect_to_image(rect)
+    w, h = image_size
+    with np.errstate(invalid="ignore"):
+        return (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h) & (depth >= 0)
+
+
+def postprocess(cls_logits: torch.Tensor, boxes: torch.Tensor, cfg: PointPillarsConfig):
+    """OpenPCDet's class-agnostic post-processing for one scan.
+
+    Args:
+        cls_logits: ``(N, num_classes)`` raw logits per anchor.
+        boxes: ``(N, 7)`` decoded LiDAR boxes.
+
+    Returns:
+        ``(boxes (k, 7), scores (k,), labels (k,) 0-based class indices)`` as NumPy arrays.
+    """
+    scores, labels = torch.max(torch.sigmoid(cls_logits.float()), dim=-1)
+    keep = scores >= cfg.score_thresh
+    scores, labels, boxes = scores[keep], labels[keep], boxes[keep]
+    if scores.numel() == 0:
+        return np.zeros((0, 7)), np.zeros(0), np.zeros(0, dtype=np.int64)
+    top_scores, top = torch.topk(scores, k=min(cfg.nms_pre_max, scores.numel()))
+    top_boxes = boxes[top]
+    finite = torch.isfinite(top_boxes).all(dim=1) & (top_boxes[:, 3:6] > 0).all(dim=1)
+    idx = torch.nonzero(finite).squeeze(1)
+    sel = nms_rotated_bev(top_boxes[idx], top_scores[idx], cfg.nms_thresh, post_max=cfg.nms_post_max)
+    chosen = top[idx[torch.as_tensor(sel, dtype=torch.long)]]
+    return (
+        boxes[chosen].detach().cpu().double().numpy(),
+        scores[chosen].detach().cpu().double().numpy(),
+        labels[chosen].detach().cpu().numpy().astype(np.int64),
+    )
+
+
+def lidar_boxes_to_detections(
+    boxes_lidar: np.ndarray,
+    scores: np.ndarray,
+    labels: np.ndarray,
+    class_names: tuple[str, ...],
+    calib: Calibration,
+    image_size: tuple[int, int] | None,
+    classes: tuple[str, ...] | None = None,
+    source: str = "",
+) -> Detections3D:
+    """LiDAR boxes → camera-frame detections restricted to the camera FOV (see the module docstring)."""
+    if len(boxes_lidar) == 0:
+        return Detections3D.empty()
+    cam = calib.boxes_lidar_to_camera(boxes_lidar)
+    centre = cam[:, :3].copy()
+    centre[:, 1] -= cam[:, 6] / 2
+    boxes2d, valid = project_boxes_to_image(cam, calib.P2, image_size=image_size)
+    in_front = centre[:, 2] > 0
+    if image_size is not None:
+        uv, depth = calib.rect_to_image(centre)
+        w, h = image_size
+        with np.errstate(invalid="ignore"):
+            in_front &= (depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    names = np.array([class_names[int(i)] for i in labels], dtype=object)
+    keep = valid & in_front
+    if classes is not None:
+        keep &= np.isin(names, list(classes))
+    cam = cam[keep]
+    alphas = wrap_angle(cam[:, 3] - np.arctan2(cam[:, 0], cam[:, 2]))
+    return Detections3D(
+        boxes=cam, scores=scores[keep], labels=names[keep], boxes2d=boxes2d[keep], alphas=alphas, source=source
+    )
+
+
+def _image_size(seq: Sequence, frame: int) -> tuple[int, int] | None:
+    p = seq.image_path(frame)
+    if not p.is_file():
+        return None
+    from PIL import Image
+
+    with Image.open(p) as im:
+        return im.size
+
+
+class PointPillarsDetector:
+    """PointPillars producing :class:`Detections3D` in the rectified camera frame.
+
+    Args:
+        checkpoint: ``None`` (random initialisation: for tests and training only), a path to an
+            OpenPCDet checkpoint (``model_state``, loaded strictly with the KITTI architecture) or
+            to a reidmot training checkpoint (architecture rebuilt from the stored config), or a
+            checkpoint dict.
+        device: torch device (``"cpu"``, ``"cuda"``…).
+        classes: class names to output (``None``: every class of the model).
+        config: architecture to use when ``checkpoint`` is ``None`` (default: OpenPCDet's KITTI model);
+            a given config overrides the checkpoint's post-processing settings but must match its shapes.
+        score_thresh: override the config's score threshold.
+        default_image_size: ``(width, height)`` used when the sequence has no image for a frame.
+    """
+
+    def __init__(self, checkpoint=None, device="cpu", classes: Iterable[str] | None = ("Pedestrian",),
+                 config: PointPillarsConfig | None = None, score_thresh: float | None = None,
+                 default_image_size: tuple[int, int] | None = None):
+        ckpt = None
+        if checkpoint is not None:
+            ckpt = read_checkpoint(checkpoint) if isinstance(checkpoint, (str, Path)) else dict(checkpoint)
+        cfg = config or (config_from_checkpoint(ckpt) if ckpt is not None else PointPillarsConfig())
+        if score_thresh is not None:
+            from dataclasses import replace
+
+            cfg = replace(cfg, score_thresh=float(score_thresh))
+        self.cfg = cfg
+        self.device = torch.device(device)
+        self.model = PointPillars(cfg)
+        if ckpt is not None:
+            load_weights(self.model, ckpt, source=str(checkpoint) if isinstance(checkpoint, (str, Path)) else None)
+        self.model.to(self.device).eval()
+        self.classes = None if classes is None else tuple(classes)
+        if self.classes is not None:
+            unknown = [c for c in self.classes if c not in cfg.class_names]
+            if unknown:
+                raise ValueError(f"classes {unknown} are not predicted by this model (it has {list(cfg.class_names)})")
+        self.default_image_size = default_image_size
+        self.times = StageTimes()
+
+    # ------------------------------------------------------------------ one scan
+    @torch.no_grad()
+    def predict_lidar(self, points: np.ndarray, calib: Calibration | None = None,
+                      image_size: tuple[int, int] | None = None):
+        """Raw predictions for one scan in the LiDAR frame.
+
+        Returns ``(boxes (k, 7) [x, y, z, dx, dy, dz, heading], scores (k,), labels (k,) 0-based)``.
+        """
+        pts = np.asarray(points, dtype=np.float32)
+        if pts.ndim != 2 or pts.shape[1] < self.cfg.num_point_features:
+            raise ValueError(f"points must have shape (n, {self.cfg.num_point_features}), got {pts.shape}")
+        pts = pts[:, : self.cfg.num_point_features]
+        t0 = time.perf_counter()
+        if self.cfg.fov_points_only and calib is not None and image_size is not None:
+            pts = pts[fov_mask(pts, calib, image_size)]
+        cfg = self.cfg
+        pillars = pillarize(torch.from_numpy(np.ascontiguousarray(pts)), cfg.point_cloud_range, cfg.voxel_size,
+                            cfg.max_points_per_pillar, cfg.max_pillars_test).to(self.device)
+        t1 = time.perf_counter()
+        cls, box, dirs = self.model(pillars, batch_size=1)
+        boxes = self.model.decode(box, dirs)
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+        t2 = time.perf_counter()
+        out = postprocess(cls[0], boxes[0], cfg)
+        t3 = time.perf_counter()
+        self.times.add(t1 - t0, t2 - t1, t3 - t2)
+        return out
+
+    def detect_scan(self, points: np.ndarray, calib: Calibration,
+                    image_size: tuple[int, int] | None = None, source: str = "") -> Detections3D:
+        """Detect in one scan.
+
+        Args:
+            points: ``(n, 4)`` ``x, y, z, reflectance`` in the LiDAR frame (metres).
+            calib: the frame's calibration (LiDAR → rectified camera → image).
+            image_size: ``(width, height)`` of the left colour image, pixels; ``None`` skips clipping
+                and the point/box FOV tests that need it (boxes must still be in front of the camera).
+        """
+        image_size = image_size or self.default_image_size
+        boxes, scores, labels = self.predict_lidar(points, calib, image_size)
+        t0 = time.perf_counter()
+        dets = lidar_boxes_to_detections(boxes, scores, labels, self.cfg.class_names, calib, image_size,
+                                         self.classes, source)
+        self.times.postprocess += time.perf_counter() - t0
+        return dets
+
+    # ------------------------------------------------------------------ sequences
+    def detect_sequence(self, seq: Sequence, frames: Iterable[int] | None = None,
+                        progress: bool = True) -> SequenceDetections:
+        """Detect in every frame (or ``frames``) of a KITTI tracking sequence with velodyne scans.
+
+        Frames without a scan raise ``FileNotFoundError``; frames without an image use
+        ``default_image_size``.
+        """
+        calib = seq.calibration()
+        frame_list = list(range(seq.num_frames())) if frames is None else [int(f) for f in frames]
+        out: dict[int, Detections3D] = {}
+        for f in tqdm(frame_list, desc=f"PointPillars {seq.name}", disable=not progress, unit="scan"):
+            points = read_velodyne(seq.velodyne_path(f))
+            size = _image_size(seq, f) or self.default_image_size
+            out[f] = self.detect_scan(points, calib, size, source=f"{seq.name} frame {f}")
+        return SequenceDetections(out, path=str(seq.root / "velodyne" / seq.name))
+
+    def __repr__(self) -> str:
+        return (f"PointPillarsDetector(classes={self.classes}, device={self.device}, "
+                f"grid={self.cfg.grid_size[:2]}, score_thresh={self.cfg.score_thresh})")

@@ -1,0 +1,115 @@
+"""Rotated bird's-eye-view IoU and NMS for LiDAR boxes ``[x, y, z, dx, dy, dz, heading]``.
+
+The footprint of a box is the rectangle of size ``dx × dy`` centred at ``(x, y)`` and rotated by
+``heading`` about +z (LiDAR frame, metres). Intersections are computed exactly with the batched
+convex-polygon clipping of :mod:`reidmot.geometry.iou` on the CPU (float64); NMS only evaluates
+pairs whose circumscribed circles overlap, so it stays fast for thousands of spread-out boxes.
+Semantics follow OpenPCDet's ``nms_gpu``: a box is suppressed when its IoU with a kept,
+higher-scoring box is strictly greater than the threshold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reidmot.geometry.iou import polygon_intersection_area
+
+
+def _np(x) -> np.ndarray:
+    try:
+        import torch
+
+        if isinstance(x, torch.Tensor):
+            return x.detach().cpu().double().numpy()
+    except ImportError:  # pragma: no cover
+        pass
+    return np.asarray(x, dtype=np.float64)
+
+
+def bev_corners_lidar(boxes) -> np.ndarray:
+    """Counter-clockwise BEV corners ``(n, 4, 2)`` (x, y) of LiDAR boxes ``(n, 7)``."""
+    b = _np(boxes).reshape(-1, 7)
+    c, s = np.cos(b[:, 6]), np.sin(b[:, 6])
+    hx, hy = b[:, 3] / 2, b[:, 4] / 2
+    lx = np.stack([hx, -hx, -hx, hx], axis=1)
+    ly = np.stack([hy, hy, -hy, -hy], axis=1)
+    x = b[:, 0:1] + c[:, None] * lx - s[:, None] * ly
+    y = b[:, 1:2] + s[:, None] * lx + c[:, None] * ly
+    return np.stack([x, y], axis=2)
+
+
+def _pair_iou(ca, cb, area_a, area_b) -> np.ndarray:
+    inter = polygon_intersection_area(ca, cb)
+    return inter / np.maximum(area_a + area_b - inter, 1e-8)
+
+
+def rotated_bev_iou(boxes_a, boxes_b) -> np.ndarray:
+    """Dense pairwise rotated BEV IoU ``(n, m)`` of LiDAR boxes (use for small n·m)."""
+    a, b = _np(boxes_a).reshape(-1, 7), _np(boxes_b).reshape(-1, 7)
+    if len(a) == 0 or len(b) == 0:
+        return np.zeros((len(a), len(b)))
+    ca, cb = bev_corners_lidar(a), bev_corners_lidar(b)
+    n, m = len(a), len(b)
+    pa = np.broadcast_to(ca[:, None], (n, m, 4, 2))
+    pb = np.broadcast_to(cb[None, :], (n, m, 4, 2))
+    return _pair_iou(pa, pb, (a[:, 3] * a[:, 4])[:, None], (b[:, 3] * b[:, 4])[None, :])
+
+
+def nms_rotated_bev(boxes, scores, iou_thresh: float, pre_max: int | None = None, post_max: int | None = None):
+    """Greedy rotated BEV NMS.
+
+    Args:
+        boxes: ``(n, 7)`` LiDAR boxes (tensor or array).
+        scores: ``(n,)`` scores; boxes are visited in decreasing score order.
+        iou_thresh: suppress a box whose BEV IoU with a kept box is ``> iou_thresh``.
+        pre_max: keep only the ``pre_max`` best boxes before NMS.
+        post_max: return at most ``post_max`` boxes.
+
+    Returns:
+        ``np.ndarray`` of indices into ``boxes``, best score first.
+    """
+    b = _np(boxes).reshape(-1, 7)
+    s = _np(scores).reshape(-1)
+    if len(b) != len(s):
+        raise ValueError(f"{len(b)} boxes but {len(s)} scores")
+    if len(b) == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.argsort(-s, kind="stable")
+    if pre_max is not None:
+        order = order[:pre_max]
+    bb = b[order]
+    k = len(bb)
+    radius = 0.5 * np.hypot(bb[:, 3], bb[:, 4])
+    corners = bev_corners_lidar(bb)
+    area = bb[:, 3] * bb[:, 4]
+    suppress = [np.zeros(0, dtype=np.int64)] * k
+    # candidate pairs i < j whose circumscribed circles overlap, in row chunks to bound memory
+    chunk = 1024
+    rows_all, cols_all = [], []
+    for start in range(0, k, chunk):
+        stop = min(k, start + chunk)
+        d = np.hypot(bb[start:stop, None, 0] - bb[None, :, 0], bb[start:stop, None, 1] - bb[None, :, 1])
+        near = d < (radius[start:stop, None] + radius[None, :])
+        i, j = np.nonzero(near)
+        i = i + start
+        sel = j > i
+        rows_all.append(i[sel])
+        cols_all.append(j[sel])
+    rows = np.concatenate(rows_all)
+    cols = np.concatenate(cols_all)
+    if len(rows):
+        iou = _pair_iou(corners[rows], corners[cols], area[rows], area[cols])
+        hit = iou > iou_thresh
+        rows, cols = rows[hit], cols[hit]
+        split = np.searchsorted(rows, np.arange(k + 1))
+        suppress = [cols[split[i]:split[i + 1]] for i in range(k)]
+    removed = np.zeros(k, dtype=bool)
+    keep = []
+    for i in range(k):
+        if removed[i]:
+            continue
+        keep.append(i)
+        if post_max is not None and len(keep) >= post_max:
+            break
+        removed[suppress[i]] = True
+    return order[np.array(keep, dtype=np.int64)]

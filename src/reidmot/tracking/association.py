@@ -1,0 +1,145 @@
+"""Data association: affinity matrices, solvers and the four strategies, read top to bottom.
+
+Conventions: matrices are ``(n_det, n_trk)``; an *affinity* is larger-is-better (GIoU, −distance,
+cosine similarity), a *cost* smaller-is-better. A solver returns candidate pairs; a threshold rule
+then rejects pairs, exactly like AB3DMOT (the threshold is applied after the assignment).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from reidmot.geometry.iou import box3d_giou, box3d_iou, center_distance
+from reidmot.tracking.config import TrackerConfig
+
+
+@dataclass
+class Matches:
+    """Result of an association: ``pairs (k, 2)`` as ``(det, trk)``, unmatched det and trk indices."""
+
+    pairs: np.ndarray
+    unmatched_dets: np.ndarray
+    unmatched_trks: np.ndarray
+    #: per pair, which stage produced it: 0 geometry/fused, 1 appearance recovery (two_step)
+    stage: np.ndarray | None = None
+
+    @classmethod
+    def none(cls, n_det: int, n_trk: int) -> Matches:
+        return cls(np.zeros((0, 2), dtype=np.int64), np.arange(n_det), np.arange(n_trk), np.zeros(0, dtype=np.int64))
+
+
+def geometry_affinity(det_boxes: np.ndarray, trk_boxes: np.ndarray, metric: str) -> np.ndarray:
+    """Affinity ``(n_det, n_trk)`` between detection and predicted track boxes ``[x, y, z, ry, l, w, h]``."""
+    if metric == "giou_3d":
+        return box3d_giou(det_boxes, trk_boxes)
+    if metric == "iou_3d":
+        return box3d_iou(det_boxes, trk_boxes)
+    if metric == "dist_3d":
+        return -center_distance(det_boxes, trk_boxes)
+    raise ValueError(f"unknown geometry metric {metric!r}")
+
+
+def greedy_assignment(cost: np.ndarray) -> np.ndarray:
+    """AB3DMOT's greedy matching: visit pairs by increasing cost, take a pair if both ends are free."""
+    n_det, n_trk = cost.shape
+    if n_det == 0 or n_trk == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    order = np.argsort(cost, axis=None, kind="stable")
+    det_used = np.zeros(n_det, dtype=bool)
+    trk_used = np.zeros(n_trk, dtype=bool)
+    pairs = []
+    limit = min(n_det, n_trk)
+    for flat in order:
+        d, t = divmod(int(flat), n_trk)
+        if not det_used[d] and not trk_used[t]:
+            det_used[d] = trk_used[t] = True
+            pairs.append((d, t))
+            if len(pairs) == limit:
+                break
+    return np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+
+
+def hungarian_assignment(cost: np.ndarray) -> np.ndarray:
+    """Optimal assignment minimising the total cost (SciPy's ``linear_sum_assignment``)."""
+    if cost.shape[0] == 0 or cost.shape[1] == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    r, c = linear_sum_assignment(cost)
+    return np.stack([r, c], axis=1).astype(np.int64)
+
+
+def solve(cost: np.ndarray, accept: np.ndarray, matcher: str) -> Matches:
+    """Assign on ``cost``, then keep the pairs where ``accept`` is true."""
+    n_det, n_trk = cost.shape
+    pairs = greedy_assignment(cost) if matcher == "greedy" else hungarian_assignment(cost)
+    if len(pairs):
+        pairs = pairs[accept[pairs[:, 0], pairs[:, 1]]]
+    det_free = np.ones(n_det, dtype=bool)
+    trk_free = np.ones(n_trk, dtype=bool)
+    det_free[pairs[:, 0]] = False
+    trk_free[pairs[:, 1]] = False
+    return Matches(pairs, np.flatnonzero(det_free), np.flatnonzero(trk_free), np.zeros(len(pairs), dtype=np.int64))
+
+
+def associate(
+    config: TrackerConfig,
+    det_boxes: np.ndarray,
+    trk_boxes: np.ndarray,
+    similarity: np.ndarray | None = None,
+) -> tuple[Matches, np.ndarray]:
+    """Run the configured strategy. Returns the matches and the geometric affinity matrix.
+
+    ``similarity (n_det, n_trk)`` holds cosine similarities, NaN where either side has no embedding;
+    every strategy falls back to geometry for such pairs, so with no embeddings at all each one
+    gives exactly the geometry-only result.
+    """
+    n_det, n_trk = len(det_boxes), len(trk_boxes)
+    if n_det == 0 or n_trk == 0:
+        return Matches.none(n_det, n_trk), np.zeros((n_det, n_trk))
+    aff = geometry_affinity(det_boxes, trk_boxes, config.geometry_metric)
+    geo_ok = aff >= config.geometry_threshold
+    has_sim = np.zeros_like(geo_ok) if similarity is None else np.isfinite(similarity)
+    sim = np.zeros_like(aff) if similarity is None else np.where(has_sim, similarity, 0.0)
+
+    # 1. geometry only (also the first stage of two_step)
+    if config.association in ("giou", "two_step") or not has_sim.any():
+        matches = solve(-aff, geo_ok, config.matcher)
+        if config.association == "two_step" and has_sim.any():
+            matches = _appearance_recovery(config, matches, det_boxes, trk_boxes, sim, has_sim)
+        return matches, aff
+
+    # 2. appearance only: cost 1 − S; pairs without embeddings are judged by geometry
+    if config.association == "emb":
+        cost = np.where(has_sim, 1.0 - sim, 1.0 - aff)
+        accept = np.where(has_sim, sim >= config.emb_threshold, geo_ok)
+        return solve(cost, accept, config.matcher), aff
+
+    # 3. weighted sum: C = w (1 − GIoU) + (1 − w)(1 − S); no embedding → C = 1 − GIoU
+    w = config.wsum_weight
+    geo_cost = 1.0 - aff
+    cost = np.where(has_sim, w * geo_cost + (1.0 - w) * (1.0 - sim), geo_cost)
+    limit = 1.0 - config.geometry_threshold if config.wsum_cost_threshold is None else config.wsum_cost_threshold
+    return solve(cost, cost <= limit, config.matcher), aff
+
+
+def _appearance_recovery(config, matches, det_boxes, trk_boxes, sim, has_sim) -> Matches:
+    """Second round of ``two_step``: Hungarian on appearance among the leftovers, S ≥ emb_threshold."""
+    ud, ut = matches.unmatched_dets, matches.unmatched_trks
+    if len(ud) == 0 or len(ut) == 0:
+        return matches
+    s = sim[np.ix_(ud, ut)]
+    ok = has_sim[np.ix_(ud, ut)] & (s >= config.emb_threshold)
+    if config.two_step_max_distance is not None:
+        d = det_boxes[ud][:, None, [0, 2]] - trk_boxes[ut][None, :, [0, 2]]
+        ok &= np.hypot(d[..., 0], d[..., 1]) <= config.two_step_max_distance
+    if not ok.any():
+        return matches
+    second = solve(1.0 - s, ok, "hungarian")
+    if len(second.pairs) == 0:
+        return matches
+    new_pairs = np.stack([ud[second.pairs[:, 0]], ut[second.pairs[:, 1]]], axis=1)
+    pairs = np.concatenate([matches.pairs, new_pairs])
+    stage = np.concatenate([matches.stage, np.ones(len(new_pairs), dtype=np.int64)])
+    return Matches(pairs, ud[second.unmatched_dets], ut[second.unmatched_trks], stage)
