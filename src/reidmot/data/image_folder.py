@@ -23,7 +23,8 @@ from reidmot.data.market1501 import MARKET_NAME, ReIDSample, ReIDSplit, list_ima
 
 
 def assign_pseudo_cameras(samples: list[ReIDSample], num_pseudo_cams: int = 2) -> list[ReIDSample]:
-    """Give each identity's samples (in their given order) camera ids ``1…num_pseudo_cams`` by contiguous segment.
+    """Give each identity's samples (in their given order) camera ids ``1…num_pseudo_cams`` by contiguous
+    segment.
 
     An identity with fewer samples than segments gets ids ``1…n`` (one sample per segment).
     """
@@ -76,13 +77,16 @@ class ImageFolderReID:
         self.root = Path(root)
         if not self.root.is_dir():
             raise FileNotFoundError(f"identity folder root not found: {self.root}")
-        self.identity_names = sorted(p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith("."))
+        self.identity_names = sorted(
+            p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")
+        )
         if not self.identity_names:
             raise FileNotFoundError(f"{self.root} has no identity sub-folders (<root>/<identity>/<image>)")
         self.num_pseudo_cams = num_pseudo_cams
 
     def samples(self) -> list[ReIDSample]:
-        """Every image with its identity (1-based, folder order) and camera (from the name or a pseudo-camera)."""
+        """Every image with its identity (1-based, folder order) and camera (from the name or a
+        pseudo-camera)."""
         out: list[ReIDSample] = []
         need_pseudo: list[ReIDSample] = []
         for pid, name in enumerate(self.identity_names, 1):

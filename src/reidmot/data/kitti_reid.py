@@ -1,19 +1,23 @@
-"""KITTI-ReID: ground-truth pedestrian crops cut from the KITTI tracking benchmark (``label_02`` + ``image_02``).
+"""KITTI-ReID: ground-truth pedestrian crops cut from the KITTI tracking benchmark (``label_02`` +
+``image_02``).
 
 Identity = sequence + track id, encoded as ``pid = int(seq) * 10000 + track_id + 1`` (always > 0, so never
 confused with Market's junk ``-1`` or distractor ``0``). Filters: class (``Pedestrian`` by default; the
 ``Person`` sitting class is a distractor of the tracking benchmark and is left out), minimum crop height in
 pixels, maximum occlusion level (KITTI: 0 visible, 1 partly, 2 largely occluded, 3 unknown) and maximum
 truncation (0…1). KITTI has one camera, so each track is cut into temporal segments that act as
-*pseudo-cameras* (:func:`reidmot.data.image_folder.assign_pseudo_cameras`): the standard protocol then discards
+*pseudo-cameras* (:func:`reidmot.data.image_folder.assign_pseudo_cameras`): the standard protocol then
+discards
 the same-segment near-duplicates but keeps the temporally distant views as positives.
 
 Boxes come either from the label's 2D boxes (``box_source="label"``) or from projecting the 3D ground-truth
-boxes through the calibration's ``P2`` (``box_source="projected"``), which is what the tracker sees at run time
+boxes through the calibration's ``P2`` (``box_source="projected"``), which is what the tracker sees at run
+time
 (:func:`reidmot.geometry.project_boxes_to_image`).
 
 :func:`build_kitti_reid` writes the crops in the Market-1501 layout (``bounding_box_train/`` for training
-sequences; ``query/`` + ``bounding_box_test/`` for evaluation sequences) plus ``identities.csv``, so everything
+sequences; ``query/`` + ``bounding_box_test/`` for evaluation sequences) plus ``identities.csv``, so
+everything
 downstream reads one format (:class:`reidmot.data.market1501.Market1501`). No torch here.
 """
 
@@ -49,7 +53,8 @@ def read_image_rgb(path) -> np.ndarray:
 
 
 def crop_boxes(image: np.ndarray, boxes2d, min_size: int = 1) -> list[np.ndarray]:
-    """Cut ``boxes2d (n, 4)`` ``[x1, y1, x2, y2]`` (pixels, inclusive-exclusive after rounding) out of ``image``.
+    """Cut ``boxes2d (n, 4)`` ``[x1, y1, x2, y2]`` (pixels, inclusive-exclusive after rounding) out of
+    ``image``.
 
     Coordinates are rounded to the nearest pixel and clipped to the image; a box thinner than ``min_size``
     pixels is widened around its centre so every returned crop is at least ``min_size`` × ``min_size``.
@@ -109,7 +114,8 @@ def iter_sequence_crops(
     split: str = "training",
     load_images: bool = True,
 ) -> Iterator[KittiCrop]:
-    """Yield the filtered pedestrian crops of one sequence, frame by frame (frames without an image are skipped).
+    """Yield the filtered pedestrian crops of one sequence, frame by frame (frames without an image are
+    skipped).
 
     Args:
         root: folder holding ``training/`` (the KITTI tracking root).
@@ -155,8 +161,16 @@ def iter_sequence_crops(
         crops = crop_boxes(img, b2d[idx]) if (load_images and len(idx)) else [None] * len(idx)
         for i, c in zip(idx, crops, strict=True):
             tid = int(lab.track_id[i])
-            yield KittiCrop(kitti_pid(seq, tid), seq, f, tid, b2d[i].copy(), int(lab.occluded[i]),
-                            float(lab.truncated[i]), c)
+            yield KittiCrop(
+                kitti_pid(seq, tid),
+                seq,
+                f,
+                tid,
+                b2d[i].copy(),
+                int(lab.occluded[i]),
+                float(lab.truncated[i]),
+                c,
+            )
 
 
 def _png_bytes(img: np.ndarray) -> bytes:
@@ -212,7 +226,9 @@ def build_kitti_reid(
             for folder, part in (("query", q), ("bounding_box_test", g)):
                 for s in part:
                     write(folder, s, crops[int(s.path)])
-    lines = ["pid,sequence,track_id,role"] + [f"{p},{s},{t},{r}" for p, (s, t, r) in sorted(ident_rows.items())]
+    lines = ["pid,sequence,track_id,role"] + [
+        f"{p},{s},{t},{r}" for p, (s, t, r) in sorted(ident_rows.items())
+    ]
     atomic_write_text(out_dir / "identities.csv", "\n".join(lines) + "\n")
     return counts
 

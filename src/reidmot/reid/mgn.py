@@ -40,7 +40,13 @@ class _Reduction(nn.Sequential):
 class MGNBackbone(nn.Module):
     """Multi-granularity feature extractor; ``forward(x) -> (B, 8 * reduction_dim)``."""
 
-    def __init__(self, mobilenet_v3_small: nn.Module, reduction_dim: int = 256, split_at: int = 7, stride_block: int = 9):
+    def __init__(
+        self,
+        mobilenet_v3_small: nn.Module,
+        reduction_dim: int = 256,
+        split_at: int = 7,
+        stride_block: int = 9,
+    ):
         super().__init__()
         feats = mobilenet_v3_small.features
         self.trunk = nn.Sequential(*feats[:split_at])
@@ -65,8 +71,10 @@ class MGNBackbone(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         t = self.trunk(x)
-        pooled = self._pool(self.branch_global(t), 1) + self._pool(self.branch_p2(t), 2) + self._pool(
-            self.branch_p3(t), 3
+        pooled = (
+            self._pool(self.branch_global(t), 1)
+            + self._pool(self.branch_p2(t), 2)
+            + self._pool(self.branch_p3(t), 3)
         )
         feats = [red(p).flatten(1) for red, p in zip(self.reductions, pooled, strict=True)]
         return torch.cat(feats, dim=1)

@@ -7,9 +7,11 @@
 * ``x`` is an ImageNet-normalised RGB batch ``(B, 3, H, W)`` of size ``model.input_size`` = ``(H, W)``
   (:mod:`reidmot.reid.transforms` does the preprocessing, in one place).
 
-BNNeck head (Luo et al. 2019, paper Eq. 1): ``f = BN(W_proj f_backbone)`` with a bias-free ``Linear`` projection to
+BNNeck head (Luo et al. 2019, paper Eq. 1): ``f = BN(W_proj f_backbone)`` with a bias-free ``Linear``
+projection to
 ``d`` and a ``BatchNorm1d`` (its shift frozen at 0, as in BNNeck); ``f_norm = f / ||f||``; the classifier is a
-bias-free *cosine* classifier ``logits = s · f_norm · (W / ||W||)ᵀ`` (scale ``s = classifier_scale``, default 16),
+bias-free *cosine* classifier ``logits = s · f_norm · (W / ||W||)ᵀ`` (scale ``s = classifier_scale``, default
+16),
 which keeps cross-entropy well conditioned on unit-norm features.
 
 Input sizes: every CNN (ResNet, MobileNet, OSNet, MGN) and Swin-T take 256×128 (H×W). torchvision's Swin-T
@@ -27,7 +29,6 @@ are loaded with :func:`load_checkpoint_weights`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -38,7 +39,15 @@ from torch import nn
 from reidmot.reid.mgn import MGNBackbone
 from reidmot.reid.osnet import OSNET_CHANNELS, build_osnet, load_torchreid_osnet
 
-TORCHVISION_MODELS = ("resnet18", "resnet50", "mobilenet_v2", "mobilenet_v3_small", "vit_b_16", "vit_b_32", "swin_t")
+TORCHVISION_MODELS = (
+    "resnet18",
+    "resnet50",
+    "mobilenet_v2",
+    "mobilenet_v3_small",
+    "vit_b_16",
+    "vit_b_32",
+    "swin_t",
+)
 OSNET_MODELS = tuple(OSNET_CHANNELS)
 MODEL_NAMES = TORCHVISION_MODELS + ("mgn",) + OSNET_MODELS
 EMBEDDING_DIMS = (128, 256, 512, 1024, 2048)
@@ -105,7 +114,8 @@ class BNNeckHead(nn.Module):
 
 
 class NativeOSNetHead(nn.Module):
-    """OSNet's own head: L2 normalisation of the 512-d ``fc`` feature; Torchreid's linear classifier for CE."""
+    """OSNet's own head: L2 normalisation of the 512-d ``fc`` feature; Torchreid's linear classifier for
+    CE."""
 
     def __init__(self, osnet: nn.Module):
         super().__init__()
@@ -159,8 +169,11 @@ class SwinBackbone(nn.Module):
         return x.mean(dim=(2, 3))
 
 
-def interpolate_pos_embedding(pos: torch.Tensor, old_grid: tuple[int, int], new_grid: tuple[int, int]) -> torch.Tensor:
-    """Resize ViT position embeddings ``(1, 1 + gh*gw, C)`` (class token first) to a new patch grid (bicubic)."""
+def interpolate_pos_embedding(
+    pos: torch.Tensor, old_grid: tuple[int, int], new_grid: tuple[int, int]
+) -> torch.Tensor:
+    """Resize ViT position embeddings ``(1, 1 + gh*gw, C)`` (class token first) to a new patch grid
+    (bicubic)."""
     cls_tok, grid = pos[:, :1], pos[:, 1:]
     if tuple(old_grid) == tuple(new_grid):
         return pos
@@ -220,7 +233,7 @@ def _torchvision_weights_file(name: str) -> Path:
     if not path.is_file():
         raise FileNotFoundError(
             f"ImageNet weights for {name} are not in the local cache ({path}); this project never downloads. "
-            f"Fetch them yourself (e.g. torchvision.models.{name}(weights='DEFAULT') once) or pass a local file."
+            f"Fetch them yourself (torchvision.models.{name}(weights='DEFAULT') once) or pass a local file."
         )
     return path
 
@@ -234,14 +247,18 @@ def _load_state_dict_file(path) -> dict:
     return {(k[7:] if k.startswith("module.") else k): v for k, v in obj.items()}
 
 
-def build_backbone(name: str, pretrained=False, input_size=DEFAULT_INPUT_SIZE, num_classes: int = 0) -> nn.Module:
+def build_backbone(
+    name: str, pretrained=False, input_size=DEFAULT_INPUT_SIZE, num_classes: int = 0
+) -> nn.Module:
     """The feature extractor of ``name``: a module with ``out_features`` mapping images to ``(B, C)``."""
     import torchvision
 
     if name in OSNET_MODELS:
         net = build_osnet(name, num_classes=num_classes)
         if pretrained is True:
-            raise FileNotFoundError("OSNet has no torchvision weights: pass a local Torchreid checkpoint path")
+            raise FileNotFoundError(
+                "OSNet has no torchvision weights: pass a local Torchreid checkpoint path"
+            )
         if pretrained:
             load_torchreid_osnet(net, pretrained)
         return OSNetBackbone(net)
@@ -256,7 +273,9 @@ def build_backbone(name: str, pretrained=False, input_size=DEFAULT_INPUT_SIZE, n
         res = tv.load_state_dict(sd, strict=False)
         bad = [k for k in res.missing_keys if not k.startswith(("fc.", "classifier.", "head.", "heads."))]
         if bad or res.unexpected_keys:
-            raise ValueError(f"{path}: not {tv_name} weights (missing {bad[:5]}, unexpected {res.unexpected_keys[:5]})")
+            raise ValueError(
+                f"{path}: not {tv_name} weights (missing {bad[:5]}, unexpected {res.unexpected_keys[:5]})"
+            )
     if name == "mgn":
         return MGNBackbone(tv)
     if tv_name.startswith("resnet"):
@@ -272,7 +291,8 @@ def build_backbone(name: str, pretrained=False, input_size=DEFAULT_INPUT_SIZE, n
 
 # --------------------------------------------------------------------------------------------- the model
 class ReIDModel(nn.Module):
-    """Backbone + head. ``forward(x)`` → L2-normalised ``(B, d)``; ``forward(x, True)`` → ``(f_norm, logits)``."""
+    """Backbone + head. ``forward(x)`` → L2-normalised ``(B, d)``; ``forward(x, True)`` → ``(f_norm,
+    logits)``."""
 
     def __init__(self, backbone: nn.Module, head: nn.Module, config: ModelConfig):
         super().__init__()
@@ -352,7 +372,9 @@ def model_from_checkpoint(path, num_classes: int | None = None, map_location="cp
         raise ValueError(f"{path}: not a reidmot ReID checkpoint (expected keys 'model_config' and 'model')")
     cfg = ModelConfig.from_dict(ck["model_config"])
     ncls = cfg.num_classes if num_classes is None else num_classes
-    model = build_model(cfg.name, cfg.embedding_dim, ncls, False, cfg.head, cfg.input_size, cfg.classifier_scale)
+    model = build_model(
+        cfg.name, cfg.embedding_dim, ncls, False, cfg.head, cfg.input_size, cfg.classifier_scale
+    )
     sd = ck["model"]
     if ncls == 0:
         sd = {k: v for k, v in sd.items() if "classifier" not in k}
@@ -362,8 +384,9 @@ def model_from_checkpoint(path, num_classes: int | None = None, map_location="cp
     return model
 
 
-def load_model(name_or_checkpoint: str, weights=None, embedding_dim: int = 512, head: str | None = None,
-               input_size=None) -> ReIDModel:
+def load_model(
+    name_or_checkpoint: str, weights=None, embedding_dim: int = 512, head: str | None = None, input_size=None
+) -> ReIDModel:
     """Build an inference model from a zoo name plus optional weights, or from a training checkpoint.
 
     * ``load_model("path/to/checkpoint.pt")`` or ``load_model(name, weights="checkpoint.pt")`` with a reidmot
@@ -392,7 +415,3 @@ def _is_reidmot_checkpoint(path) -> bool:
 
 def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
-
-
-def _unused():  # pragma: no cover - keeps math import meaningful for future scale heuristics
-    return math.pi

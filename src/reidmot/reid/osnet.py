@@ -15,7 +15,8 @@ Structure (input 256×128 RGB, ImageNet-normalised)::
     global average pool, fc = Linear(C3, 512) + BN1d + ReLU  → the 512-d feature
     classifier Linear(512, num_classes)
 
-with ``(C0, C1, C2, C3)`` = ``(64, 256, 384, 512) × width`` for x1.0 / x0.75 / x0.5 / x0.25. An OSBlock runs four
+with ``(C0, C1, C2, C3)`` = ``(64, 256, 384, 512) × width`` for x1.0 / x0.75 / x0.5 / x0.25. An OSBlock runs
+four
 streams of 1, 2, 3, 4 stacked "lite" 3×3 convolutions (1×1 conv then depthwise 3×3, BN, ReLU) on a bottleneck
 of ``C/4`` channels, fuses them with a shared channel gate (aggregation gate), projects back with a 1×1 conv
 and adds the (projected) identity.
@@ -40,8 +41,9 @@ class ConvLayer(nn.Module):
 
     def __init__(self, in_channels, out_channels, kernel_size, stride=1, padding=0, groups=1, IN=False):
         super().__init__()
-        self.conv = nn.Conv2d(in_channels, out_channels, kernel_size, stride=stride, padding=padding,
-                              bias=False, groups=groups)
+        self.conv = nn.Conv2d(
+            in_channels, out_channels, kernel_size, stride=stride, padding=padding, bias=False, groups=groups
+        )
         self.bn = nn.InstanceNorm2d(out_channels, affine=True) if IN else nn.BatchNorm2d(out_channels)
         self.relu = nn.ReLU(inplace=True)
 
@@ -54,7 +56,9 @@ class Conv1x1(nn.Module):
 
     def __init__(self, in_channels, out_channels, stride=1, groups=1):
         super().__init__()
-        self.conv = nn.Conv2d(in_channels, out_channels, 1, stride=stride, padding=0, bias=False, groups=groups)
+        self.conv = nn.Conv2d(
+            in_channels, out_channels, 1, stride=stride, padding=0, bias=False, groups=groups
+        )
         self.bn = nn.BatchNorm2d(out_channels)
         self.relu = nn.ReLU(inplace=True)
 
@@ -80,7 +84,9 @@ class LightConv3x3(nn.Module):
     def __init__(self, in_channels, out_channels):
         super().__init__()
         self.conv1 = nn.Conv2d(in_channels, out_channels, 1, stride=1, padding=0, bias=False)
-        self.conv2 = nn.Conv2d(out_channels, out_channels, 3, stride=1, padding=1, bias=False, groups=out_channels)
+        self.conv2 = nn.Conv2d(
+            out_channels, out_channels, 3, stride=1, padding=1, bias=False, groups=out_channels
+        )
         self.bn = nn.BatchNorm2d(out_channels)
         self.relu = nn.ReLU(inplace=True)
 
@@ -125,8 +131,11 @@ class OSBlock(nn.Module):
     def forward(self, x):
         identity = x
         x1 = self.conv1(x)
-        x2 = self.gate(self.conv2a(x1)) + self.gate(self.conv2b(x1)) + self.gate(self.conv2c(x1)) + self.gate(
-            self.conv2d(x1)
+        x2 = (
+            self.gate(self.conv2a(x1))
+            + self.gate(self.conv2b(x1))
+            + self.gate(self.conv2c(x1))
+            + self.gate(self.conv2d(x1))
         )
         x3 = self.conv3(x2)
         if self.downsample is not None:
@@ -146,7 +155,9 @@ class OSNet(nn.Module):
         feature_dim: output of ``fc`` (512 in the zoo).
     """
 
-    def __init__(self, channels, num_classes: int = 0, layers=(2, 2, 2), feature_dim: int = 512, IN: bool = False):
+    def __init__(
+        self, channels, num_classes: int = 0, layers=(2, 2, 2), feature_dim: int = 512, IN: bool = False
+    ):
         super().__init__()
         c = channels
         self.conv1 = ConvLayer(3, c[0], 7, stride=2, padding=3, IN=IN)
@@ -156,7 +167,9 @@ class OSNet(nn.Module):
         self.conv4 = self._make_layer(layers[2], c[2], c[3], reduce_spatial_size=False)
         self.conv5 = Conv1x1(c[3], c[3])
         self.global_avgpool = nn.AdaptiveAvgPool2d(1)
-        self.fc = nn.Sequential(nn.Linear(c[3], feature_dim), nn.BatchNorm1d(feature_dim), nn.ReLU(inplace=True))
+        self.fc = nn.Sequential(
+            nn.Linear(c[3], feature_dim), nn.BatchNorm1d(feature_dim), nn.ReLU(inplace=True)
+        )
         self.feature_dim = feature_dim
         self.classifier = nn.Linear(feature_dim, num_classes) if num_classes else None
         self._init_params()
@@ -199,7 +212,8 @@ def build_osnet(name: str, num_classes: int = 0) -> OSNet:
 
 
 def read_torchreid_state_dict(path) -> dict[str, torch.Tensor]:
-    """A Torchreid checkpoint as a plain state dict (``state_dict`` wrapper and ``module.`` prefixes removed)."""
+    """A Torchreid checkpoint as a plain state dict (``state_dict`` wrapper and ``module.`` prefixes
+    removed)."""
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception:  # legacy pickles with non-tensor metadata; our own files never take this path
@@ -230,5 +244,7 @@ def load_torchreid_osnet(model: OSNet, path) -> tuple[list[str], list[str]]:
     res = model.load_state_dict(sd, strict=False)
     missing = [k for k in res.missing_keys if not k.startswith("classifier.")]
     if missing or res.unexpected_keys:
-        raise ValueError(f"{path}: missing keys {missing[:8]}, unexpected keys {list(res.unexpected_keys)[:8]}")
+        raise ValueError(
+            f"{path}: missing keys {missing[:8]}, unexpected keys {list(res.unexpected_keys)[:8]}"
+        )
     return list(res.missing_keys), cls_keys
