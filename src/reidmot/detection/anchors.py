@@ -27,8 +27,16 @@ def generate_anchors(cfg: PointPillarsConfig, device=None, dtype=torch.float32) 
         raise ValueError("all anchor classes must have the same number of rotations")
     r = cfg.point_cloud_range
     nx, ny = cfg.feature_map_size
-    xs = torch.linspace(r[0], r[3], nx, dtype=torch.float64) if nx > 1 else torch.tensor([r[0]], dtype=torch.float64)
-    ys = torch.linspace(r[1], r[4], ny, dtype=torch.float64) if ny > 1 else torch.tensor([r[1]], dtype=torch.float64)
+    xs = (
+        torch.linspace(r[0], r[3], nx, dtype=torch.float64)
+        if nx > 1
+        else torch.tensor([r[0]], dtype=torch.float64)
+    )
+    ys = (
+        torch.linspace(r[1], r[4], ny, dtype=torch.float64)
+        if ny > 1
+        else torch.tensor([r[1]], dtype=torch.float64)
+    )
     per_class = []
     for a in cfg.anchors:
         rots = torch.tensor(a.rotations, dtype=torch.float64)

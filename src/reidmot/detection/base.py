@@ -19,8 +19,9 @@ from reidmot.data.kitti import Sequence
 class Detector(Protocol):
     """Anything that produces per-frame 3D detections for a sequence."""
 
-    def detect_sequence(self, seq: Sequence, frames: Iterable[int] | None = None,
-                        progress: bool = True) -> SequenceDetections:
+    def detect_sequence(
+        self, seq: Sequence, frames: Iterable[int] | None = None, progress: bool = True
+    ) -> SequenceDetections:
         """Detections of ``frames`` (default: every frame of ``seq``), camera frame boxes."""
         ...
 
@@ -34,7 +35,9 @@ class PrecomputedDetections:
         min_score: drop detections scoring lower (``None`` keeps all).
     """
 
-    def __init__(self, detections_dir, classes: Iterable[str] | None = ("Pedestrian",), min_score: float | None = None):
+    def __init__(
+        self, detections_dir, classes: Iterable[str] | None = ("Pedestrian",), min_score: float | None = None
+    ):
         self.detections_dir = Path(detections_dir)
         if not self.detections_dir.is_dir():
             raise FileNotFoundError(f"detections folder not found: {self.detections_dir}")
@@ -44,8 +47,9 @@ class PrecomputedDetections:
     def path_for(self, seq_name: str) -> Path:
         return self.detections_dir / f"{seq_name}.txt"
 
-    def detect_sequence(self, seq: Sequence, frames: Iterable[int] | None = None,
-                        progress: bool = True) -> SequenceDetections:
+    def detect_sequence(
+        self, seq: Sequence, frames: Iterable[int] | None = None, progress: bool = True
+    ) -> SequenceDetections:
         path = self.path_for(seq.name)
         dets = read_detections(path, classes=self.classes, min_score=self.min_score)
         if frames is None:
@@ -54,7 +58,10 @@ class PrecomputedDetections:
         return SequenceDetections({f: d for f, d in dets.frames.items() if f in wanted}, dets.path)
 
     def __repr__(self) -> str:
-        return f"PrecomputedDetections({str(self.detections_dir)!r}, classes={self.classes}, min_score={self.min_score})"
+        return (
+            f"PrecomputedDetections({str(self.detections_dir)!r}, classes={self.classes}, "
+            f"min_score={self.min_score})"
+        )
 
 
 __all__ = ["Detections3D", "Detector", "PrecomputedDetections"]

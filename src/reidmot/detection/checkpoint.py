@@ -29,7 +29,7 @@ KEY_MAPPING: dict[str, str] = {}
 
 
 class CheckpointMismatchError(ValueError):
-    """A state dict that does not match the model; ``missing``, ``unexpected``, ``mismatched`` list the keys."""
+    """A state dict that does not match the model (``missing``, ``unexpected``, ``mismatched`` keys)."""
 
     def __init__(self, source: str, missing: list[str], unexpected: list[str], mismatched: list[tuple]):
         self.missing, self.unexpected, self.mismatched = missing, unexpected, mismatched
@@ -39,8 +39,10 @@ class CheckpointMismatchError(ValueError):
         if unexpected:
             lines.append(f"  unexpected keys ({len(unexpected)}): " + ", ".join(unexpected))
         if mismatched:
-            lines.append(f"  mis-shaped keys ({len(mismatched)}): " + ", ".join(
-                f"{k} (checkpoint {tuple(a)}, model {tuple(b)})" for k, a, b in mismatched))
+            lines.append(
+                f"  mis-shaped keys ({len(mismatched)}): "
+                + ", ".join(f"{k} (checkpoint {tuple(a)}, model {tuple(b)})" for k, a, b in mismatched)
+            )
         super().__init__("\n".join(lines))
 
 
@@ -69,11 +71,13 @@ def extract_state_dict(ckpt: Mapping) -> dict[str, torch.Tensor]:
     state = {KEY_MAPPING.get(k, k): v for k, v in state.items()}
     # DataParallel / DistributedDataParallel prefixes
     if state and all(k.startswith("module.") for k in state):
-        state = {k[len("module."):]: v for k, v in state.items()}
+        state = {k[len("module.") :]: v for k, v in state.items()}
     return state
 
 
-def check_state_dict(model: torch.nn.Module, state: Mapping[str, torch.Tensor], source: str = "<state dict>") -> None:
+def check_state_dict(
+    model: torch.nn.Module, state: Mapping[str, torch.Tensor], source: str = "<state dict>"
+) -> None:
     """Raise :class:`CheckpointMismatchError` unless ``state`` has exactly the model's keys and shapes."""
     expected = model.state_dict()
     missing = sorted(k for k in expected if k not in state)
@@ -113,8 +117,16 @@ def config_from_checkpoint(ckpt: Mapping) -> PointPillarsConfig:
     return PointPillarsConfig()
 
 
-def save_training_checkpoint(path, model, cfg: PointPillarsConfig, optimizer=None, scheduler=None,
-                             epoch: int = 0, it: int = 0, extra: dict | None = None) -> Path:
+def save_training_checkpoint(
+    path,
+    model,
+    cfg: PointPillarsConfig,
+    optimizer=None,
+    scheduler=None,
+    epoch: int = 0,
+    it: int = 0,
+    extra: dict | None = None,
+) -> Path:
     """Write a checkpoint atomically (OpenPCDet-compatible ``model_state`` key plus resume state)."""
     obj = {
         "model_state": {k: v.detach().cpu() for k, v in model.state_dict().items()},

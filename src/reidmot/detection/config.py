@@ -62,7 +62,14 @@ class PointPillarsConfig:
         fov_points_only: keep only points that project into the image (OpenPCDet's KITTI setting).
     """
 
-    point_cloud_range: tuple[float, float, float, float, float, float] = (0.0, -39.68, -3.0, 69.12, 39.68, 1.0)
+    point_cloud_range: tuple[float, float, float, float, float, float] = (
+        0.0,
+        -39.68,
+        -3.0,
+        69.12,
+        39.68,
+        1.0,
+    )
     voxel_size: tuple[float, float, float] = (0.16, 0.16, 4.0)
     max_points_per_pillar: int = 32
     max_pillars_train: int = 16000
@@ -111,7 +118,9 @@ class PointPillarsConfig:
             raise ValueError("at least one anchor class is required")
         nz = self.grid_size[2]
         if nz != 1:
-            raise ValueError(f"PointPillars needs a single pillar along z, got {nz} (voxel_size[2] must span the range)")
+            raise ValueError(
+                f"PointPillars needs a single pillar along z, got {nz} (voxel_size[2] must span the range)"
+            )
         if self.grid_size[0] % self.feature_map_stride or self.grid_size[1] % self.feature_map_stride:
             raise ValueError(f"grid {self.grid_size[:2]} is not divisible by the feature-map stride")
 
@@ -157,8 +166,9 @@ class PointPillarsConfig:
         kw = {k: v for k, v in d.items() if k in known}
         if "anchors" in kw:
             kw["anchors"] = tuple(
-                a if isinstance(a, AnchorConfig) else AnchorConfig(**{**a, "size": tuple(a["size"]),
-                                                                    "rotations": tuple(a["rotations"])})
+                a
+                if isinstance(a, AnchorConfig)
+                else AnchorConfig(**{**a, "size": tuple(a["size"]), "rotations": tuple(a["rotations"])})
                 for a in kw["anchors"]
             )
         for k, v in list(kw.items()):

@@ -130,7 +130,12 @@ def lidar_boxes_to_detections(
     cam = cam[keep]
     alphas = wrap_angle(cam[:, 3] - np.arctan2(cam[:, 0], cam[:, 2]))
     return Detections3D(
-        boxes=cam, scores=scores[keep], labels=names[keep], boxes2d=boxes2d[keep], alphas=alphas, source=source
+        boxes=cam,
+        scores=scores[keep],
+        labels=names[keep],
+        boxes2d=boxes2d[keep],
+        alphas=alphas,
+        source=source,
     )
 
 
@@ -160,9 +165,15 @@ class PointPillarsDetector:
         default_image_size: ``(width, height)`` used when the sequence has no image for a frame.
     """
 
-    def __init__(self, checkpoint=None, device="cpu", classes: Iterable[str] | None = ("Pedestrian",),
-                 config: PointPillarsConfig | None = None, score_thresh: float | None = None,
-                 default_image_size: tuple[int, int] | None = None):
+    def __init__(
+        self,
+        checkpoint=None,
+        device="cpu",
+        classes: Iterable[str] | None = ("Pedestrian",),
+        config: PointPillarsConfig | None = None,
+        score_thresh: float | None = None,
+        default_image_size: tuple[int, int] | None = None,
+    ):
         ckpt = None
         if checkpoint is not None:
             ckpt = read_checkpoint(checkpoint) if isinstance(checkpoint, (str, Path)) else dict(checkpoint)
@@ -175,20 +186,25 @@ class PointPillarsDetector:
         self.device = torch.device(device)
         self.model = PointPillars(cfg)
         if ckpt is not None:
-            load_weights(self.model, ckpt, source=str(checkpoint) if isinstance(checkpoint, (str, Path)) else None)
+            load_weights(
+                self.model, ckpt, source=str(checkpoint) if isinstance(checkpoint, (str, Path)) else None
+            )
         self.model.to(self.device).eval()
         self.classes = None if classes is None else tuple(classes)
         if self.classes is not None:
             unknown = [c for c in self.classes if c not in cfg.class_names]
             if unknown:
-                raise ValueError(f"classes {unknown} are not predicted by this model (it has {list(cfg.class_names)})")
+                raise ValueError(
+                    f"classes {unknown} are not predicted by this model (it has {list(cfg.class_names)})"
+                )
         self.default_image_size = default_image_size
         self.times = StageTimes()
 
     # ------------------------------------------------------------------ one scan
     @torch.no_grad()
-    def predict_lidar(self, points: np.ndarray, calib: Calibration | None = None,
-                      image_size: tuple[int, int] | None = None):
+    def predict_lidar(
+        self, points: np.ndarray, calib: Calibration | None = None, image_size: tuple[int, int] | None = None
+    ):
         """Raw predictions for one scan in the LiDAR frame.
 
         Returns ``(boxes (k, 7) [x, y, z, dx, dy, dz, heading], scores (k,), labels (k,) 0-based)``.
@@ -201,8 +217,13 @@ class PointPillarsDetector:
         if self.cfg.fov_points_only and calib is not None and image_size is not None:
             pts = pts[fov_mask(pts, calib, image_size)]
         cfg = self.cfg
-        pillars = pillarize(torch.from_numpy(np.ascontiguousarray(pts)), cfg.point_cloud_range, cfg.voxel_size,
-                            cfg.max_points_per_pillar, cfg.max_pillars_test).to(self.device)
+        pillars = pillarize(
+            torch.from_numpy(np.ascontiguousarray(pts)),
+            cfg.point_cloud_range,
+            cfg.voxel_size,
+            cfg.max_points_per_pillar,
+            cfg.max_pillars_test,
+        ).to(self.device)
         t1 = time.perf_counter()
         cls, box, dirs = self.model(pillars, batch_size=1)
         boxes = self.model.decode(box, dirs)
@@ -214,8 +235,13 @@ class PointPillarsDetector:
         self.times.add(t1 - t0, t2 - t1, t3 - t2)
         return out
 
-    def detect_scan(self, points: np.ndarray, calib: Calibration,
-                    image_size: tuple[int, int] | None = None, source: str = "") -> Detections3D:
+    def detect_scan(
+        self,
+        points: np.ndarray,
+        calib: Calibration,
+        image_size: tuple[int, int] | None = None,
+        source: str = "",
+    ) -> Detections3D:
         """Detect in one scan.
 
         Args:
@@ -227,14 +253,16 @@ class PointPillarsDetector:
         image_size = image_size or self.default_image_size
         boxes, scores, labels = self.predict_lidar(points, calib, image_size)
         t0 = time.perf_counter()
-        dets = lidar_boxes_to_detections(boxes, scores, labels, self.cfg.class_names, calib, image_size,
-                                         self.classes, source)
+        dets = lidar_boxes_to_detections(
+            boxes, scores, labels, self.cfg.class_names, calib, image_size, self.classes, source
+        )
         self.times.postprocess += time.perf_counter() - t0
         return dets
 
     # ------------------------------------------------------------------ sequences
-    def detect_sequence(self, seq: Sequence, frames: Iterable[int] | None = None,
-                        progress: bool = True) -> SequenceDetections:
+    def detect_sequence(
+        self, seq: Sequence, frames: Iterable[int] | None = None, progress: bool = True
+    ) -> SequenceDetections:
         """Detect in every frame (or ``frames``) of a KITTI tracking sequence with velodyne scans.
 
         Frames without a scan raise ``FileNotFoundError``; frames without an image use
@@ -250,5 +278,7 @@ class PointPillarsDetector:
         return SequenceDetections(out, path=str(seq.root / "velodyne" / seq.name))
 
     def __repr__(self) -> str:
-        return (f"PointPillarsDetector(classes={self.classes}, device={self.device}, "
-                f"grid={self.cfg.grid_size[:2]}, score_thresh={self.cfg.score_thresh})")
+        return (
+            f"PointPillarsDetector(classes={self.classes}, device={self.device}, "
+            f"grid={self.cfg.grid_size[:2]}, score_thresh={self.cfg.score_thresh})"
+        )

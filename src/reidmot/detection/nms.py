@@ -55,7 +55,9 @@ def rotated_bev_iou(boxes_a, boxes_b) -> np.ndarray:
     return _pair_iou(pa, pb, (a[:, 3] * a[:, 4])[:, None], (b[:, 3] * b[:, 4])[None, :])
 
 
-def nms_rotated_bev(boxes, scores, iou_thresh: float, pre_max: int | None = None, post_max: int | None = None):
+def nms_rotated_bev(
+    boxes, scores, iou_thresh: float, pre_max: int | None = None, post_max: int | None = None
+):
     """Greedy rotated BEV NMS.
 
     Args:
@@ -82,34 +84,24 @@ def nms_rotated_bev(boxes, scores, iou_thresh: float, pre_max: int | None = None
     radius = 0.5 * np.hypot(bb[:, 3], bb[:, 4])
     corners = bev_corners_lidar(bb)
     area = bb[:, 3] * bb[:, 4]
-    suppress = [np.zeros(0, dtype=np.int64)] * k
-    # candidate pairs i < j whose circumscribed circles overlap, in row chunks to bound memory
-    chunk = 1024
-    rows_all, cols_all = [], []
-    for start in range(0, k, chunk):
-        stop = min(k, start + chunk)
-        d = np.hypot(bb[start:stop, None, 0] - bb[None, :, 0], bb[start:stop, None, 1] - bb[None, :, 1])
-        near = d < (radius[start:stop, None] + radius[None, :])
-        i, j = np.nonzero(near)
-        i = i + start
-        sel = j > i
-        rows_all.append(i[sel])
-        cols_all.append(j[sel])
-    rows = np.concatenate(rows_all)
-    cols = np.concatenate(cols_all)
-    if len(rows):
-        iou = _pair_iou(corners[rows], corners[cols], area[rows], area[cols])
-        hit = iou > iou_thresh
-        rows, cols = rows[hit], cols[hit]
-        split = np.searchsorted(rows, np.arange(k + 1))
-        suppress = [cols[split[i]:split[i + 1]] for i in range(k)]
-    removed = np.zeros(k, dtype=bool)
+    alive = np.ones(k, dtype=bool)
     keep = []
+    # greedy: take the best alive box, suppress the alive boxes overlapping it; the IoU is only
+    # evaluated for alive boxes whose circumscribed circle meets the kept box's
     for i in range(k):
-        if removed[i]:
+        if not alive[i]:
             continue
         keep.append(i)
+        alive[i] = False
         if post_max is not None and len(keep) >= post_max:
             break
-        removed[suppress[i]] = True
+        rest = np.flatnonzero(alive[i + 1 :]) + i + 1
+        if len(rest) == 0:
+            break
+        d = np.hypot(bb[rest, 0] - bb[i, 0], bb[rest, 1] - bb[i, 1])
+        cand = rest[d < radius[i] + radius[rest]]
+        if len(cand) == 0:
+            continue
+        iou = _pair_iou(np.broadcast_to(corners[i], (len(cand), 4, 2)), corners[cand], area[i], area[cand])
+        alive[cand[iou > iou_thresh]] = False
     return order[np.array(keep, dtype=np.int64)]

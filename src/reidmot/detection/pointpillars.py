@@ -61,7 +61,8 @@ class PillarVFE(nn.Module):
         self.offsets = tuple(self.voxel_size[i] / 2 + r[i] for i in range(3))
         channels = [cfg.num_point_features + 6, *cfg.pfn_filters]
         self.pfn_layers = nn.ModuleList(
-            PFNLayer(channels[i], channels[i + 1], last_layer=(i == len(channels) - 2)) for i in range(len(channels) - 1)
+            PFNLayer(channels[i], channels[i + 1], last_layer=(i == len(channels) - 2))
+            for i in range(len(channels) - 1)
         )
         self.out_channels = channels[-1]
 
@@ -90,7 +91,9 @@ class PillarVFE(nn.Module):
         return feats.squeeze(1)  # (P, C)
 
 
-def scatter_to_bev(features: torch.Tensor, coords: torch.Tensor, batch_size: int, nx: int, ny: int) -> torch.Tensor:
+def scatter_to_bev(
+    features: torch.Tensor, coords: torch.Tensor, batch_size: int, nx: int, ny: int
+) -> torch.Tensor:
     """Scatter pillar features ``(P, C)`` at ``coords (P, 4) (b, z, y, x)`` into ``(B, C, ny, nx)``."""
     c = features.shape[1]
     canvas = features.new_zeros((batch_size, c, ny * nx))
@@ -108,7 +111,9 @@ class BaseBEVBackbone(nn.Module):
         c_in = [in_channels, *cfg.num_filters[:-1]]
         self.blocks = nn.ModuleList()
         self.deblocks = nn.ModuleList()
-        for i, (n_layers, stride, nf) in enumerate(zip(cfg.layer_nums, cfg.layer_strides, cfg.num_filters, strict=True)):
+        for i, (n_layers, stride, nf) in enumerate(
+            zip(cfg.layer_nums, cfg.layer_strides, cfg.num_filters, strict=True)
+        ):
             layers: list[nn.Module] = [
                 nn.ZeroPad2d(1),
                 nn.Conv2d(c_in[i], nf, kernel_size=3, stride=stride, padding=0, bias=False),
@@ -125,18 +130,22 @@ class BaseBEVBackbone(nn.Module):
             up = cfg.upsample_strides[i]
             nu = cfg.num_upsample_filters[i]
             if up >= 1:
-                self.deblocks.append(nn.Sequential(
-                    nn.ConvTranspose2d(nf, nu, up, stride=up, bias=False),
-                    nn.BatchNorm2d(nu, eps=1e-3, momentum=0.01),
-                    nn.ReLU(),
-                ))
+                self.deblocks.append(
+                    nn.Sequential(
+                        nn.ConvTranspose2d(nf, nu, up, stride=up, bias=False),
+                        nn.BatchNorm2d(nu, eps=1e-3, momentum=0.01),
+                        nn.ReLU(),
+                    )
+                )
             else:
                 k = int(round(1 / up))
-                self.deblocks.append(nn.Sequential(
-                    nn.Conv2d(nf, nu, k, stride=k, bias=False),
-                    nn.BatchNorm2d(nu, eps=1e-3, momentum=0.01),
-                    nn.ReLU(),
-                ))
+                self.deblocks.append(
+                    nn.Sequential(
+                        nn.Conv2d(nf, nu, k, stride=k, bias=False),
+                        nn.BatchNorm2d(nu, eps=1e-3, momentum=0.01),
+                        nn.ReLU(),
+                    )
+                )
         self.out_channels = sum(cfg.num_upsample_filters)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
