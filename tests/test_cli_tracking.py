@@ -1,0 +1,67 @@
+"""End-to-end tests of ``reidmot track``, ``eval`` and ``run`` on a tiny synthetic KITTI layout."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from helpers_synth import make_dataset
+from reidmot.cli import main
+
+
+@pytest.fixture
+def synth(tmp_path):
+    return make_dataset(tmp_path / "kitti", frames=30, people=3)
+
+
+def test_track_then_eval(synth, tmp_path, capsys):
+    root, det = synth
+    out = tmp_path / "res"
+    rc = main(["track", "--kitti-root", str(root), "--detections", str(det), "--split", "0000",
+               "--preset", "paper", "--set", "min_hits=2", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "frames/s" in text
+    assert (out / "data" / "0000.txt").is_file() and (out / "config.yaml").is_file()
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["frames"] == 30 and timing["tracker_fps"] > 0
+    rc = main(["eval", "--results", str(out), "--kitti-root", str(root), "--split", "0000"])
+    assert rc == 0
+    metrics = json.loads((out / "metrics.json").read_text())["pedestrian"]["COMBINED"]
+    assert metrics["HOTA"] > 50 and metrics["IDSW"] <= 2
+    assert "HOTA" in capsys.readouterr().out
+    assert (out / "metrics.csv").read_text().startswith("sequence,HOTA")
+
+
+def test_run_and_resume(synth, tmp_path, capsys):
+    root, det = synth
+    out = tmp_path / "res"
+    args = ["run", "--kitti-root", str(root), "--detections", str(det), "--split", "0000",
+            "--preset", "ab3dmot", "--out", str(out), "--no-progress"]
+    assert main(args) == 0
+    first = (out / "data" / "0000.txt").read_bytes()
+    assert main([*args, "--resume"]) == 0
+    assert (out / "data" / "0000.txt").read_bytes() == first  # deterministic, resumable
+    assert "COMBINED" in capsys.readouterr().out
+
+
+def test_clear_errors(synth, tmp_path, capsys):
+    root, det = synth
+    assert main(["track", "--kitti-root", str(tmp_path / "nope"), "--detections", str(det),
+                 "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert "KITTI root not found" in capsys.readouterr().err
+    assert main(["track", "--kitti-root", str(root), "--detections", str(det), "--split", "0007",
+                 "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert "sequence 0007 not found" in capsys.readouterr().err
+    bad = tmp_path / "baddet"
+    bad.mkdir()
+    (bad / "0000.txt").write_text("0,1,1,2,3,4,5.0,1.7,0.6,0.8,1.0,1.6,12.0,0.1,0\n0,1,1,2,3,4,5.0,1.7,0.0,0.8,1,1.6,12,0.1,0\n")
+    assert main(["track", "--kitti-root", str(root), "--detections", str(bad), "--split", "0000",
+                 "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "0000.txt:2: field 'w'" in err
+    (bad / "0000.txt").write_text("500,1,1,2,3,4,5.0,1.7,0.6,0.8,1.0,1.6,12.0,0.1,0\n")
+    assert main(["track", "--kitti-root", str(root), "--detections", str(bad), "--split", "0000",
+                 "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert "beyond the sequence's last frame" in capsys.readouterr().err

@@ -1,0 +1,239 @@
+"""The online tracker: life cycle, IDs, presets, ego-motion, appearance strategies and memories."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from reidmot.data.detections import Detections3D
+from reidmot.tracking.association import associate, greedy_assignment
+from reidmot.tracking.config import PRESETS, TrackerConfig, get_preset
+from reidmot.tracking.memory import CumulativeMeanMemory, EMAMemory, WindowMemory, build_memory
+from reidmot.tracking.tracker import Tracker
+
+
+def ped(x, z, ry=0.0):
+    return [x, 1.6, z, ry, 0.8, 0.6, 1.75]
+
+
+def dets(*boxes, emb=None, scores=None):
+    b = np.array(boxes, dtype=float).reshape(-1, 7)
+    return Detections3D(b, scores=scores, embeddings=emb, boxes2d=np.tile([1.0, 2.0, 30.0, 80.0], (len(b), 1)))
+
+
+def test_presets_reproduce_published_settings():
+    a = get_preset("ab3dmot")
+    assert (a.matcher, a.geometry_threshold, a.min_hits, a.max_age, a.box2d_source) == ("greedy", -0.4, 1, 4, "detection")
+    p = get_preset("paper")
+    assert (p.matcher, p.geometry_threshold, p.min_hits, p.max_age) == ("hungarian", 0.0, 5, 10)
+    assert get_preset("ab3dmot_filtered").post_min_mean_score == pytest.approx(2.683133)
+    for cfg in PRESETS.values():
+        assert TrackerConfig.from_yaml(cfg.to_yaml()) == cfg
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="association"):
+        TrackerConfig(association="magic")
+    with pytest.raises(ValueError, match="unknown tracker parameter"):
+        get_preset("paper").replace(max_ages=3)
+    with pytest.raises(ValueError, match="max_age"):
+        TrackerConfig(max_age=0)
+    with pytest.raises(ValueError, match="unknown tracker preset"):
+        get_preset("nope")
+
+
+def test_walker_keeps_one_id_and_velocity_is_learned():
+    tr = Tracker(get_preset("paper"))
+    ids = set()
+    for f in range(20):
+        out = tr.update(dets(ped(0.1 * f, 10.0)))
+        ids |= {t.track_id for t in out}
+    assert ids == {1}
+    assert out[0].velocity[0] == pytest.approx(0.1, abs=0.02)
+    assert out[0].state == "confirmed" and out[0].hits == 20
+
+
+def test_min_hits_max_age_and_coasting_rule():
+    cfg = get_preset("paper").replace(min_hits=3, max_age=3, output_initial_frames=False)
+    tr = Tracker(cfg)
+    seen = [len(tr.update(dets(ped(0, 10)))) for _ in range(3)]
+    assert seen == [0, 0, 1]  # reported from the 3rd hit
+    coast = [tr.update(None) for _ in range(4)]
+    # coasting tracks are reported for max_age - 1 frames, then deleted
+    assert [len(c) for c in coast] == [1, 1, 0, 0]
+    assert coast[0][0].state == "coasting" and coast[0][0].time_since_update == 1
+    assert tr.num_tracks == 0
+
+
+def test_ab3dmot_warm_up_rule_reports_first_frames():
+    tr = Tracker(get_preset("paper"))  # min_hits 5: frames 1..5 report every track
+    assert len(tr.update(dets(ped(0, 10)))) == 1
+    tr2 = Tracker(get_preset("paper").replace(output_initial_frames=False))
+    assert len(tr2.update(dets(ped(0, 10)))) == 0
+
+
+def test_ids_are_per_tracker_instance():
+    a, b = Tracker(get_preset("ab3dmot")), Tracker(get_preset("ab3dmot"))
+    a.update(dets(ped(0, 10), ped(5, 10)))
+    out = b.update(dets(ped(0, 10)))
+    assert [t.track_id for t in out] == [1]
+
+
+def test_two_crossing_walkers_keep_their_ids():
+    tr = Tracker(get_preset("paper").replace(min_hits=1))
+    history = {}
+    for f in range(30):
+        out = tr.update(dets(ped(-3 + 0.2 * f, 10.0), ped(3 - 0.2 * f, 11.5)))
+        for t in out:
+            history.setdefault(t.track_id, []).append(t.box[2])
+    assert len(history) == 2
+    for zs in history.values():
+        assert np.ptp(zs) < 0.5  # each id stays on its own lane
+
+
+def test_orientation_flip_does_not_break_the_track():
+    tr = Tracker(get_preset("paper").replace(min_hits=1))
+    for f in range(6):
+        tr.update(dets(ped(0.05 * f, 10.0, ry=0.1)))
+    out = tr.update(dets(ped(0.3, 10.0, ry=0.1 + np.pi)))  # same box seen turned around
+    assert [t.track_id for t in out] == [1]
+    assert abs(((out[0].box[3] - 0.1) + np.pi / 2) % np.pi - np.pi / 2) < 0.05
+
+
+def test_birth_and_output_score_filters():
+    cfg = get_preset("paper").replace(min_hits=1, birth_min_score=1.0, output_min_score=3.0)
+    tr = Tracker(cfg)
+    out = tr.update(dets(ped(0, 10), ped(5, 10), scores=np.array([0.5, 2.0])))
+    assert tr.num_tracks == 1 and out == []  # first too weak to start; second started but mean 2.0 < 3.0
+    out = tr.update(dets(ped(5, 10), scores=np.array([6.0])))
+    assert len(out) == 1 and out[0].score == pytest.approx(6.0)
+
+
+def test_projection_box2d_needs_calibration_and_is_used():
+    P2 = np.array([[700.0, 0, 600, 0], [0, 700, 180, 0], [0, 0, 1, 0]])
+    with pytest.raises(ValueError, match="P2"):
+        Tracker(get_preset("paper").replace(box2d_source="projection"))
+    tr = Tracker(get_preset("paper").replace(box2d_source="projection"), P2=P2, image_size=(1242, 375))
+    out = tr.update(dets(ped(0, 10)))
+    x1, y1, x2, y2 = out[0].box2d
+    assert x1 < 600 < x2 and y2 > 180
+
+
+def test_ego_motion_compensation_keeps_static_person():
+    """The robot drives forward 1 m/frame past a standing person: in camera coordinates the person
+    approaches; with poses the tracker sees a static world object and predicts it correctly."""
+    cfg = get_preset("paper").replace(min_hits=1, ego_motion=True, geometry_threshold=0.3)
+    tr = Tracker(cfg)
+    ids = set()
+    for f in range(8):
+        pose = np.eye(4)
+        pose[2, 3] = 1.0 * f  # camera moves +z in the world
+        out = tr.update(dets(ped(1.0, 20.0 - f)), pose=pose)
+        ids |= {t.track_id for t in out}
+        np.testing.assert_allclose(out[0].box[2], 20.0 - f, atol=0.3)
+    assert ids == {1}
+    assert np.linalg.norm(out[0].velocity) < 0.1
+
+
+def test_greedy_matches_ab3dmot_rule():
+    cost = np.array([[0.1, 0.2], [0.15, 0.9]])
+    np.testing.assert_array_equal(greedy_assignment(cost), [[0, 0], [1, 1]])
+
+
+def unit(v):
+    v = np.asarray(v, dtype=np.float32)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("assoc", ["emb", "wsum", "two_step"])
+def test_appearance_strategies_equal_geometry_without_embeddings(assoc):
+    rng = np.random.default_rng(0)
+    base = get_preset("paper").replace(min_hits=1)
+    a, b = Tracker(base), Tracker(base.replace(association=assoc))
+    for f in range(25):
+        n = rng.integers(0, 5)
+        boxes = [ped(rng.uniform(-4, 4), rng.uniform(8, 14)) for _ in range(n)]
+        d = dets(*boxes) if n else None
+        oa, ob = a.update(d), b.update(d)
+        assert [(t.track_id, tuple(t.box)) for t in oa] == [(t.track_id, tuple(t.box)) for t in ob]
+
+
+def test_two_step_recovers_a_jumped_track_by_appearance():
+    cfg = get_preset("paper").replace(min_hits=1, association="two_step", memory="cma")
+    tr = Tracker(cfg)
+    e = unit([[1, 0, 0, 0]])
+    for f in range(5):
+        tr.update(dets(ped(0, 10), emb=e))
+    # the person reappears 4 m away (no GIoU overlap); a different-looking person appears where it was
+    out = tr.update(dets(ped(4, 10), ped(0, 10), emb=unit([[1, 0.05, 0, 0], [0, 1, 0, 0]])))
+    by_id = {t.track_id: t.box[0] for t in out}
+    assert by_id[1] == pytest.approx(0.0, abs=0.5)  # geometry keeps the nearby box
+    g = Tracker(cfg.replace(association="giou"))
+    for f in range(5):
+        g.update(dets(ped(0, 10), emb=e))
+    tr2 = Tracker(cfg)
+    for f in range(5):
+        tr2.update(dets(ped(0, 10), emb=e))
+    out2 = tr2.update(dets(ped(4, 10), emb=unit([[1, 0.05, 0, 0]])))
+    assert [t.track_id for t in out2] == [1] and out2[0].box[0] > 1.0  # recovered by appearance
+    out3 = g.update(dets(ped(4, 10), emb=unit([[1, 0.05, 0, 0]])))
+    assert 2 in {t.track_id for t in out3}  # geometry alone starts a new track
+
+
+def test_two_step_distance_gate():
+    cfg = get_preset("paper").replace(min_hits=1, association="two_step", two_step_max_distance=2.0)
+    tr = Tracker(cfg)
+    for _ in range(3):
+        tr.update(dets(ped(0, 10), emb=unit([[1, 0]])))
+    out = tr.update(dets(ped(4, 10), emb=unit([[1, 0]])))
+    assert 1 not in {t.track_id for t in out if t.time_since_update == 0}
+
+
+def test_wsum_and_emb_costs():
+    cfg = get_preset("paper").replace(association="emb")
+    boxes = np.array([ped(0, 10), ped(3, 10)])
+    sim = np.array([[0.2, 0.95], [0.95, 0.1]])  # appearance says swap
+    m, _ = associate(cfg, boxes, boxes, sim)
+    assert sorted(map(tuple, m.pairs)) == [(0, 1), (1, 0)]
+    m, _ = associate(cfg.replace(association="giou"), boxes, boxes, sim)
+    assert sorted(map(tuple, m.pairs)) == [(0, 0), (1, 1)]
+    m, _ = associate(cfg.replace(association="wsum", wsum_weight=0.5), boxes, boxes, sim)
+    assert sorted(map(tuple, m.pairs)) == [(0, 0), (1, 1)]  # identical boxes beat appearance at w=0.5
+
+
+def test_window_memory_is_fifo_max():
+    m = WindowMemory(size=2)
+    m.add(unit([[1, 0, 0]]), 1)
+    m.update(np.array([0]), unit([[0, 1, 0]]))
+    q = unit([[1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    np.testing.assert_allclose(m.similarity(q), [[1, 1, 0]], atol=1e-6)
+    m.update(np.array([0]), unit([[0, 0, 1]]))  # evicts [1, 0, 0]
+    np.testing.assert_allclose(m.similarity(q), [[0, 1, 1]], atol=1e-6)
+
+
+def test_cma_and_ema_updates():
+    e1, e2 = unit([[1, 0]]), unit([[0, 1]])
+    c = CumulativeMeanMemory()
+    c.add(e1, 1)
+    c.update(np.array([0]), e2)
+    np.testing.assert_allclose(c.templates[0], [0.5, 0.5], atol=1e-6)
+    e = EMAMemory(alpha=0.9, convention="new")
+    e.add(e1, 1)
+    e.update(np.array([0]), e2)
+    np.testing.assert_allclose(e.templates[0], [0.1, 0.9], atol=1e-6)
+    o = EMAMemory(alpha=0.9, convention="old")
+    o.add(e1, 1)
+    o.update(np.array([0]), e2)
+    np.testing.assert_allclose(o.templates[0], [0.9, 0.1], atol=1e-6)
+    with pytest.raises(ValueError):
+        build_memory("nope")
+
+
+def test_missing_embeddings_give_nan_similarity():
+    m = build_memory("cma")
+    m.add(np.full((1, 3), np.nan, dtype=np.float32), 1)
+    m.add(unit([[1, 0, 0]]), 1)
+    s = m.similarity(unit([[1, 0, 0]]))
+    assert np.isnan(s[0, 0]) and s[1, 0] == pytest.approx(1.0)
+    m.keep(np.array([False, True]))
+    assert len(m) == 1
