@@ -32,3 +32,17 @@ def test_presets_reproduce_ab3dmot(preset, shared_data, tmp_path):
     for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1"):
         assert m[k] == pytest.approx(ref[k], abs=0.05), k
     assert m["IDSW"] == ref["IDSW"]
+
+
+@pytest.mark.shared
+def test_default_preset_beats_every_reference_row(shared_data, tmp_path):
+    settings = RunSettings(
+        kitti_root=str(shared_data / "kitti" / "tracking"),
+        detections=str(shared_data / "kitti" / "detections" / "pointrcnn_Pedestrian"),
+        split="val",
+        poses=str(shared_data / "kitti" / "poses" / "orbslam3"),
+    )
+    track_run(settings, get_preset("default"), tmp_path, progress=False)
+    m = evaluate_run(tmp_path, settings.kitti_root, "val")["pedestrian"]["COMBINED"]
+    assert m["HOTA"] > max(r["HOTA"] for r in REFERENCE.values()) + 0.3
+    assert m["IDSW"] <= min(r["IDSW"] for r in REFERENCE.values())

@@ -164,7 +164,9 @@ def track_run(
     Args:
         detector: optional object with ``detect_sequence(seq, frames) -> SequenceDetections``
             (e.g. PointPillars) used instead of detection files.
-        frame_hook_factory: optional ``f(seq) -> frame_hook`` (see :func:`track_sequence`).
+        frame_hook_factory: optional ``f(seq, detections, num_frames) -> frame_hook`` (see
+            :func:`track_sequence`); a hook with a ``stage_seconds`` dict (e.g. the appearance branch's
+            projection/cropping and embedding times) has it added to the sequence's timing.
     """
     out = Path(out_dir)
     kitti = KittiTracking(settings.kitti_root)
@@ -187,6 +189,7 @@ def track_run(
 
         seq_iter = tqdm(seq_iter, desc="sequences", unit="seq")
     per_seq = dict(done)
+    warned_no_poses = False
     for name, n in seq_iter:
         if name in done and (out / "data" / f"{name}.txt").is_file():
             continue
@@ -199,21 +202,30 @@ def track_run(
             det_path = Path(settings.detections) / f"{name}.txt"
             dets = read_detections(det_path, classes=settings.classes, min_score=settings.min_score, max_frame=n - 1)
         poses = None
-        if config.ego_motion:
-            if settings.poses is None:
-                raise ValueError("ego_motion is on but no poses folder is given (--poses)")
+        if config.ego_motion and settings.poses is None:
+            if not warned_no_poses:
+                warnings.warn(f"preset {config.name!r} compensates ego-motion but no poses folder was given "
+                              "(--poses DIR): tracking in the camera frame", stacklevel=2)
+                log(f"warning: no --poses: ego-motion compensation of preset {config.name!r} is off")
+                warned_no_poses = True
+        elif config.ego_motion:
             pose_file = Path(settings.poses) / f"{name}.txt"
             if not pose_file.is_file():
                 raise FileNotFoundError(f"pose file not found: {pose_file}")
             poses = read_poses(pose_file)
             if len(poses) < n:
                 warnings.warn(f"{pose_file}: {len(poses)} poses for {n} frames; later frames use no pose", stacklevel=2)
-        hook = frame_hook_factory(seq) if frame_hook_factory is not None else None
+        hook = frame_hook_factory(seq, dets, n) if frame_hook_factory is not None else None
         res = track_sequence(seq, dets, config, n, poses=poses, frame_hook=hook, progress=progress)
+        stage_seconds = dict(res.stage_seconds)
+        extra_info = {}
+        if hook is not None and hasattr(hook, "stage_seconds"):
+            stage_seconds.update(hook.stage_seconds)
+            extra_info = dict(getattr(hook, "info", {}))
         write_tracking_results(out / "data" / f"{name}.txt", res.rows)
         per_seq[name] = {
             "frames": n, "detections": res.num_detections, "tracker_seconds": res.tracker_seconds,
-            "stage_seconds": res.stage_seconds, "rows": len(res.rows),
+            "stage_seconds": stage_seconds, "rows": len(res.rows), **({"appearance": extra_info} if extra_info else {}),
         }
         atomic_write_json(state_path, {"digest": digest, "sequences": per_seq})
     timing = summarise_timing(per_seq)
@@ -236,6 +248,9 @@ def summarise_timing(per_seq: dict) -> dict:
         "tracker_fps": frames / secs if secs > 0 else float("inf"),
         "detections_per_second": dets / secs if secs > 0 else float("inf"),
         "ms_per_frame": {k: 1000.0 * s / max(frames, 1) for k, s in stages.items()},
+        # the paper's "Time" column: tracker + projection/cropping + embedding, per frame
+        "total_ms_per_frame": 1000.0 * (secs + stages.get("project_crop", 0.0) + stages.get("embed", 0.0))
+        / max(frames, 1),
         "sequences": per_seq,
     }
 

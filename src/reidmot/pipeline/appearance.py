@@ -1,0 +1,251 @@
+"""The appearance branch: project 3D detections into the image, crop, embed, attach to detections.
+
+Per frame (the paper's pipeline): every 3D detection ``[x, y, z, ry, l, w, h]`` (camera frame,
+bottom centre) is projected through the sequence's ``P2`` and clipped to the image; crops that are
+behind the camera, empty or smaller than ``min_crop_height × min_crop_width`` pixels are skipped and
+flagged (their embedding row is NaN, so the tracker uses geometry for them); the remaining crops go
+through **one** batched ``Embedder.embed`` call. A frame whose image is missing or unreadable is
+tracked on geometry alone, with a single warning per sequence.
+
+Embeddings are cached per (model, weights, embedding size, backend, sequence, detections, images,
+crop settings) under a content hash, so sweeping association/memory settings never re-runs the
+network. The cache also keeps the per-frame projection/cropping and embedding times measured when it
+was filled, so latency can still be reported from a cached run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from reidmot.data.atomic import atomic_write_bytes
+from reidmot.data.detections import Detections3D, SequenceDetections
+from reidmot.data.kitti import Sequence
+from reidmot.geometry.projection import project_boxes_to_image
+
+
+@dataclass
+class AppearanceSettings:
+    """Which embedder to use and how to cut crops.
+
+    Attributes:
+        model: ReID model name (``reidmot.reid.build_embedder``: zoo name, checkpoint, ``.onnx``,
+            ``color_histogram``).
+        weights: weights file or ``None``.
+        backend: ``torch`` or ``onnx``.
+        embedding_dim: ``d`` of a freshly built head (``None``: the builder's default).
+        device: torch device.
+        min_crop_height, min_crop_width: smallest crop embedded, pixels.
+        cache_dir: where embeddings are cached (``None``: no cache).
+    """
+
+    model: str
+    weights: str | None = None
+    backend: str = "torch"
+    embedding_dim: int | None = None
+    device: str = "cpu"
+    min_crop_height: int = 16
+    min_crop_width: int = 6
+    cache_dir: str | None = None
+
+    def describe(self) -> dict:
+        return asdict(self)
+
+
+def crop_boxes(image: np.ndarray, boxes2d: np.ndarray, valid: np.ndarray, min_h: int, min_w: int):
+    """Cut ``(H, W, 3)`` crops for valid 2D boxes ``[x1, y1, x2, y2]``; returns (crops, used mask)."""
+    h, w = image.shape[:2]
+    used = valid.copy()
+    crops = []
+    for i in np.flatnonzero(valid):
+        x1, y1, x2, y2 = boxes2d[i]
+        c0, r0 = max(int(np.floor(x1)), 0), max(int(np.floor(y1)), 0)
+        c1, r1 = min(int(np.ceil(x2)) + 1, w), min(int(np.ceil(y2)) + 1, h)
+        if r1 - r0 < min_h or c1 - c0 < min_w:
+            used[i] = False
+            continue
+        crops.append(image[r0:r1, c0:c1])
+    return crops, used
+
+
+def _read_image(path: Path) -> np.ndarray | None:
+    if not path.is_file():
+        return None
+    try:
+        from PIL import Image
+
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"))
+    except (OSError, ValueError):
+        return None
+
+
+def _file_digest(path) -> str:
+    if path is None:
+        return "none"
+    p = Path(path)
+    if not p.is_file():
+        return f"name:{path}"
+    h = hashlib.sha256()
+    with open(p, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def cache_key(settings: AppearanceSettings, seq: Sequence, detections: SequenceDetections, num_frames: int) -> str:
+    """Content hash of everything the embeddings depend on."""
+    h = hashlib.sha256()
+    h.update(json.dumps({
+        "model": settings.model, "weights": _file_digest(settings.weights), "dim": settings.embedding_dim,
+        "backend": settings.backend, "min_h": settings.min_crop_height, "min_w": settings.min_crop_width,
+        "seq": seq.name, "frames": num_frames,
+    }, sort_keys=True).encode())
+    for f in range(num_frames):
+        d = detections[f]
+        if len(d):
+            h.update(f.to_bytes(4, "little"))
+            h.update(np.ascontiguousarray(d.boxes).tobytes())
+    img_dir = seq.root / "image_02" / seq.name
+    if img_dir.is_dir():
+        for p in sorted(img_dir.iterdir()):
+            st = p.stat()
+            h.update(f"{p.name}:{st.st_size}:{int(st.st_mtime)}".encode())
+    h.update(_file_digest(seq.calib_path).encode())
+    return h.hexdigest()[:32]
+
+
+class AppearanceHook:
+    """Attaches cached or freshly computed embeddings to each frame's detections."""
+
+    def __init__(self, embeddings: dict[int, np.ndarray], stage_seconds: dict, info: dict):
+        self.embeddings = embeddings
+        self.stage_seconds = stage_seconds
+        self.info = info
+
+    def __call__(self, frame: int, dets: Detections3D) -> Detections3D:
+        e = self.embeddings.get(frame)
+        if e is None or len(dets) == 0:
+            return dets
+        return Detections3D(dets.boxes, dets.scores, dets.labels, dets.boxes2d, dets.alphas, embeddings=e,
+                            source=dets.source)
+
+
+def compute_sequence_embeddings(
+    embedder, seq: Sequence, detections: SequenceDetections, num_frames: int,
+    settings: AppearanceSettings, progress: bool = False,
+):
+    """Embed every detection of a sequence. Returns (embeddings by frame, stage seconds, info)."""
+    calib = seq.calibration()
+    out: dict[int, np.ndarray] = {}
+    t_crop = t_emb = 0.0
+    missing = skipped = embedded = 0
+    dim = None
+    frames = range(num_frames)
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, desc=f"embed {seq.name}", unit="frame", leave=False)
+    for f in frames:
+        dets = detections[f]
+        if len(dets) == 0:
+            continue
+        t0 = time.perf_counter()
+        image = _read_image(seq.image_path(f))
+        if image is None:
+            missing += 1
+            continue
+        h, w = image.shape[:2]
+        boxes2d, valid = project_boxes_to_image(dets.boxes, calib.P2, (w, h))
+        crops, used = crop_boxes(image, boxes2d, valid, settings.min_crop_height, settings.min_crop_width)
+        t1 = time.perf_counter()
+        emb = embedder.embed(crops) if crops else None
+        t2 = time.perf_counter()
+        t_crop += t1 - t0
+        t_emb += t2 - t1
+        skipped += int(len(dets) - used.sum())
+        embedded += int(used.sum())
+        if emb is not None:
+            dim = emb.shape[1]
+            rows = np.full((len(dets), dim), np.nan, dtype=np.float32)
+            rows[used] = emb
+            out[f] = rows
+    frames_with_dets = sum(1 for f in range(num_frames) if len(detections[f]))
+    if missing:
+        warnings.warn(
+            f"sequence {seq.name}: {missing} of {frames_with_dets} frames with detections have no readable image "
+            f"under {seq.root / 'image_02' / seq.name}; those frames are tracked on geometry alone",
+            stacklevel=2,
+        )
+    info = {"frames_missing_image": missing, "crops_skipped": skipped, "crops_embedded": embedded, "dim": dim,
+            "frames_with_detections": frames_with_dets}
+    return out, {"project_crop": t_crop, "embed": t_emb}, info
+
+
+def _save_cache(path: Path, embeddings: dict, stage_seconds: dict, info: dict) -> None:
+    buf = io.BytesIO()
+    frames = np.array(sorted(embeddings), dtype=np.int64)
+    arrays = {f"f{f}": embeddings[f] for f in frames}
+    np.savez(buf, frames=frames, meta=np.frombuffer(json.dumps({"stage_seconds": stage_seconds, "info": info}).encode(),
+                                                   dtype=np.uint8), **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_cache(path: Path):
+    with np.load(path) as z:
+        frames = z["frames"]
+        emb = {int(f): z[f"f{f}"] for f in frames}
+        meta = json.loads(bytes(z["meta"]).decode())
+    return emb, meta["stage_seconds"], meta["info"]
+
+
+class EmbedderFactory:
+    """Builds the embedder on first use only (a fully cached run never loads the network)."""
+
+    def __init__(self, settings: AppearanceSettings):
+        self.settings = settings
+        self._embedder = None
+        self.builds = 0
+
+    def get(self):
+        if self._embedder is None:
+            from reidmot.reid.embedder import build_embedder
+
+            kw = {} if self.settings.embedding_dim is None else {"embedding_dim": self.settings.embedding_dim}
+            self._embedder = build_embedder(self.settings.model, weights=self.settings.weights,
+                                            backend=self.settings.backend, device=self.settings.device, **kw)
+            self.builds += 1
+        return self._embedder
+
+
+def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, embedder=None, log=print):
+    """``f(seq, detections, num_frames) -> AppearanceHook`` for :func:`reidmot.pipeline.run.track_run`.
+
+    ``embedder`` overrides the one built from ``settings`` (any object with ``embed(crops)``).
+    """
+    factory = EmbedderFactory(settings)
+
+    def make(seq: Sequence, detections: SequenceDetections, num_frames: int) -> AppearanceHook:
+        cache_path = None
+        if settings.cache_dir:
+            key = cache_key(settings, seq, detections, num_frames)
+            cache_path = Path(settings.cache_dir) / f"{seq.name}-{key}.npz"
+            if cache_path.is_file():
+                emb, st, info = _load_cache(cache_path)
+                info = dict(info, cached=True)
+                return AppearanceHook(emb, {k: v for k, v in st.items()}, info)
+        emb_obj = embedder if embedder is not None else factory.get()
+        emb, st, info = compute_sequence_embeddings(emb_obj, seq, detections, num_frames, settings)
+        if cache_path is not None:
+            _save_cache(cache_path, emb, st, info)
+        return AppearanceHook(emb, st, dict(info, cached=False))
+
+    make.factory = factory
+    return make

@@ -1,0 +1,63 @@
+"""``make demo`` / ``reidmot demo``: simulate a scene, track it, evaluate it, render a video.
+
+Needs no download and no torch: the simulator writes a KITTI-layout sequence (camera images,
+LiDAR scans, ground truth, simulated 3D detections); the geometry-only tracker and the 2-step
+cascade with a colour-histogram appearance descriptor track it; TrackEval scores both.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from reidmot.eval.kitti import format_table
+from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory
+from reidmot.pipeline.run import RunSettings, evaluate_run, track_run
+from reidmot.tracking.config import get_preset
+
+DEMO_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
+
+
+def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_occlusion",
+             preset: str = "default", video: bool = True, images: bool = True, lidar: bool = True) -> dict:
+    """Run the whole demo under ``out``; returns ``{run name: combined metrics}``."""
+    from reidmot.data.sim import simulate
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    print(f"[1/4] simulating scenario '{scenario}' ({frames} frames, seed {seed}) → {out / 'sim'}")
+    sim = simulate(scenario, frames, seed, out / "sim", seq_name="0000", images=images, lidar=lidar, progress=True)
+    print(f"      done in {time.perf_counter() - t0:.1f} s")
+    settings = RunSettings(kitti_root=str(sim.root), detections=str(sim.root / "detections"),
+                           split=str(sim.root / "evaluate_tracking.seqmap.sim"), poses=str(sim.root / "poses"))
+    base = get_preset(preset)
+    runs = {
+        f"{preset} (geometry only)": (base.replace(association="giou"), None),
+        f"{preset} + 2-step ReID (colour histogram)": (
+            base.replace(association="two_step", memory="ema", emb_threshold=0.9),
+            appearance_hook_factory(AppearanceSettings(model="color_histogram"), settings),
+        ),
+    }
+    results = {}
+    print("[2/4] tracking")
+    for i, (name, (cfg, hook)) in enumerate(runs.items()):
+        run_dir = out / "runs" / f"run{i}"
+        timing = track_run(settings, cfg, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
+        print(f"      {name}: tracker {timing['tracker_fps']:.0f} frames/s, {timing['total_ms_per_frame']:.2f} ms/frame in all")
+        results[name] = run_dir
+    print("[3/4] evaluating (TrackEval, KITTI 2D box, pedestrian)")
+    table = {}
+    for name, run_dir in results.items():
+        m = evaluate_run(run_dir, settings.kitti_root, settings.split)["pedestrian"]["COMBINED"]
+        table[name] = m
+    print(format_table(table, keys=DEMO_KEYS, title=f"simulated '{scenario}' sequence, {frames} frames"))
+    if video:
+        from reidmot.viz import render_tracking_video
+
+        print("[4/4] rendering the annotated video")
+        for i, name in enumerate(results):
+            path = render_tracking_video(sim.root / "training", "0000", results[name] / "data" / "0000.txt",
+                                         out / f"demo_run{i}.gif")
+            print(f"      {name}: {path}")
+    print(f"demo finished in {time.perf_counter() - t0:.1f} s; everything is under {out}")
+    return table
