@@ -51,5 +51,5 @@ def make_dataset(root: Path, seq: str = "0000", frames: int = 30, people: int = 
     (split / "label_02" / f"{seq}.txt").write_text("\n".join(label_lines) + "\n")
     det_dir = root / "detections"
     write_ab3dmot_detections(det_dir / f"{seq}.txt", dets)
-    (root / f"evaluate_tracking.seqmap.synth").write_text(f"{seq} empty 000000 {frames:06d}\n")
+    (root / "evaluate_tracking.seqmap.synth").write_text(f"{seq} empty 000000 {frames:06d}\n")
     return root, det_dir

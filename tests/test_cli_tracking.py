@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from helpers_synth import make_dataset
+
 from reidmot.cli import main
 
 

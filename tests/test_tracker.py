@@ -150,7 +150,7 @@ def test_appearance_strategies_equal_geometry_without_embeddings(assoc):
     rng = np.random.default_rng(0)
     base = get_preset("paper").replace(min_hits=1)
     a, b = Tracker(base), Tracker(base.replace(association=assoc))
-    for f in range(25):
+    for _f in range(25):
         n = rng.integers(0, 5)
         boxes = [ped(rng.uniform(-4, 4), rng.uniform(8, 14)) for _ in range(n)]
         d = dets(*boxes) if n else None
@@ -162,17 +162,17 @@ def test_two_step_recovers_a_jumped_track_by_appearance():
     cfg = get_preset("paper").replace(min_hits=1, association="two_step", memory="cma")
     tr = Tracker(cfg)
     e = unit([[1, 0, 0, 0]])
-    for f in range(5):
+    for _f in range(5):
         tr.update(dets(ped(0, 10), emb=e))
     # the person reappears 4 m away (no GIoU overlap); a different-looking person appears where it was
     out = tr.update(dets(ped(4, 10), ped(0, 10), emb=unit([[1, 0.05, 0, 0], [0, 1, 0, 0]])))
     by_id = {t.track_id: t.box[0] for t in out}
     assert by_id[1] == pytest.approx(0.0, abs=0.5)  # geometry keeps the nearby box
     g = Tracker(cfg.replace(association="giou"))
-    for f in range(5):
+    for _f in range(5):
         g.update(dets(ped(0, 10), emb=e))
     tr2 = Tracker(cfg)
-    for f in range(5):
+    for _f in range(5):
         tr2.update(dets(ped(0, 10), emb=e))
     out2 = tr2.update(dets(ped(4, 10), emb=unit([[1, 0.05, 0, 0]])))
     assert [t.track_id for t in out2] == [1] and out2[0].box[0] > 1.0  # recovered by appearance

@@ -196,7 +196,8 @@ def read_ab3dmot_detections(
             if frame != int(frame) or frame < 0:
                 raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
             if max_frame is not None and frame > max_frame:
-                raise DataFormatError(path, lineno, "frame", f"frame {int(frame)} is beyond the sequence's last frame {max_frame}")
+                raise DataFormatError(path, lineno, "frame",
+                                      f"frame {int(frame)} is beyond the sequence's last frame {max_frame}")
             tid = int(vals[1])
             if tid not in AB3DMOT_TYPES:
                 raise DataFormatError(path, lineno, "type", f"expected 1, 2 or 3, got {tok[1]!r}")
@@ -244,7 +245,8 @@ def read_kitti_detections(
             if frame != int(frame) or frame < 0:
                 raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
             if max_frame is not None and frame > max_frame:
-                raise DataFormatError(path, lineno, "frame", f"frame {int(frame)} is beyond the sequence's last frame {max_frame}")
+                raise DataFormatError(path, lineno, "frame",
+                                      f"frame {int(frame)} is beyond the sequence's last frame {max_frame}")
             raw = np.array([vals[k] for k in ("h", "w", "l", "x", "y", "z", "ry")])
             if not np.isfinite(vals["score"]):
                 raise DataFormatError(path, lineno, "score", f"non-finite value {tok[17]!r}")

@@ -1,0 +1,72 @@
+"""``reidmot study``: experiment grids that reproduce and extend the paper's tables."""
+
+from __future__ import annotations
+
+
+def cmd_grid(args) -> int:
+    from reidmot.pipeline.appearance import AppearanceSettings
+    from reidmot.pipeline.run import RunSettings
+    from reidmot.study.grid import format_markdown, run_grid, strategy_memory_grid
+    from reidmot.tracking.config import get_preset
+
+    settings = RunSettings(kitti_root=args.kitti_root, detections=args.detections, split=args.split, poses=args.poses)
+    app = None
+    if args.reid_model:
+        app = AppearanceSettings(model=args.reid_model, weights=args.reid_weights, backend=args.reid_backend,
+                                 embedding_dim=args.reid_dim, device=args.device,
+                                 cache_dir=args.embed_cache or f"{args.out}/embed-cache")
+    rows = strategy_memory_grid(get_preset(args.preset), associations=args.assoc.split(","),
+                                memories=args.memory.split(","), windows=[int(n) for n in args.window.split(",")])
+    results = run_grid(rows, settings, args.out, app)
+    print(format_markdown(results))
+    print(f"table: {args.out}/table.md, table.csv, table.json")
+    return 0
+
+
+def cmd_simulated(args) -> int:
+    from reidmot.study.simulated import run_simulated_study
+
+    run_simulated_study(args.out, scenario=args.scenario, frames=args.frames,
+                        test_seeds=[int(s) for s in args.test_seeds.split(",")],
+                        train_seeds=[int(s) for s in args.train_seeds.split(",")], reid_model=args.reid_model,
+                        reid_weights=args.reid_weights, embedding_dim=args.reid_dim, epochs=args.epochs,
+                        memories=args.memory.split(","), windows=[int(n) for n in args.window.split(",")],
+                        preset=args.preset)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("study", help="experiment grids (the paper's Tables I and II and beyond)")
+    ss = p.add_subparsers(dest="study_command", metavar="STUDY")
+    ss.required = True
+    g = ss.add_parser("grid", help="association × memory grid on a KITTI-layout dataset")
+    g.add_argument("--kitti-root", required=True)
+    g.add_argument("--detections", required=True)
+    g.add_argument("--split", default="val")
+    g.add_argument("--poses")
+    g.add_argument("--preset", default="paper")
+    g.add_argument("--assoc", default="giou,emb,wsum,two_step")
+    g.add_argument("--memory", default="cma")
+    g.add_argument("--window", default="1,10,50")
+    g.add_argument("--reid-model")
+    g.add_argument("--reid-weights")
+    g.add_argument("--reid-backend", default="torch", choices=("torch", "onnx"))
+    g.add_argument("--reid-dim", type=int)
+    g.add_argument("--embed-cache")
+    g.add_argument("--device", default="cpu")
+    g.add_argument("--out", required=True)
+    g.set_defaults(func=cmd_grid)
+    s = ss.add_parser("simulated", help="train ReID on simulated crops, then the grid on held-out simulated scenes")
+    s.add_argument("--out", required=True)
+    s.add_argument("--scenario", default="long_occlusion")
+    s.add_argument("--frames", type=int, default=150)
+    s.add_argument("--test-seeds", default="100,101")
+    s.add_argument("--train-seeds", default="200,201,202")
+    s.add_argument("--reid-model", default="resnet18")
+    s.add_argument("--reid-weights")
+    s.add_argument("--reid-dim", type=int, default=128)
+    s.add_argument("--epochs", type=int, default=6)
+    s.add_argument("--memory", default="cma,ema,window")
+    s.add_argument("--window", default="1,10,50")
+    s.add_argument("--preset", default="paper")
+    s.set_defaults(func=cmd_simulated)

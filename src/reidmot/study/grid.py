@@ -1,0 +1,79 @@
+"""Experiment grids over association strategies and appearance memories (the paper's Tables I and II).
+
+A grid is a list of named tracker configurations run on the same detections with the same
+embeddings (computed once and cached), each scored with TrackEval; the result is a table with the
+paper's columns (HOTA, AssA, MOTA, IDSW, IDF1, Time in ms per frame) written as Markdown, CSV and JSON.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+
+from reidmot.data.atomic import atomic_write_json, atomic_write_text
+from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory
+from reidmot.pipeline.run import RunSettings, evaluate_run, track_run
+from reidmot.tracking.config import TrackerConfig
+
+TABLE_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
+
+
+@dataclass(frozen=True)
+class GridRow:
+    """One row of a grid: a label and the tracker configuration to run."""
+
+    label: str
+    config: TrackerConfig
+
+
+def strategy_memory_grid(base: TrackerConfig, associations=("giou", "emb", "wsum", "two_step"),
+                         memories=("cma",), windows=(1,)) -> list[GridRow]:
+    """Rows for every association × memory (× window size for ``window``); ``giou`` appears once."""
+    rows = []
+    if "giou" in associations:
+        rows.append(GridRow("giou (geometry only)", base.replace(association="giou", name="giou")))
+    for assoc, mem in itertools.product([a for a in associations if a != "giou"], memories):
+        sizes = windows if mem == "window" else (None,)
+        for n in sizes:
+            label = f"{assoc} / {mem}" + (f" N={n}" if n is not None else "")
+            cfg = base.replace(association=assoc, memory=mem, window_size=n or base.window_size,
+                               name=label.replace(" / ", "_").replace(" ", "_"))
+            rows.append(GridRow(label, cfg))
+    return rows
+
+
+def run_grid(rows: list[GridRow], settings: RunSettings, out_dir, appearance: AppearanceSettings | None,
+             embedder=None, progress: bool = True, log=print) -> list[dict]:
+    """Run every row; returns one dict per row with the metrics and the per-frame time."""
+    out = Path(out_dir)
+    results = []
+    hook_factory = appearance_hook_factory(appearance, settings, embedder=embedder) if appearance else None
+    for i, row in enumerate(rows):
+        run_dir = out / f"{i:02d}_{row.config.name}"
+        hook = hook_factory if (row.config.uses_appearance and hook_factory is not None) else None
+        timing = track_run(settings, row.config, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
+        m = evaluate_run(run_dir, settings.kitti_root, settings.split)["pedestrian"]["COMBINED"]
+        rec = {"label": row.label, **{k: m[k] for k in TABLE_KEYS}, "time_ms": timing["total_ms_per_frame"],
+               "tracker_ms": 1000.0 * timing["tracker_seconds"] / max(timing["frames"], 1), "run": str(run_dir)}
+        results.append(rec)
+        log(f"  {row.label:32s} HOTA {rec['HOTA']:6.2f}  AssA {rec['AssA']:6.2f}  IDSW {rec['IDSW']:4d}  "
+            f"IDF1 {rec['IDF1']:6.2f}  {rec['time_ms']:.2f} ms/frame")
+    write_table(results, out)
+    return results
+
+
+def format_markdown(results: list[dict], title: str | None = None) -> str:
+    head = "| Assoc. / memory | HOTA | DetA | AssA | MOTA | IDSW | IDF1 | Time (ms/frame) |\n|---|---|---|---|---|---|---|---|\n"
+    lines = [f"| {r['label']} | {r['HOTA']:.2f} | {r['DetA']:.2f} | {r['AssA']:.2f} | {r['MOTA']:.2f} | "
+             f"{r['IDSW']} | {r['IDF1']:.2f} | {r['time_ms']:.2f} |" for r in results]
+    return (f"**{title}**\n\n" if title else "") + head + "\n".join(lines) + "\n"
+
+
+def write_table(results: list[dict], out_dir) -> None:
+    out = Path(out_dir)
+    atomic_write_json(out / "table.json", results)
+    atomic_write_text(out / "table.md", format_markdown(results))
+    keys = ["label", *TABLE_KEYS, "time_ms"]
+    csv = ",".join(keys) + "\n" + "".join(",".join(str(r[k]) for k in keys) + "\n" for r in results)
+    atomic_write_text(out / "table.csv", csv)
