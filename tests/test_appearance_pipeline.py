@@ -1,0 +1,112 @@
+"""The appearance branch of the pipeline: crops, one batched embed call per frame, cache, warnings, timing."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from helpers_synth import P2, make_dataset
+from reidmot.cli import main
+from reidmot.data.kitti import KittiTracking
+from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory, crop_boxes
+from reidmot.pipeline.run import RunSettings, track_run
+from reidmot.reid.embedder import ColorHistogramEmbedder
+from reidmot.tracking.config import get_preset
+
+COLOURS = [(220, 30, 30), (30, 200, 40), (40, 60, 220)]
+
+
+def paint_images(root, seq="0000", frames=30, skip=()):
+    """Draw each labelled person as a coloured rectangle (its identity colour) on a grey image."""
+    lab = KittiTracking(root).sequence(seq).labels()
+    d = root / "training" / "image_02" / seq
+    d.mkdir(parents=True, exist_ok=True)
+    for f in range(frames):
+        if f in skip:
+            continue
+        img = np.full((375, 1242, 3), 110, dtype=np.uint8)
+        rows = lab.in_frame(f)
+        for tid, (x1, y1, x2, y2) in zip(rows.track_id, rows.boxes2d, strict=True):
+            img[int(y1):int(y2), int(x1):int(x2)] = COLOURS[tid % 3]
+        Image.fromarray(img).save(d / f"{f:06d}.png")
+
+
+class CountingEmbedder:
+    def __init__(self):
+        self.inner = ColorHistogramEmbedder()
+        self.calls = 0
+        self.crops = 0
+
+    def embed(self, crops):
+        self.calls += 1
+        self.crops += len(crops)
+        return self.inner.embed(crops)
+
+
+@pytest.fixture
+def dataset(tmp_path):
+    root, det = make_dataset(tmp_path / "kitti", frames=30, people=3, seed=3, miss=0.0)
+    paint_images(root, skip={5, 6})
+    return root, det
+
+
+def test_one_batched_call_per_frame_cache_and_warning(dataset, tmp_path):
+    root, det = dataset
+    settings = RunSettings(kitti_root=str(root), detections=str(det), split="0000")
+    app = AppearanceSettings(model="color_histogram", cache_dir=str(tmp_path / "cache"))
+    emb = CountingEmbedder()
+    cfg = get_preset("paper").replace(association="two_step", min_hits=1)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        timing = track_run(settings, cfg, tmp_path / "a", frame_hook_factory=appearance_hook_factory(app, embedder=emb),
+                           progress=False)
+    msgs = [str(w.message) for w in caught if "no readable image" in str(w.message)]
+    assert len(msgs) == 1 and "2 of 30" in msgs[0]  # one warning for the sequence
+    assert emb.calls == 28  # one batched call per frame with an image and detections
+    assert emb.crops > 50
+    seq_timing = timing["sequences"]["0000"]
+    assert seq_timing["stage_seconds"]["embed"] > 0 and "project_crop" in seq_timing["stage_seconds"]
+    assert timing["total_ms_per_frame"] > 1000 * timing["tracker_seconds"] / timing["frames"]
+    # a different association setting reuses the cached embeddings: the network is not invoked
+    emb2 = CountingEmbedder()
+    track_run(settings, cfg.replace(association="wsum"), tmp_path / "b",
+              frame_hook_factory=appearance_hook_factory(app, embedder=emb2), progress=False)
+    assert emb2.calls == 0
+    info = json.loads((tmp_path / "b" / "timing.json").read_text())["sequences"]["0000"]["appearance"]
+    assert info["cached"] is True
+
+
+def test_appearance_without_images_equals_geometry(tmp_path):
+    root, det = make_dataset(tmp_path / "kitti", frames=25, people=3, seed=1)
+    settings = RunSettings(kitti_root=str(root), detections=str(det), split="0000")
+    base = get_preset("paper").replace(min_hits=1)
+    track_run(settings, base, tmp_path / "geo", progress=False)
+    for assoc in ("emb", "wsum", "two_step"):
+        with pytest.warns(UserWarning, match="no readable image"):
+            track_run(settings, base.replace(association=assoc), tmp_path / assoc,
+                      frame_hook_factory=appearance_hook_factory(AppearanceSettings(model="color_histogram")),
+                      progress=False)
+        assert (tmp_path / assoc / "data" / "0000.txt").read_bytes() == (tmp_path / "geo" / "data" / "0000.txt").read_bytes()
+
+
+def test_crop_boxes_skips_tiny_and_invalid():
+    img = np.zeros((100, 200, 3), dtype=np.uint8)
+    boxes = np.array([[10, 10, 50, 90], [0, 0, 3, 3], [np.nan] * 4])
+    crops, used = crop_boxes(img, boxes, np.array([True, True, False]), min_h=16, min_w=6)
+    assert used.tolist() == [True, False, False] and crops[0].shape[:2] == (81, 41)
+
+
+def test_cli_track_with_reid_model(dataset, tmp_path, capsys):
+    root, det = dataset
+    out = tmp_path / "cli"
+    rc = main(["run", "--kitti-root", str(root), "--detections", str(det), "--split", "0000", "--preset", "paper",
+               "--assoc", "two_step", "--memory", "ema", "--reid-model", "color_histogram", "--out", str(out),
+               "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "embed" in text and "COMBINED" in text
+    assert P2.shape == (3, 4)
