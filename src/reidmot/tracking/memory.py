@@ -51,8 +51,8 @@ class AppearanceMemory:
         """Fold matched detections' embeddings ``(k, d)`` into tracks ``track_idx (k,)``."""
         raise NotImplementedError
 
-    def similarity(self, embeddings: np.ndarray) -> np.ndarray:
-        """Cosine similarity ``(T, n)`` between every track and every detection embedding."""
+    def similarity(self, embeddings: np.ndarray, tracks: np.ndarray | None = None) -> np.ndarray:
+        """Cosine similarity ``(T, n)`` between every track (or the ``tracks`` given) and every detection."""
         raise NotImplementedError
 
     def _ensure_dim(self, embeddings: np.ndarray | None) -> None:
@@ -111,10 +111,11 @@ class _TemplateMemory(AppearanceMemory):
     def _combine(self, old, new, counts):
         raise NotImplementedError
 
-    def similarity(self, embeddings):
-        if self.dim is None or embeddings is None or self._n == 0:
-            return np.full((self._n, 0 if embeddings is None else len(embeddings)), np.nan)
-        t = _normalize(self.templates)
+    def similarity(self, embeddings, tracks: np.ndarray | None = None):
+        n_rows = self._n if tracks is None else len(tracks)
+        if self.dim is None or embeddings is None or n_rows == 0:
+            return np.full((n_rows, 0 if embeddings is None else len(embeddings)), np.nan)
+        t = _normalize(self.templates if tracks is None else self.templates[tracks])
         return t.astype(np.float32) @ embeddings.astype(np.float32).T
 
 
@@ -197,14 +198,26 @@ class WindowMemory(AppearanceMemory):
         self.filled[idx, slot] = True
         self.head[idx] = (slot + 1) % self.size
 
-    def similarity(self, embeddings):
-        if self.dim is None or embeddings is None or self._n == 0:
-            return np.full((self._n, 0 if embeddings is None else len(embeddings)), np.nan)
-        T, N, d = self.gallery.shape
-        sims = (self.gallery.reshape(T * N, d) @ embeddings.astype(np.float32).T).reshape(T, N, -1)
-        sims = np.where(self.filled[:, :, None], sims, -np.inf)
-        best = sims.max(axis=1)
-        return np.where(np.isfinite(best), best, np.nan)
+    def similarity(self, embeddings, tracks: np.ndarray | None = None):
+        """Max cosine similarity over each track's gallery; only filled slots are multiplied.
+
+        ``tracks`` optionally restricts the rows to those track indices (e.g. the leftovers of the
+        first round of the 2-step cascade), so a large ``N`` costs only where it is needed.
+        """
+        n_rows = self._n if tracks is None else len(tracks)
+        if self.dim is None or embeddings is None or n_rows == 0 or len(embeddings) == 0:
+            return np.full((n_rows, 0 if embeddings is None else len(embeddings)), np.nan)
+        gallery = self.gallery if tracks is None else self.gallery[tracks]
+        filled = self.filled if tracks is None else self.filled[tracks]
+        counts = filled.sum(axis=1)
+        out = np.full((n_rows, len(embeddings)), np.nan, dtype=np.float32)
+        has = counts > 0
+        if not has.any():
+            return out
+        sims = gallery[filled] @ embeddings.astype(np.float32).T  # (K, n): filled slots only, grouped by track
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])[has]
+        out[has] = np.maximum.reduceat(sims, starts, axis=0)
+        return out
 
 
 def build_memory(kind: str, window_size: int = 1, ema_alpha: float = 0.9, ema_convention: str = "new") -> AppearanceMemory:
