@@ -16,6 +16,17 @@ EPS = 1e-6
 INF = np.inf
 
 
+def mm3(a: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``a @ M`` for ``a (..., 3)`` and ``M (3, k)`` by column arithmetic (BLAS is slow for such thin products)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    return np.stack([a0 * M[0, j] + a1 * M[1, j] + a2 * M[2, j] for j in range(M.shape[1])], axis=-1)
+
+
+def dot3(a: np.ndarray, v) -> np.ndarray:
+    """``a @ v`` for ``a (..., 3)`` and a 3-vector ``v``."""
+    return a[..., 0] * v[0] + a[..., 1] * v[1] + a[..., 2] * v[2]
+
+
 def ray_plane_y(o, d, y):
     """Rays against the horizontal plane ``Y = y`` (hit only from above when ``y > o_y``)."""
     dy = d[:, 1]
@@ -31,9 +42,9 @@ def ray_ellipsoid(o, d, center, axes_inv):
     The world normal at a hit is ``A^T q`` (normalise it).
     """
     o_l = axes_inv @ (o - center)
-    d_l = d @ axes_inv.T
-    a = np.einsum("ij,ij->i", d_l, d_l)
-    b = d_l @ o_l
+    d_l = mm3(d, axes_inv.T)
+    a = dot3(d_l * d_l, (1.0, 1.0, 1.0))
+    b = dot3(d_l, o_l)
     c = o_l @ o_l - 1.0
     disc = b * b - a * c
     ok = disc > 0
@@ -53,9 +64,9 @@ def ray_capsule(o, d, pa, pb, r):
     ba = pb - pa
     oa = o - pa
     baba = ba @ ba
-    bard = d @ ba
+    bard = dot3(d, ba)
     baoa = ba @ oa
-    rdoa = d @ oa
+    rdoa = dot3(d, oa)
     oaoa = oa @ oa
     a = baba - bard * bard
     b = baba * rdoa - baoa * bard
@@ -76,7 +87,7 @@ def ray_capsule(o, d, pa, pb, r):
             if not np.any(sel):
                 continue
             oc = o - cen
-            bb = d[sel] @ oc
+            bb = dot3(d[sel], oc)
             cc = oc @ oc - r * r
             hh = bb * bb - cc
             tc = -bb - np.sqrt(np.where(hh > 0, hh, 0.0))
@@ -85,8 +96,53 @@ def ray_capsule(o, d, pa, pb, r):
             t[idx[good]] = tc[good]
     hit = np.isfinite(t)
     p = o[None, :] + np.where(hit, t, 0.0)[:, None] * d
-    s = np.clip(((p - pa) @ ba) / max(baba, 1e-12), 0.0, 1.0)
+    s = np.clip(dot3(p - pa, ba) / max(baba, 1e-12), 0.0, 1.0)
     return t, s
+
+
+def capsule_pair_t(o, d, pa, pb, r):
+    """Ray ``i`` against capsule ``i`` for paired arrays (``d, pa, pb (N, 3)``, ``r (N,)``): ``t (N,)``.
+
+    The first entry into a capsule is the first entry into its cylinder body (within the segment)
+    or into one of its two end spheres, whichever comes first.
+    """
+    ba = pb - pa
+    oa = o[None, :] - pa
+    ob = o[None, :] - pb
+    baba = dot3(ba, ba.T)
+    baoa = dot3(ba, oa.T)
+    oaoa = dot3(oa, oa.T)
+    obob = dot3(ob, ob.T)
+    bard = dot3(d, ba.T)
+    rdoa = dot3(d, oa.T)
+    rdob = dot3(d, ob.T)
+    r2 = r * r
+    a = baba - bard * bard
+    b = baba * rdoa - baoa * bard
+    c = baba * oaoa - baoa * baoa - r2 * baba
+    h = b * b - a * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tb = (-b - np.sqrt(np.maximum(h, 0.0))) / a
+    y = baoa + tb * bard
+    t = np.where((h >= 0) & (y > 0) & (y < baba) & (tb > EPS) & (a > 1e-12), tb, INF)
+    for bb, cc in ((rdoa, oaoa - r2), (rdob, obob - r2)):
+        hh = bb * bb - cc
+        ts = -bb - np.sqrt(np.maximum(hh, 0.0))
+        t = np.where((hh > 0) & (ts > EPS) & (ts < t), ts, t)
+    return t
+
+
+def ellipsoid_pair_t(o, d, centres, axes_inv):
+    """Ray ``i`` against ellipsoid ``i`` (``centres (N, 3)``, ``axes_inv (N, 3, 3)``): ``t (N,)``."""
+    rel = o[None, :] - centres
+    o_l = axes_inv[:, :, 0] * rel[:, 0:1] + axes_inv[:, :, 1] * rel[:, 1:2] + axes_inv[:, :, 2] * rel[:, 2:3]
+    d_l = axes_inv[:, :, 0] * d[:, 0:1] + axes_inv[:, :, 1] * d[:, 1:2] + axes_inv[:, :, 2] * d[:, 2:3]
+    a = dot3(d_l, d_l.T)
+    b = dot3(d_l, o_l.T)
+    c = dot3(o_l, o_l.T) - 1.0
+    disc = b * b - a * c
+    t = (-b - np.sqrt(np.maximum(disc, 0.0))) / a
+    return np.where((disc > 0) & (t > EPS), t, INF)
 
 
 def capsule_normals(p, pa, pb, s):
@@ -109,17 +165,22 @@ def ray_box(o, d, center, ry, half):
     """
     R = yaw_matrix(ry)
     o_l = R.T @ (o - center)
-    d_l = d @ R  # == (R.T @ d.T).T
-    safe = np.where(np.abs(d_l) < 1e-12, 1e-12, d_l)
-    t1 = (-half[None, :] - o_l[None, :]) / safe
-    t2 = (half[None, :] - o_l[None, :]) / safe
-    tlo = np.minimum(t1, t2)
-    thi = np.maximum(t1, t2)
-    tmin = tlo.max(axis=1)
-    tmax = thi.min(axis=1)
-    axis = tlo.argmax(axis=1)
+    d_l = mm3(d, R)  # == (R.T @ d.T).T
+    lo = [None, None, None]
+    hi = [None, None, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for k in range(3):
+            dk = d_l[:, k]
+            inv = 1.0 / np.where(np.abs(dk) < 1e-12, 1e-12, dk)
+            a = (-half[k] - o_l[k]) * inv
+            b = (half[k] - o_l[k]) * inv
+            lo[k] = np.minimum(a, b)
+            hi[k] = np.maximum(a, b)
+    tmin = np.maximum(np.maximum(lo[0], lo[1]), lo[2])
+    tmax = np.minimum(np.minimum(hi[0], hi[1]), hi[2])
     ok = (tmax >= tmin) & (tmin > EPS)
     t = np.where(ok, tmin, INF)
+    axis = np.where(tmin == lo[0], 0, np.where(tmin == lo[1], 1, 2))
     local = o_l[None, :] + np.where(ok, tmin, 0.0)[:, None] * d_l
     return t, local, axis
 
@@ -129,7 +190,7 @@ def box_normals(local, axis, ry):
     n_l = np.zeros_like(local)
     rows = np.arange(local.shape[0])
     n_l[rows, axis] = np.sign(local[rows, axis])
-    return n_l @ yaw_matrix(ry).T
+    return mm3(n_l, yaw_matrix(ry).T)
 
 
 def ray_vcylinder(o, d, cx, cz, r, y_top, y_bot):

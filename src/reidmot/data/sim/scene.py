@@ -119,7 +119,7 @@ class Scene:
     occluders: list[Occluder]
     persons: list[PersonPlan]
     ego_poses: np.ndarray  # (F, 4, 4) camera-to-world (frame-0 camera) poses
-    road_x: float = 4.0  # the ground is a road for x > road_x, paving elsewhere (world frame)
+    road: tuple = ("z", 34.0, 44.0)  # asphalt band (axis, lo, hi) in the world frame; paving elsewhere
     meta: dict = field(default_factory=dict)
 
 
@@ -219,6 +219,11 @@ def simulate_kinematics(scene: Scene) -> Trajectories:
                 w = 0.35 + 0.65 * (1 + cos) / 2
                 mag = np.where(d < 3.0, 2.2 * np.exp((0.6 - d) / 0.35), 0.0) * w
                 force += np.einsum("ij,ijk->ik", mag, n)
+            ego = scene.ego_poses[f, [0, 2], 3]
+            de = q - ego[None, :]
+            dist = np.linalg.norm(de, axis=1)
+            mag = np.where(dist < 3.0, 5.0 * np.exp((1.0 - dist) / 0.35), 0.0)
+            force += (mag / np.maximum(dist, 1e-9))[:, None] * de
             for occ in scene.occluders:
                 dist, n = occ.footprint_distance(q)
                 mag = np.where(dist < 1.5, 6.0 * np.exp((0.35 - dist) / 0.18), 0.0)

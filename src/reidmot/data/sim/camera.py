@@ -1,0 +1,136 @@
+"""Camera rendering: z-buffered ray casting of the scene, Lambert shading with per-frame lighting,
+soft contact shadows, distance haze, vignetting, a slight optical blur and sensor noise."""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+
+import numpy as np
+
+from reidmot.data.sim import raycast as rc
+from reidmot.data.sim.cast import GROUND, NONE, CastResult, FrameGeometry, cast, cast_static
+from reidmot.data.sim.raycast import dot3, mm3
+from reidmot.data.sim.rig import CameraModel
+
+
+@dataclass
+class Lighting:
+    """Per-sequence light: sun direction (world, pointing *from* the sun), and per-frame intensity."""
+
+    sun: np.ndarray  # (3,) unit vector, y down
+    intensity: np.ndarray  # (F,) multiplier around 1
+    ambient: float = 0.42
+    diffuse: float = 0.75
+
+
+def make_lighting(num_frames: int, rng: np.random.Generator) -> Lighting:
+    """A sun high in the sky with drifting clouds: intensity varies smoothly, sometimes quickly."""
+    az = rng.uniform(-np.pi, np.pi)
+    el = rng.uniform(0.5, 1.1)
+    sun = np.array([np.cos(el) * np.cos(az), np.sin(el), np.cos(el) * np.sin(az)])  # y down: sun above -> +y
+    f = np.arange(num_frames)
+    knots = rng.uniform(0.0, 1.0, size=num_frames // 40 + 3)
+    xs = f / 40.0
+    i0 = np.floor(xs).astype(int)
+    fr = xs - i0
+    fr = fr * fr * (3 - 2 * fr)
+    clouds = knots[i0] * (1 - fr) + knots[i0 + 1] * fr
+    slow = 0.08 * np.sin(2 * np.pi * f / 311.0 + rng.uniform(0, 2 * np.pi))
+    return Lighting(sun=sun / np.linalg.norm(sun), intensity=1.0 + slow - 0.28 * clouds + 0.1)
+
+
+class CameraRenderer:
+    """Casts camera rays for a frame and turns the hits into an 8-bit RGB image."""
+
+    def __init__(self, camera: CameraModel, ground_y: float, noise: float = 0.012):
+        self.camera = camera
+        self.ground_y = ground_y
+        self.noise = noise
+        self._static: dict = {}
+        self._dirs_key = None
+        self._dirs = None
+
+    def _rays(self, pose: np.ndarray):
+        R, tr = pose[:3, :3], pose[:3, 3]
+        origin = R @ self.camera.centre + tr
+        key = R.tobytes()
+        if self._dirs_key != key:
+            dirs = self.camera.directions()
+            self._dirs = dirs if np.array_equal(R, np.eye(3)) else mm3(dirs, R.T)
+            self._dirs_key = key
+        return origin, self._dirs
+
+    def cast_frame(self, geom: FrameGeometry, pose: np.ndarray, shade: bool) -> CastResult:
+        """Cast every pixel's ray (``pose``: camera-to-world of this frame)."""
+        R, tr = pose[:3, :3], pose[:3, 3]
+        origin, dirs = self._rays(pose)
+
+        def windows(centres, radii, corners=None):
+            return self.camera.windows((centres - tr) @ R, radii, None if corners is None else (corners - tr) @ R)
+
+        key = (pose.tobytes(), shade, id(geom.occluders))
+        static = self._static.get(key)
+        if static is None:
+            static = cast_static(geom, origin, dirs, windows, shade=shade)
+            self._static = {key: static}  # static robot: every frame reuses it
+        def blocks(centres, radii):
+            return self.camera.sphere_blocks(rc.mm3(centres - tr, R), radii)
+
+        return cast(geom, origin, dirs, windows, blocks, shade=shade, static=static)
+
+    def shade(self, res: CastResult, geom: FrameGeometry, pose: np.ndarray, light: Lighting, frame: int,
+              rng: np.random.Generator) -> np.ndarray:
+        """An ``(H, W, 3)`` uint8 image from a shaded cast."""
+        H, W = res.t.shape
+        I = float(light.intensity[frame])
+        ndotl = np.clip(-dot3(res.normal, light.sun.astype(np.float32)), 0.0, 1.0)
+        direct = np.ones((H, W), dtype=np.float32)
+        # soft contact shadows on the ground around each person's feet
+        if geom.persons:
+            R, tr = pose[:3, :3], pose[:3, 3]
+            origin, dirs = self._rays(pose)
+            feet = np.column_stack([geom.person_ground[:, 0], np.full(len(geom.person_ground), self.ground_y),
+                                    geom.person_ground[:, 1]])
+            wins = self.camera.windows((feet - tr) @ R, np.full(len(feet), 0.9))
+            shift = -light.sun[[0, 2]] / max(abs(light.sun[1]), 0.3) * 0.35
+            for (fx, _fy, fz), blocks in zip(feet, wins, strict=True):
+                for r0, r1, c0, c1 in blocks:
+                    own = res.owner[r0:r1, c0:c1] == GROUND
+                    if not own.any():
+                        continue
+                    tt = res.t[r0:r1, c0:c1][own]
+                    d = dirs[r0:r1, c0:c1][own]
+                    px = origin[0] + tt * d[:, 0] - (fx + shift[0])
+                    pz = origin[2] + tt * d[:, 2] - (fz + shift[1])
+                    fac = 1.0 - 0.8 * np.exp(-(px * px + pz * pz) / 0.16)
+                    blk = direct[r0:r1, c0:c1]
+                    blk[own] = np.minimum(blk[own], fac)
+        light_map = I * (light.ambient + light.diffuse * ndotl * direct)
+        sky = res.owner == NONE
+        light_map[sky] = 0.95 + 0.1 * I
+        img = res.albedo * light_map[..., None]
+        # haze with distance
+        tt = np.where(np.isfinite(res.t), res.t, 1e4).astype(np.float32)
+        haze = (1.0 - np.exp(-tt / 260.0))[..., None]
+        img = img * (1 - haze) + np.array([0.75, 0.8, 0.86], dtype=np.float32) * haze * (0.9 + 0.1 * I)
+        # vignetting
+        yy, xx = np.mgrid[0:H, 0:W]
+        r2 = ((xx - W / 2) / (W / 2)) ** 2 * 0.6 + ((yy - H / 2) / (H / 2)) ** 2 * 0.25
+        img *= (1.0 - 0.22 * r2).astype(np.float32)[..., None]
+        img = np.clip(img, 0, 1) ** (1 / 2.2)
+        # slight optical blur ([1, 2, 1] / 4 both ways)
+        img = 0.5 * img + 0.25 * (np.roll(img, 1, 0) + np.roll(img, -1, 0))
+        img = 0.5 * img + 0.25 * (np.roll(img, 1, 1) + np.roll(img, -1, 1))
+        gain = 1.0 + rng.normal(0, 0.01)
+        img = img * gain + rng.normal(0, self.noise, size=img.shape).astype(np.float32)
+        return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+def encode_png(img: np.ndarray, compress_level: int = 1) -> bytes:
+    """PNG bytes of an ``(H, W, 3)`` uint8 image (Pillow; deterministic)."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(img)).save(buf, format="PNG", compress_level=compress_level)
+    return buf.getvalue()

@@ -1,0 +1,60 @@
+"""``reidmot sim``: write a simulated KITTI-layout sequence (and optionally ReID crops)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    from reidmot.data.sim.scenarios import DEFAULT_SCENARIO, SCENARIOS
+
+    p = subparsers.add_parser(
+        "sim",
+        help="simulate a scenario: camera images, LiDAR, ground truth and 3D detections in KITTI layout",
+        description="Simulate a robot-view scenario and write it in the KITTI tracking layout "
+        "(training/{label_02,calib,image_02,velodyne}, poses/, detections/, evaluate_tracking.seqmap.sim).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--scenario", choices=SCENARIOS, default=DEFAULT_SCENARIO)
+    p.add_argument("--frames", type=int, default=150, help="number of frames (10 per second)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="output root (other sequences there are kept)")
+    p.add_argument("--seq", default="0000", help="sequence name")
+    p.add_argument("--no-images", action="store_true", help="do not render camera images")
+    p.add_argument("--no-lidar", action="store_true", help="do not write LiDAR scans")
+    p.add_argument("--width", type=int, default=1242, help="image width (the intrinsics scale with it)")
+    p.add_argument("--height", type=int, default=375, help="image height")
+    p.add_argument("--azimuth-res", type=float, default=0.18, help="LiDAR azimuth resolution (degrees)")
+    p.add_argument("--reid-crops", type=Path, default=None, metavar="DIR",
+                   help="also export Market-1501-style ReID crops of every identity to DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from reidmot.data.sim import SimConfig, export_reid_crops, simulate
+
+    if args.frames < 1:
+        raise ValueError(f"--frames must be >= 1, got {args.frames}")
+    cfg = SimConfig(image_width=args.width, image_height=args.height, lidar_azimuth_res=args.azimuth_res)
+    t0 = time.perf_counter()
+    res = simulate(args.scenario, args.frames, args.seed, args.out, seq_name=args.seq, images=not args.no_images,
+                   lidar=not args.no_lidar, progress=not args.quiet, config=cfg)
+    dt = time.perf_counter() - t0
+    print(f"simulated {args.scenario!r} seed {args.seed}: {args.frames} frames in {dt:.1f} s "
+          f"({dt / args.frames * 1000:.0f} ms/frame)")
+    print(f"  labels      {res.label_path}")
+    print(f"  calibration {res.calib_path}")
+    print(f"  detections  {res.detections_path}")
+    print(f"  poses       {res.poses_path}")
+    print(f"  seqmap      {res.seqmap_path}")
+    if res.image_dir:
+        print(f"  images      {res.image_dir}")
+    if res.velodyne_dir:
+        print(f"  velodyne    {res.velodyne_dir}")
+    if args.reid_crops is not None:
+        info = export_reid_crops(res, args.reid_crops)
+        print(f"  reid crops  {args.reid_crops} ({info})")
+    return 0
