@@ -77,9 +77,7 @@ class ImageFolderReID:
         self.root = Path(root)
         if not self.root.is_dir():
             raise FileNotFoundError(f"identity folder root not found: {self.root}")
-        self.identity_names = sorted(
-            p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")
-        )
+        self.identity_names = sorted(p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith("."))
         if not self.identity_names:
             raise FileNotFoundError(f"{self.root} has no identity sub-folders (<root>/<identity>/<image>)")
         self.num_pseudo_cams = num_pseudo_cams

@@ -226,9 +226,7 @@ def build_kitti_reid(
             for folder, part in (("query", q), ("bounding_box_test", g)):
                 for s in part:
                     write(folder, s, crops[int(s.path)])
-    lines = ["pid,sequence,track_id,role"] + [
-        f"{p},{s},{t},{r}" for p, (s, t, r) in sorted(ident_rows.items())
-    ]
+    lines = ["pid,sequence,track_id,role"] + [f"{p},{s},{t},{r}" for p, (s, t, r) in sorted(ident_rows.items())]
     atomic_write_text(out_dir / "identities.csv", "\n".join(lines) + "\n")
     return counts
 

@@ -65,9 +65,7 @@ def parse_market_name(path) -> tuple[int, int]:
     name = Path(path).name
     m = MARKET_NAME.match(name)
     if m is None:
-        raise DataFormatError(
-            path, None, "file name", "expected a Market-1501 name like '0001_c1s1_000151_01.jpg'"
-        )
+        raise DataFormatError(path, None, "file name", "expected a Market-1501 name like '0001_c1s1_000151_01.jpg'")
     return int(m.group(1)), int(m.group(2))
 
 
@@ -76,9 +74,7 @@ def list_images(folder) -> list[Path]:
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"image folder not found: {folder}")
-    return sorted(
-        p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")
-    )
+    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith("."))
 
 
 def read_market_folder(folder, drop_junk: bool = False, drop_distractors: bool = False) -> list[ReIDSample]:
@@ -118,8 +114,7 @@ class Market1501:
             raise FileNotFoundError(f"Market-1501 root not found: {self.root}")
         if not any((self.root / d).is_dir() for d in (self.TRAIN_DIR, self.GALLERY_DIR, self.QUERY_DIR)):
             raise FileNotFoundError(
-                f"{self.root} has none of {self.TRAIN_DIR}/, {self.GALLERY_DIR}/, {self.QUERY_DIR}/ "
-                "(Market-1501 layout)"
+                f"{self.root} has none of {self.TRAIN_DIR}/, {self.GALLERY_DIR}/, {self.QUERY_DIR}/ (Market-1501 layout)"
             )
 
     def _folder(self, name: str, **kw) -> list[ReIDSample]:

@@ -118,9 +118,7 @@ def evaluate_rank(
             continue
         hit = np.cumsum(m)
         cmc = (hit >= 1).astype(np.float64)
-        cmcs.append(
-            cmc[:max_rank] if len(cmc) >= max_rank else np.pad(cmc, (0, max_rank - len(cmc)), mode="edge")
-        )
+        cmcs.append(cmc[:max_rank] if len(cmc) >= max_rank else np.pad(cmc, (0, max_rank - len(cmc)), mode="edge"))
         num_rel = m.sum()
         ranks = np.nonzero(m)[0] + 1.0  # 1-based positions of the true matches
         precision_at_hits = np.arange(1, num_rel + 1) / ranks
@@ -161,8 +159,7 @@ def brute_force_map(similarity, query_pids, gallery_pids, query_camids, gallery_
         cand = [
             j
             for j in range(sim.shape[1])
-            if gallery_pids[j] != JUNK_ID
-            and not (gallery_pids[j] == query_pids[i] and gallery_camids[j] == query_camids[i])
+            if gallery_pids[j] != JUNK_ID and not (gallery_pids[j] == query_pids[i] and gallery_camids[j] == query_camids[i])
         ]
         # sort by similarity (desc), ties by gallery index
         cand.sort(key=lambda j: (-sim[i, j], j))

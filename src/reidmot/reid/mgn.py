@@ -65,16 +65,12 @@ class MGNBackbone(nn.Module):
     def _pool(x: torch.Tensor, parts: int) -> list[torch.Tensor]:
         out = [x.amax(dim=(2, 3), keepdim=True)]
         if parts > 1:
-            for a, b in _stripe_bounds(x.shape[2], parts):
+            for a, b in _stripe_bounds(int(x.shape[2]), parts):
                 out.append(x[:, :, a:b].amax(dim=(2, 3), keepdim=True))
         return out
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         t = self.trunk(x)
-        pooled = (
-            self._pool(self.branch_global(t), 1)
-            + self._pool(self.branch_p2(t), 2)
-            + self._pool(self.branch_p3(t), 3)
-        )
+        pooled = self._pool(self.branch_global(t), 1) + self._pool(self.branch_p2(t), 2) + self._pool(self.branch_p3(t), 3)
         feats = [red(p).flatten(1) for red, p in zip(self.reductions, pooled, strict=True)]
         return torch.cat(feats, dim=1)

@@ -169,9 +169,7 @@ class SwinBackbone(nn.Module):
         return x.mean(dim=(2, 3))
 
 
-def interpolate_pos_embedding(
-    pos: torch.Tensor, old_grid: tuple[int, int], new_grid: tuple[int, int]
-) -> torch.Tensor:
+def interpolate_pos_embedding(pos: torch.Tensor, old_grid: tuple[int, int], new_grid: tuple[int, int]) -> torch.Tensor:
     """Resize ViT position embeddings ``(1, 1 + gh*gw, C)`` (class token first) to a new patch grid
     (bicubic)."""
     cls_tok, grid = pos[:, :1], pos[:, 1:]
@@ -247,18 +245,14 @@ def _load_state_dict_file(path) -> dict:
     return {(k[7:] if k.startswith("module.") else k): v for k, v in obj.items()}
 
 
-def build_backbone(
-    name: str, pretrained=False, input_size=DEFAULT_INPUT_SIZE, num_classes: int = 0
-) -> nn.Module:
+def build_backbone(name: str, pretrained=False, input_size=DEFAULT_INPUT_SIZE, num_classes: int = 0) -> nn.Module:
     """The feature extractor of ``name``: a module with ``out_features`` mapping images to ``(B, C)``."""
     import torchvision
 
     if name in OSNET_MODELS:
         net = build_osnet(name, num_classes=num_classes)
         if pretrained is True:
-            raise FileNotFoundError(
-                "OSNet has no torchvision weights: pass a local Torchreid checkpoint path"
-            )
+            raise FileNotFoundError("OSNet has no torchvision weights: pass a local Torchreid checkpoint path")
         if pretrained:
             load_torchreid_osnet(net, pretrained)
         return OSNetBackbone(net)
@@ -273,9 +267,7 @@ def build_backbone(
         res = tv.load_state_dict(sd, strict=False)
         bad = [k for k in res.missing_keys if not k.startswith(("fc.", "classifier.", "head.", "heads."))]
         if bad or res.unexpected_keys:
-            raise ValueError(
-                f"{path}: not {tv_name} weights (missing {bad[:5]}, unexpected {res.unexpected_keys[:5]})"
-            )
+            raise ValueError(f"{path}: not {tv_name} weights (missing {bad[:5]}, unexpected {res.unexpected_keys[:5]})")
     if name == "mgn":
         return MGNBackbone(tv)
     if tv_name.startswith("resnet"):
@@ -372,9 +364,7 @@ def model_from_checkpoint(path, num_classes: int | None = None, map_location="cp
         raise ValueError(f"{path}: not a reidmot ReID checkpoint (expected keys 'model_config' and 'model')")
     cfg = ModelConfig.from_dict(ck["model_config"])
     ncls = cfg.num_classes if num_classes is None else num_classes
-    model = build_model(
-        cfg.name, cfg.embedding_dim, ncls, False, cfg.head, cfg.input_size, cfg.classifier_scale
-    )
+    model = build_model(cfg.name, cfg.embedding_dim, ncls, False, cfg.head, cfg.input_size, cfg.classifier_scale)
     sd = ck["model"]
     if ncls == 0:
         sd = {k: v for k, v in sd.items() if "classifier" not in k}

@@ -41,9 +41,7 @@ class ConvLayer(nn.Module):
 
     def __init__(self, in_channels, out_channels, kernel_size, stride=1, padding=0, groups=1, IN=False):
         super().__init__()
-        self.conv = nn.Conv2d(
-            in_channels, out_channels, kernel_size, stride=stride, padding=padding, bias=False, groups=groups
-        )
+        self.conv = nn.Conv2d(in_channels, out_channels, kernel_size, stride=stride, padding=padding, bias=False, groups=groups)
         self.bn = nn.InstanceNorm2d(out_channels, affine=True) if IN else nn.BatchNorm2d(out_channels)
         self.relu = nn.ReLU(inplace=True)
 
@@ -56,9 +54,7 @@ class Conv1x1(nn.Module):
 
     def __init__(self, in_channels, out_channels, stride=1, groups=1):
         super().__init__()
-        self.conv = nn.Conv2d(
-            in_channels, out_channels, 1, stride=stride, padding=0, bias=False, groups=groups
-        )
+        self.conv = nn.Conv2d(in_channels, out_channels, 1, stride=stride, padding=0, bias=False, groups=groups)
         self.bn = nn.BatchNorm2d(out_channels)
         self.relu = nn.ReLU(inplace=True)
 
@@ -84,9 +80,7 @@ class LightConv3x3(nn.Module):
     def __init__(self, in_channels, out_channels):
         super().__init__()
         self.conv1 = nn.Conv2d(in_channels, out_channels, 1, stride=1, padding=0, bias=False)
-        self.conv2 = nn.Conv2d(
-            out_channels, out_channels, 3, stride=1, padding=1, bias=False, groups=out_channels
-        )
+        self.conv2 = nn.Conv2d(out_channels, out_channels, 3, stride=1, padding=1, bias=False, groups=out_channels)
         self.bn = nn.BatchNorm2d(out_channels)
         self.relu = nn.ReLU(inplace=True)
 
@@ -131,12 +125,7 @@ class OSBlock(nn.Module):
     def forward(self, x):
         identity = x
         x1 = self.conv1(x)
-        x2 = (
-            self.gate(self.conv2a(x1))
-            + self.gate(self.conv2b(x1))
-            + self.gate(self.conv2c(x1))
-            + self.gate(self.conv2d(x1))
-        )
+        x2 = self.gate(self.conv2a(x1)) + self.gate(self.conv2b(x1)) + self.gate(self.conv2c(x1)) + self.gate(self.conv2d(x1))
         x3 = self.conv3(x2)
         if self.downsample is not None:
             identity = self.downsample(identity)
@@ -155,9 +144,7 @@ class OSNet(nn.Module):
         feature_dim: output of ``fc`` (512 in the zoo).
     """
 
-    def __init__(
-        self, channels, num_classes: int = 0, layers=(2, 2, 2), feature_dim: int = 512, IN: bool = False
-    ):
+    def __init__(self, channels, num_classes: int = 0, layers=(2, 2, 2), feature_dim: int = 512, IN: bool = False):
         super().__init__()
         c = channels
         self.conv1 = ConvLayer(3, c[0], 7, stride=2, padding=3, IN=IN)
@@ -167,9 +154,7 @@ class OSNet(nn.Module):
         self.conv4 = self._make_layer(layers[2], c[2], c[3], reduce_spatial_size=False)
         self.conv5 = Conv1x1(c[3], c[3])
         self.global_avgpool = nn.AdaptiveAvgPool2d(1)
-        self.fc = nn.Sequential(
-            nn.Linear(c[3], feature_dim), nn.BatchNorm1d(feature_dim), nn.ReLU(inplace=True)
-        )
+        self.fc = nn.Sequential(nn.Linear(c[3], feature_dim), nn.BatchNorm1d(feature_dim), nn.ReLU(inplace=True))
         self.feature_dim = feature_dim
         self.classifier = nn.Linear(feature_dim, num_classes) if num_classes else None
         self._init_params()
@@ -244,7 +229,5 @@ def load_torchreid_osnet(model: OSNet, path) -> tuple[list[str], list[str]]:
     res = model.load_state_dict(sd, strict=False)
     missing = [k for k in res.missing_keys if not k.startswith("classifier.")]
     if missing or res.unexpected_keys:
-        raise ValueError(
-            f"{path}: missing keys {missing[:8]}, unexpected keys {list(res.unexpected_keys)[:8]}"
-        )
+        raise ValueError(f"{path}: missing keys {missing[:8]}, unexpected keys {list(res.unexpected_keys)[:8]}")
     return list(res.missing_keys), cls_keys

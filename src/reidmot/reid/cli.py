@@ -1,0 +1,327 @@
+"""``reidmot reid {train,eval,export,bench}`` — thin command-line layer over :mod:`reidmot.reid`."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import sys
+from pathlib import Path
+
+from reidmot.data.atomic import atomic_write_json, atomic_write_text
+
+
+def _add_data_args(p: argparse.ArgumentParser, train: bool) -> None:
+    g = p.add_argument_group("data")
+    g.add_argument(
+        "--data", required=True, help="dataset root: Market-1501 layout, a folder of identities, or a KITTI tracking root"
+    )
+    g.add_argument(
+        "--format",
+        dest="data_format",
+        choices=("market", "folder", "kitti"),
+        default="market",
+        help="layout of --data (default: market; the simulator writes this layout too)",
+    )
+    g.add_argument(
+        "--kitti-cache",
+        help="where KITTI-ReID crops are written (format kitti; default <out>/kitti_reid for train, required for eval)",
+    )
+    if train:
+        g.add_argument(
+            "--train-seqs", nargs="*", default=None, help="KITTI training sequences (default: the AB3DMOT train split)"
+        )
+    g.add_argument("--eval-seqs", nargs="*", default=None, help="KITTI evaluation sequences (default: the AB3DMOT val split)")
+    g.add_argument(
+        "--eval-fraction", type=float, default=0.0, help="format folder: fraction of identities held out for query/gallery"
+    )
+
+
+def _kitti_seqs(args, train: bool):
+    from reidmot.data.kitti import AB3DMOT_TRAIN, AB3DMOT_VAL
+
+    tr = tuple(args.train_seqs) if train and args.train_seqs is not None else (AB3DMOT_TRAIN if train else ())
+    ev = tuple(args.eval_seqs) if args.eval_seqs is not None else AB3DMOT_VAL
+    return tr, ev
+
+
+def _size(v):
+    return tuple(int(x) for x in v) if v else None
+
+
+def cmd_train(args) -> int:
+    from reidmot.reid.training import TrainConfig, train
+
+    train_seqs, eval_seqs = _kitti_seqs(args, True) if args.data_format == "kitti" else ((), ())
+    pretrained = args.pretrained
+    if pretrained == "imagenet":
+        pretrained = True
+    cfg = TrainConfig.from_preset(
+        args.preset,
+        data=args.data,
+        data_format=args.data_format,
+        out_dir=args.out,
+        model=args.model,
+        embedding_dim=args.dim,
+        pretrained=pretrained or False,
+        init=args.init,
+        input_size=_size(args.input_size),
+        optimizer=args.optimizer,
+        lr=args.lr,
+        weight_decay=args.weight_decay,
+        batch_size=args.batch_size,
+        num_instances=args.num_instances,
+        epochs=args.epochs,
+        warmup_epochs=args.warmup_epochs,
+        scheduler=args.scheduler,
+        margin=args.margin,
+        label_smoothing=args.label_smoothing,
+        amp=args.amp,
+        device=args.device,
+        seed=args.seed,
+        num_workers=args.workers,
+        eval_every=args.eval_every,
+        max_batches_per_epoch=args.max_batches,
+        kitti_cache=args.kitti_cache,
+        train_sequences=train_seqs,
+        eval_sequences=eval_seqs,
+        eval_fraction=args.eval_fraction,
+        augment=not args.no_augment,
+        progress=not args.quiet,
+    )
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    result = train(cfg, resume=(True if args.resume == "auto" else args.resume) if args.resume else False)
+    last = result["history"][-1] if result["history"] else {}
+    print(f"{result['split']}")
+    print(
+        f"trained {len(result['history'])} epochs; last loss {last.get('loss', float('nan')):.4f}; "
+        f"best mAP {result['best_mAP']:.4f}; checkpoint {result['last']}; metrics {result['metrics_csv']}"
+    )
+    return 0
+
+
+def _append_results_csv(path: Path, row: dict) -> None:
+    rows = []
+    if path.is_file():
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    rows.append({k: str(v) for k, v in row.items()})
+    cols = list(row)
+    for r in rows:
+        cols += [k for k in r if k not in cols]
+    out = io.StringIO()
+    w = csv.DictWriter(out, fieldnames=cols, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow(r)
+    atomic_write_text(path, out.getvalue())
+
+
+def cmd_eval(args) -> int:
+    from reidmot.reid.datasets import load_reid_split
+    from reidmot.reid.embedder import build_embedder
+    from reidmot.reid.evaluation import evaluate_embedder
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    if args.data_format == "kitti" and not args.kitti_cache:
+        raise ValueError("--format kitti needs --kitti-cache DIR (where the crops are cut to)")
+    _, eval_seqs = _kitti_seqs(args, False) if args.data_format == "kitti" else ((), ())
+    split = load_reid_split(
+        args.data, args.data_format, cache_dir=args.kitti_cache, eval_sequences=eval_seqs, eval_fraction=args.eval_fraction
+    )
+    emb = build_embedder(
+        args.model,
+        weights=args.weights,
+        backend=args.backend,
+        device=args.device,
+        embedding_dim=args.dim,
+        batch_size=args.batch_size,
+        num_threads=args.threads,
+        input_size=_size(args.input_size),
+    )
+    m = evaluate_embedder(emb, split.query, split.gallery, batch_size=args.batch_size, progress=not args.quiet)
+    res = {
+        "model": getattr(emb, "name", args.model),
+        "weights": args.weights,
+        "backend": emb.backend,
+        "embedding_dim": emb.embedding_dim,
+        "data": str(args.data),
+        "format": args.data_format,
+        "domain": args.domain or "",
+        **m.as_dict(),
+    }
+    print(f"{split.summary()}")
+    print(
+        f"{res['model']} (d={res['embedding_dim']}, {res['backend']}): mAP {m.mAP * 100:.2f}  "
+        f"rank-1 {m.rank(1) * 100:.2f}  rank-5 {m.rank(5) * 100:.2f}  rank-10 {m.rank(10) * 100:.2f}  "
+        f"({m.num_valid_queries}/{m.num_queries} queries, {m.num_gallery} gallery)"
+    )
+    if args.output:
+        atomic_write_json(args.output, res)
+    if args.results_csv:
+        _append_results_csv(
+            Path(args.results_csv),
+            {k: res[k] for k in ("model", "embedding_dim", "domain", "backend", "mAP", "rank1", "rank5", "rank10", "data")},
+        )
+    return 0
+
+
+def cmd_export(args) -> int:
+    import numpy as np
+
+    from reidmot.reid.embedder import OnnxEmbedder, TorchEmbedder
+    from reidmot.reid.export import export_onnx
+    from reidmot.reid.models import load_model
+
+    model = load_model(args.model, weights=args.weights, embedding_dim=args.dim, input_size=_size(args.input_size))
+    path = export_onnx(model, args.onnx, opset=args.opset)
+    msg = f"wrote {path} ({model.config.name}, d={model.embedding_dim}, input {model.input_size[0]}x{model.input_size[1]})"
+    if not args.no_check:
+        rng = np.random.default_rng(0)
+        crops = [
+            rng.integers(0, 256, (int(rng.integers(40, 200)), int(rng.integers(20, 100)), 3), dtype=np.uint8) for _ in range(4)
+        ]
+        diff = float(np.abs(TorchEmbedder(model).embed(crops) - OnnxEmbedder(path).embed(crops)).max())
+        msg += f"; max |torch - onnx| = {diff:.2e}"
+        if diff > 1e-4:
+            print(msg, file=sys.stderr)
+            raise ValueError(f"ONNX output differs from PyTorch by {diff:.2e} (> 1e-4)")
+    print(msg)
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from reidmot.reid.bench import (
+        bench_models,
+        plot_fps_vs_map,
+        plot_map_vs_dim,
+        read_map_csv,
+        write_rows_csv,
+    )
+    from reidmot.reid.models import MODEL_NAMES
+
+    models = args.models or list(MODEL_NAMES)
+    bad = [m for m in models if m not in MODEL_NAMES]
+    if bad:
+        raise ValueError(f"unknown model(s) {bad}; choose from {', '.join(MODEL_NAMES)}")
+    rows = bench_models(
+        models,
+        args.dims,
+        tuple(args.batches),
+        iters=args.iters,
+        warmup=args.warmup,
+        threads=args.threads,
+        onnx=not args.no_onnx,
+        device=args.device,
+        input_size=_size(args.input_size),
+        progress=not args.quiet,
+    )
+    out = Path(args.out)
+    write_rows_csv(out / "bench_reid.csv", rows)
+    keys = [k for k in rows[0] if k.endswith(tuple(f"_b{b}" for b in args.batches))] if rows else []
+    print(f"{'model':<20}{'d':>6}{'params':>12}" + "".join(f"{k:>16}" for k in keys))
+    for r in rows:
+        print(f"{r['model']:<20}{r['embedding_dim']:>6}{r['params']:>12,}" + "".join(f"{r[k]:>16.1f}" for k in keys))
+    print(f"wrote {out / 'bench_reid.csv'}")
+    if args.map_csv:
+        maps = read_map_csv(args.map_csv)
+        for p in (plot_fps_vs_map(rows, maps, out / "fps_vs_map.png"), plot_map_vs_dim(maps, out / "map_vs_dim.png")):
+            if p is not None:
+                print(f"wrote {p}")
+    return 0
+
+
+def register(subparsers) -> None:
+    from reidmot.reid.models import EMBEDDING_DIMS, MODEL_NAMES
+    from reidmot.reid.training import PRESETS
+
+    p = subparsers.add_parser("reid", help="ReID models: train, evaluate, export to ONNX, benchmark")
+    sub = p.add_subparsers(dest="reid_command", metavar="SUBCOMMAND")
+    sub.required = True
+
+    t = sub.add_parser("train", help="train a ReID model (CE + batch-hard triplet, P×K batches)")
+    _add_data_args(t, train=True)
+    t.add_argument("--out", required=True, help="run folder: last.pt, best.pt, metrics.csv")
+    t.add_argument("--model", default="resnet18", choices=MODEL_NAMES)
+    t.add_argument("--dim", type=int, default=512, help=f"embedding size d (paper: {EMBEDDING_DIMS})")
+    t.add_argument("--preset", default="paper", choices=tuple(PRESETS))
+    t.add_argument("--pretrained", help="'imagenet' (torchvision weights from the local cache) or a weights file")
+    t.add_argument(
+        "--init",
+        help="start from a reidmot or Torchreid checkpoint (classifier re-initialised), "
+        "e.g. a Market model for KITTI fine-tuning",
+    )
+    t.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"), help="input size (default 256 128)")
+    for name, typ in (
+        ("optimizer", str),
+        ("lr", float),
+        ("weight-decay", float),
+        ("batch-size", int),
+        ("num-instances", int),
+        ("epochs", int),
+        ("warmup-epochs", int),
+        ("scheduler", str),
+        ("margin", float),
+        ("label-smoothing", float),
+    ):
+        t.add_argument(f"--{name}", type=typ, default=None, help="override the preset")
+    t.add_argument("--amp", action="store_true", help="mixed precision (float16 on CUDA, bfloat16 on CPU)")
+    t.add_argument("--device", default="cpu")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--workers", type=int, default=0, help="data-loader worker processes")
+    t.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    t.add_argument("--eval-every", type=int, default=1, help="evaluate every N epochs (0: never)")
+    t.add_argument("--max-batches", type=int, default=None, help="cap on batches per epoch (quick runs)")
+    t.add_argument(
+        "--resume", nargs="?", const="auto", default=None, help="resume from <out>/last.pt, or from the given checkpoint"
+    )
+    t.add_argument("--no-augment", action="store_true", help="no flip / pad-crop / random erasing")
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=cmd_train)
+
+    e = sub.add_parser("eval", help="mAP and CMC rank-1/5/10 (Market-1501 protocol)")
+    _add_data_args(e, train=False)
+    e.add_argument("--model", required=True, help="zoo name, reidmot checkpoint, .onnx file or 'color_histogram'")
+    e.add_argument("--weights", help="checkpoint for a zoo name (reidmot, Torchreid OSNet, .onnx)")
+    e.add_argument("--backend", choices=("torch", "onnx"), default="torch")
+    e.add_argument("--dim", type=int, default=512, help="d of an untrained BNNeck head")
+    e.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"))
+    e.add_argument("--device", default="cpu")
+    e.add_argument("--batch-size", type=int, default=64)
+    e.add_argument("--threads", type=int, default=0)
+    e.add_argument("--domain", help="label stored with the results, e.g. market->kitti")
+    e.add_argument("--output", help="write the metrics as JSON here")
+    e.add_argument("--results-csv", help="append a row (model, embedding_dim, domain, mAP, …) to this CSV")
+    e.add_argument("--quiet", action="store_true")
+    e.set_defaults(func=cmd_eval)
+
+    x = sub.add_parser("export", help="export a model to ONNX (checked against PyTorch to 1e-4)")
+    x.add_argument("--model", required=True, help="zoo name or reidmot checkpoint")
+    x.add_argument("--weights", help="weights for a zoo name")
+    x.add_argument("--onnx", required=True, help="output .onnx file")
+    x.add_argument("--dim", type=int, default=512)
+    x.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"))
+    x.add_argument("--opset", type=int, default=17)
+    x.add_argument("--no-check", action="store_true", help="skip the PyTorch/onnxruntime comparison")
+    x.set_defaults(func=cmd_export)
+
+    b = sub.add_parser("bench", help="parameters and crops/s of every model × d, PyTorch vs onnxruntime")
+    b.add_argument("--models", nargs="*", default=None, help="default: every zoo model")
+    b.add_argument("--dims", nargs="*", type=int, default=list(EMBEDDING_DIMS))
+    b.add_argument("--batches", nargs="*", type=int, default=[1, 16])
+    b.add_argument("--iters", type=int, default=10)
+    b.add_argument("--warmup", type=int, default=2)
+    b.add_argument("--threads", type=int, default=2)
+    b.add_argument("--device", default="cpu")
+    b.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"))
+    b.add_argument("--no-onnx", action="store_true")
+    b.add_argument("--map-csv", help="mAP results (model, embedding_dim, mAP) for the two plots")
+    b.add_argument("--out", default="results/bench_reid", help="output folder (CSV and plots)")
+    b.add_argument("--quiet", action="store_true")
+    b.set_defaults(func=cmd_bench)
