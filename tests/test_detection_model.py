@@ -17,6 +17,15 @@ from reidmot.detection.pillars import pillarize  # noqa: E402
 from reidmot.detection.pointpillars import PointPillars  # noqa: E402
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """One intra-op thread: much faster than two on a shared 2-core machine (restored afterwards)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def _bn(out, prefix, c):
     for name in ("weight", "bias", "running_mean", "running_var"):
         out[f"{prefix}.{name}"] = (c,)
@@ -158,14 +167,21 @@ def test_pillar_feature_offsets():
     pillars = pillarize(pts, cfg.point_cloud_range, cfg.voxel_size, cfg.max_points_per_pillar, 10)
     assert pillars.coords[0].tolist() == [0, 0, 2, 1]
     vfe.eval()
-    vfe(pillars)
-    f = captured["x"][0]
     mean = pts[:, :3].mean(0)
-    np.testing.assert_allclose(f[:2, :4].numpy(), pts.numpy(), atol=1e-6)
-    np.testing.assert_allclose(f[:2, 4:7].numpy(), (pts[:, :3] - mean).numpy(), atol=1e-6)
     centre = torch.tensor([x0 + 0.16 * 1.5, y0 + 0.16 * 2.5, -1.0])
-    np.testing.assert_allclose(f[:2, 7:10].numpy(), (pts[:, :3] - centre).numpy(), atol=1e-5)
-    assert not f[2:].any()
+    outputs = []
+    for packed in (False, True):
+        vfe.packed = packed
+        outputs.append(vfe(pillars))
+        f = captured["x"][0] if not packed else captured["x"]  # dense (P, S, 10) or packed (M, 10)
+        np.testing.assert_allclose(f[:2, :4].numpy(), pts.numpy(), atol=1e-6)
+        np.testing.assert_allclose(f[:2, 4:7].numpy(), (pts[:, :3] - mean).numpy(), atol=1e-6)
+        np.testing.assert_allclose(f[:2, 7:10].numpy(), (pts[:, :3] - centre).numpy(), atol=1e-5)
+        if not packed:
+            assert not f[2:].any()  # padding slots are zero
+        else:
+            assert f.shape[0] == 2
+    np.testing.assert_allclose(outputs[0].detach().numpy(), outputs[1].detach().numpy(), atol=1e-6)
 
 
 def test_kitti_anchor_layout():

@@ -200,6 +200,20 @@ class PointPillarsDetector:
         self.default_image_size = default_image_size
         self.times = StageTimes()
 
+    @classmethod
+    def from_model(cls, model: PointPillars, classes: Iterable[str] | None = ("Pedestrian",),
+                   device=None) -> PointPillarsDetector:
+        """Wrap an in-memory model (e.g. right after training); its weights are shared, not copied."""
+        det = cls.__new__(cls)
+        det.cfg = model.cfg
+        det.model = model.eval()
+        det.device = torch.device(device) if device is not None else next(model.parameters()).device
+        det.model.to(det.device)
+        det.classes = None if classes is None else tuple(classes)
+        det.default_image_size = None
+        det.times = StageTimes()
+        return det
+
     # ------------------------------------------------------------------ one scan
     @torch.no_grad()
     def predict_lidar(

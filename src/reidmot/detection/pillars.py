@@ -25,17 +25,26 @@ class Pillars:
         points: ``(P, max_points, C)`` point features per pillar, zero-padded, LiDAR frame.
         num_points: ``(P,)`` number of real points in each pillar (≥ 1).
         coords: ``(P, 4)`` integer ``(batch, z, y, x)`` pillar indices (OpenPCDet's order).
+        point_pillar: ``(M,)`` pillar index of every kept point (the packed view of ``points``:
+            ``points[point_pillar[k], point_slot[k]]`` is kept point ``k``), or ``None``.
+        point_slot: ``(M,)`` slot of every kept point inside its pillar, or ``None``.
     """
 
     points: torch.Tensor
     num_points: torch.Tensor
     coords: torch.Tensor
+    point_pillar: torch.Tensor | None = None
+    point_slot: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
 
     def to(self, device) -> Pillars:
-        return Pillars(self.points.to(device), self.num_points.to(device), self.coords.to(device))
+        def mv(t):
+            return None if t is None else t.to(device)
+
+        return Pillars(self.points.to(device), self.num_points.to(device), self.coords.to(device),
+                       mv(self.point_pillar), mv(self.point_slot))
 
 
 def pillarize(
@@ -76,6 +85,8 @@ def pillarize(
         torch.zeros((0, max_points, c), dtype=torch.float32, device=device),
         torch.zeros(0, dtype=torch.int64, device=device),
         torch.zeros((0, 4), dtype=torch.int64, device=device),
+        torch.zeros(0, dtype=torch.int64, device=device),
+        torch.zeros(0, dtype=torch.int64, device=device),
     )
     if pts.shape[0] == 0:
         return empty
@@ -114,13 +125,17 @@ def pillarize(
         ],
         dim=1,
     )
-    return Pillars(out, num, coords)
+    return Pillars(out, num, coords, pillar[keep], slot[keep])
 
 
 def collate_pillars(items: list[Pillars]) -> Pillars:
     """Concatenate per-scan pillars into one batch (``coords[:, 0]`` must already hold the batch index)."""
+    packed = all(p.point_pillar is not None for p in items)
+    offsets = torch.cumsum(torch.tensor([0] + [len(p) for p in items[:-1]]), 0).tolist()
     return Pillars(
         torch.cat([p.points for p in items]),
         torch.cat([p.num_points for p in items]),
         torch.cat([p.coords for p in items]),
+        torch.cat([p.point_pillar + o for p, o in zip(items, offsets, strict=True)]) if packed else None,
+        torch.cat([p.point_slot for p in items]) if packed else None,
     )

@@ -45,6 +45,43 @@ class PFNLayer(nn.Module):
             return x_max
         return torch.cat([x, x_max.expand_as(x)], dim=2)
 
+    def forward_packed(self, x: torch.Tensor, pillar: torch.Tensor, num_pillars: int, num_slots: int,
+                       has_padding: torch.Tensor) -> torch.Tensor:
+        """Exactly :meth:`forward` of the last layer, computed on the real points only.
+
+        The zero-padded slots of the dense ``(P, num_slots, C)`` input all map to the same value
+        ``relu(BN(0))``; their contribution to the BatchNorm statistics (training mode) and to the
+        max is added analytically, so the result and the running statistics equal the dense path's.
+
+        Args:
+            x: ``(M, C_in)`` features of the real points; ``pillar``: ``(M,)`` their pillar indices.
+            num_pillars / num_slots: the dense shape ``(P, S)`` being emulated.
+            has_padding: ``(P,)`` bool, pillars with fewer than ``S`` points.
+        """
+        if not self.last_layer:
+            raise ValueError("the packed path supports a single (last) PFN layer only")
+        y = self.linear(x)  # (M, C)
+        bn = self.norm
+        n_total = num_pillars * num_slots
+        if self.training:
+            mean = y.sum(0) / n_total
+            var = (((y - mean) ** 2).sum(0) + (n_total - y.shape[0]) * mean**2) / n_total
+            with torch.no_grad():
+                m = bn.momentum
+                bn.running_mean.mul_(1 - m).add_(m * mean.detach())
+                bn.running_var.mul_(1 - m).add_(m * var.detach() * n_total / max(n_total - 1, 1))
+                bn.num_batches_tracked += 1
+        else:
+            mean, var = bn.running_mean, bn.running_var
+        scale = bn.weight / torch.sqrt(var + bn.eps)
+        shift = bn.bias - mean * scale
+        y = F.relu(y * scale + shift)
+        pad = F.relu(shift)  # the value of every padded slot
+        init = torch.where(has_padding[:, None], pad[None, :].expand(num_pillars, -1),
+                           torch.full_like(pad, float("-inf"))[None, :].expand(num_pillars, -1))
+        idx = pillar[:, None].expand(-1, y.shape[1])
+        return init.scatter_reduce(0, idx, y, reduce="amax", include_self=True).unsqueeze(1)
+
 
 class PillarVFE(nn.Module):
     """Pillar feature net: 10 features per point → ``pfn_filters[-1]`` per pillar.
@@ -65,8 +102,31 @@ class PillarVFE(nn.Module):
             for i in range(len(channels) - 1)
         )
         self.out_channels = channels[-1]
+        #: use the packed (real points only) computation when the pillars carry it; same result
+        self.packed = True
 
     def forward(self, pillars: Pillars) -> torch.Tensor:
+        if self.packed and pillars.point_pillar is not None and len(self.pfn_layers) == 1:
+            return self._forward_packed(pillars)
+        return self._forward_dense(pillars)
+
+    def _forward_packed(self, pillars: Pillars) -> torch.Tensor:
+        pts_dense = pillars.points
+        p, s = pts_dense.shape[0], pts_dense.shape[1]
+        idx, slot = pillars.point_pillar, pillars.point_slot
+        pts = pts_dense[idx, slot]  # (M, C)
+        num = pillars.num_points.to(pts.dtype).clamp_min(1)
+        sums = pts.new_zeros((p, 3)).index_add_(0, idx, pts[:, :3])
+        mean = (sums / num[:, None])[idx]
+        coords = pillars.coords.to(pts.dtype)[idx]
+        vx, vy, vz = self.voxel_size
+        ox, oy, oz = self.offsets
+        centre = torch.stack([coords[:, 3] * vx + ox, coords[:, 2] * vy + oy, coords[:, 1] * vz + oz], dim=1)
+        feats = torch.cat([pts, pts[:, :3] - mean, pts[:, :3] - centre], dim=1)
+        has_padding = pillars.num_points < s
+        return self.pfn_layers[0].forward_packed(feats, idx, p, s, has_padding).squeeze(1)
+
+    def _forward_dense(self, pillars: Pillars) -> torch.Tensor:
         pts = pillars.points
         num = pillars.num_points.to(pts.dtype).clamp_min(1).view(-1, 1, 1)
         coords = pillars.coords.to(pts.dtype)

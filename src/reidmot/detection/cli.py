@@ -1,0 +1,251 @@
+"""``reidmot detect …``: run, train and evaluate PointPillars; write synthetic LiDAR data.
+
+* ``reidmot detect run --data KITTI_TRACKING --checkpoint CKPT --out DIR [--split val]``
+  writes ``DIR/<seq>.txt`` (AB3DMOT format) for every sequence with velodyne scans.
+* ``reidmot detect train --data ROOT --out DIR [--model small|kitti] [--epochs N] …``
+  trains on a KITTI object or tracking layout (e.g. the simulator's), checkpoints in ``DIR``.
+* ``reidmot detect eval --data ROOT --checkpoint CKPT`` prints precision/recall at BEV IoU 0.5.
+* ``reidmot detect synth --out ROOT`` writes small synthetic LiDAR sequences (tracking layout).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def _parse_list(text: str | None):
+    if text is None:
+        return None
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def _parse_frames(text: str | None):
+    """``"0-9,20"`` → ``[0..9, 20]``."""
+    if text is None:
+        return None
+    out: list[int] = []
+    for part in _parse_list(text):
+        if "-" in part:
+            a, b = part.split("-", 1)
+            out.extend(range(int(a), int(b) + 1))
+        else:
+            out.append(int(part))
+    return out
+
+
+def _parse_sequences(text: str | None):
+    """``"0000-0003,0007"`` → ``["0000", "0001", "0002", "0003", "0007"]``."""
+    if text is None:
+        return None
+    out: list[str] = []
+    for part in _parse_list(text):
+        if "-" in part and all(x.isdigit() for x in part.split("-", 1)):
+            a, b = part.split("-", 1)
+            out.extend(f"{i:04d}" for i in range(int(a), int(b) + 1))
+        else:
+            out.append(part)
+    return out
+
+
+def _cmd_run(args) -> int:
+    from reidmot.data.detections import write_ab3dmot_detections
+    from reidmot.data.kitti import KittiTracking
+    from reidmot.detection.detector import PointPillarsDetector
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    ds = KittiTracking(args.data)
+    seqs = ds.split(args.split) if args.split else ds.sequences()
+    det = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=_parse_list(args.classes),
+                               score_thresh=args.score_thresh, default_image_size=(1242, 375))
+    out = Path(args.out)
+    frames = _parse_frames(args.frames)
+    written = 0
+    for name in seqs:
+        seq = ds.sequence(name)
+        vdir = seq.root / "velodyne" / seq.name
+        if not vdir.is_dir():
+            print(f"detect run: sequence {seq.name}: no velodyne scans under {vdir}, skipped")
+            continue
+        avail = sorted(int(p.stem) for p in vdir.glob("*.bin") if p.stem.isdigit())
+        if frames is not None:
+            avail = [f for f in avail if f in set(frames)]
+        dets = det.detect_sequence(seq, frames=avail, progress=not args.quiet)
+        write_ab3dmot_detections(out / f"{seq.name}.txt", dets)
+        written += 1
+        print(f"detect run: {seq.name}: {len(dets)} detections in {len(avail)} scans → {out / (seq.name + '.txt')}")
+    times = det.times.ms_per_scan()
+    print("detect run: per scan " + ", ".join(f"{k} {v:.1f}" for k, v in times.items()))
+    if written == 0:
+        raise FileNotFoundError(f"no sequence with velodyne scans under {ds.split_root}")
+    return 0
+
+
+def _model_config(args):
+    from reidmot.detection.config import kitti_config, small_config
+
+    classes = tuple(_parse_list(args.classes) or ())
+    if args.model == "kitti":
+        cfg = kitti_config()
+        if classes and set(classes) != set(cfg.class_names):
+            from dataclasses import replace
+
+            by = {a.class_name: a for a in cfg.anchors}
+            cfg = replace(cfg, anchors=tuple(by[c] for c in classes))
+        return cfg
+    def ints(text):
+        return tuple(int(v) for v in _parse_list(text))
+
+    return small_config(
+        classes=classes or ("Pedestrian",),
+        x_range=(0.0, args.x_max),
+        y_half=args.y_half,
+        layer_nums=ints(args.layers),
+        num_filters=ints(args.filters),
+        num_upsample_filters=ints(args.upsample_filters),
+        pfn_filters=(ints(args.filters)[0],),
+    )
+
+
+def _samples(args, seqs, frames):
+    from reidmot.detection.train import load_samples
+
+    return load_samples(args.data, args.layout, sequences=seqs, frames=frames)
+
+
+def _print_eval(ev: dict) -> None:
+    print(f"evaluation ({ev['class']}, BEV IoU ≥ {ev['iou_thresh']}, {ev['frames']} frames, "
+          f"{ev['num_gt']} ground-truth boxes): AP {ev['ap']:.3f}")
+    for t, r in ev["at"].items():
+        print(f"  score ≥ {t}: precision {r['precision']:.3f}  recall {r['recall']:.3f}  "
+              f"(tp {r['tp']}, fp {r['fp']}, fn {r['fn']})")
+
+
+def _cmd_train(args) -> int:
+    from reidmot.detection.train import TrainConfig, train
+
+    cfg = _model_config(args)
+    train_samples = _samples(args, _parse_sequences(args.sequences), _parse_frames(args.frames))
+    val = None
+    if args.val_sequences or args.val_frames:
+        val = _samples(args, _parse_sequences(args.val_sequences), _parse_frames(args.val_frames))
+        names = {s.name for s in val}
+        train_samples = [s for s in train_samples if s.name not in names]
+    tcfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
+                       seed=args.seed, augment=not args.no_augment, max_iters_per_epoch=args.max_iters,
+                       num_threads=args.threads)
+    summary = train(cfg, tcfg, train_samples, args.out, val_samples=val, resume=not args.no_resume,
+                    device=args.device, progress=not args.quiet, eval_class=args.eval_class)
+    last = summary["history"][-1] if summary["history"] else {}
+    print(f"detect train: {len(train_samples)} scans, {summary['epochs']} epochs; last epoch loss "
+          f"{last.get('loss', float('nan')):.4f}; checkpoint {Path(args.out) / 'latest.pth'}")
+    if "evaluation" in summary:
+        _print_eval(summary["evaluation"])
+    return 0
+
+
+def _cmd_eval(args) -> int:
+    from reidmot.data.atomic import atomic_write_json
+    from reidmot.detection.detector import PointPillarsDetector
+    from reidmot.detection.train import evaluate
+
+    det = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=None,
+                               score_thresh=args.score_thresh)
+    samples = _samples(args, _parse_sequences(args.sequences), _parse_frames(args.frames))
+    if not samples:
+        raise FileNotFoundError(f"no labelled scans under {args.data}")
+    ev = evaluate(det, samples, class_name=args.eval_class, iou_thresh=args.iou, progress=not args.quiet)
+    _print_eval(ev)
+    if args.json:
+        atomic_write_json(args.json, ev)
+    else:
+        print(json.dumps(ev["latency_ms"]))
+    return 0
+
+
+def _cmd_synth(args) -> int:
+    from reidmot.detection.synthetic import write_synthetic_dataset
+
+    names = write_synthetic_dataset(args.out, num_sequences=args.sequences, num_frames=args.frames, seed=args.seed,
+                                    x_max=args.x_max, num_pedestrians=(args.min_peds, args.max_peds))
+    print(f"detect synth: wrote sequences {', '.join(names)} under {Path(args.out) / 'training'}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``detect`` with the ``run``, ``train``, ``eval`` and ``synth`` sub-commands."""
+    p = subparsers.add_parser("detect", help="PointPillars LiDAR detector: run, train, eval, synth",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="detect_command", metavar="SUBCOMMAND")
+    sub.required = True
+
+    def common(q, data_help):
+        q.add_argument("--data", required=True, help=data_help)
+        q.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1…)")
+        q.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    r = sub.add_parser("run", help="detect in every scan of a KITTI tracking layout, write AB3DMOT files")
+    common(r, "KITTI tracking root (with training/velodyne/<seq>/ and calib/)")
+    r.add_argument("--checkpoint", required=True, help="OpenPCDet pointpillar_7728.pth or a reidmot checkpoint")
+    r.add_argument("--out", required=True, help="output folder for <seq>.txt")
+    r.add_argument("--split", default=None, help="val, train, trainval, a list '0001,0006' or a seqmap file")
+    r.add_argument("--frames", default=None, help="frame list/ranges, e.g. '0-99'")
+    r.add_argument("--classes", default="Pedestrian", help="comma-separated classes to write")
+    r.add_argument("--score-thresh", type=float, default=None, help="override the score threshold (0.1)")
+    r.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    r.set_defaults(func=_cmd_run)
+
+    t = sub.add_parser("train", help="train PointPillars (KITTI object or tracking layout)")
+    common(t, "KITTI object root (label_2/) or tracking root (label_02/, e.g. the simulator's output)")
+    t.add_argument("--out", required=True, help="checkpoint folder (latest.pth is resumed)")
+    t.add_argument("--layout", choices=("auto", "object", "tracking"), default="auto")
+    t.add_argument("--model", choices=("small", "kitti"), default="small",
+                   help="kitti: OpenPCDet's full model; small: reduced range/channels for CPU runs")
+    t.add_argument("--classes", default=None, help="classes to train (default: small → Pedestrian, kitti → all 3)")
+    t.add_argument("--x-max", type=float, default=30.72, help="small model: forward range in metres (from 0)")
+    t.add_argument("--y-half", type=float, default=15.36, help="small model: lateral half-range in metres")
+    t.add_argument("--layers", default="1,2,2", help="small model: extra 3x3 convs per backbone block")
+    t.add_argument("--filters", default="32,64,128", help="small model: filters per backbone block")
+    t.add_argument("--upsample-filters", default="64,64,64", help="small model: filters per upsampling block")
+    t.add_argument("--sequences", default=None, help="training sequences (tracking layout)")
+    t.add_argument("--frames", default=None, help="training frames")
+    t.add_argument("--val-sequences", default=None, help="held-out sequences evaluated after training")
+    t.add_argument("--val-frames", default=None, help="held-out frames evaluated after training")
+    t.add_argument("--eval-class", default="Pedestrian")
+    t.add_argument("--epochs", type=int, default=80)
+    t.add_argument("--batch-size", type=int, default=4)
+    t.add_argument("--lr", type=float, default=0.003)
+    t.add_argument("--weight-decay", type=float, default=0.01)
+    t.add_argument("--max-iters", type=int, default=None, help="cap iterations per epoch")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=None,
+                   help="torch CPU threads (default: torch's; 1 is fastest on a busy 2-core machine)")
+    t.add_argument("--no-augment", action="store_true")
+    t.add_argument("--no-resume", action="store_true")
+    t.set_defaults(func=_cmd_train)
+
+    e = sub.add_parser("eval", help="precision/recall at BEV IoU on labelled scans")
+    common(e, "KITTI object or tracking root with labels")
+    e.add_argument("--checkpoint", required=True)
+    e.add_argument("--layout", choices=("auto", "object", "tracking"), default="auto")
+    e.add_argument("--sequences", default=None)
+    e.add_argument("--frames", default=None)
+    e.add_argument("--eval-class", default="Pedestrian")
+    e.add_argument("--iou", type=float, default=0.5)
+    e.add_argument("--score-thresh", type=float, default=None)
+    e.add_argument("--json", default=None, help="also write the results to this JSON file")
+    e.set_defaults(func=_cmd_eval)
+
+    s = sub.add_parser("synth", help="write small synthetic LiDAR sequences (KITTI tracking layout)")
+    s.add_argument("--out", required=True)
+    s.add_argument("--sequences", type=int, default=4)
+    s.add_argument("--frames", type=int, default=20)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--x-max", type=float, default=30.0, help="pedestrians start 3 to x-max metres ahead")
+    s.add_argument("--min-peds", type=int, default=3)
+    s.add_argument("--max-peds", type=int, default=8)
+    s.set_defaults(func=_cmd_synth)
