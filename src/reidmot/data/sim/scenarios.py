@@ -215,7 +215,7 @@ def long_occlusion(num_frames: int, rng: np.random.Generator) -> Scene:
     order = list(rng.permutation(len(events)))
     t = 30  # the frame at which the event's people disappear behind the wall
     k = 0
-    while t < num_frames - 15:
+    while t < num_frames - 15 or k < 2:
         ev = events[order[k % len(events)]]
         base = sample_appearance(rng)
         twin = look_alike(rng, base)
@@ -322,7 +322,7 @@ def robot_moving(num_frames: int, rng: np.random.Generator) -> Scene:
             goals = [Goal(x0 + float(rng.uniform(-0.8, 0.8)), length + 30.0)]
         else:  # crossing the road between the vans (hidden by them on the way)
             goals = [Goal(3.6, zz + 1.0), Goal(14.0, zz + float(rng.uniform(-2, 2)))]
-        spawn = int(rng.integers(0, max(1, num_frames // 3)))
+        spawn = 0 if rng.uniform() < 0.6 else int(rng.integers(0, max(1, num_frames // 3)))
         persons.append(PersonPlan(ids(), app, spawn, (x0, zz), goals))
         zz += float(rng.uniform(1.5, 4.0))
     return Scene("robot_moving", num_frames, occ, persons, poses, road=("x", 4.2, 11.5))
