@@ -81,7 +81,7 @@ def _run_track(args) -> dict:
     )
     detector = None
     if args.detector == "pointpillars":
-        from reidmot.detection.pointpillars import PointPillarsDetector
+        from reidmot.detection.detector import PointPillarsDetector
 
         detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device)
         settings.extra["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint}

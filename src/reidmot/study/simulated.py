@@ -33,7 +33,7 @@ def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model:
 
     sim_root = simulate_sequences(out / "train_sim", scenario, frames, seeds, images=True)
     crops = out / "train_crops"
-    export_reid_crops(sim_root, crops)
+    export_reid_crops(sim_root, crops, test_fraction=0.2)
     cfg = TrainConfig.from_preset("strong_baseline", data=str(crops), out_dir=str(out / "reid"), model=model,
                                   embedding_dim=embedding_dim, epochs=epochs, input_size=input_size,
                                   warmup_epochs=1, batch_size=32, device="cpu", progress=True)

@@ -1,0 +1,28 @@
+"""``reidmot run --detector pointpillars``: raw LiDAR scans → detections → tracks → metrics, end to end."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from reidmot.cli import main
+
+torch = pytest.importorskip("torch")
+
+
+def test_run_with_pointpillars_on_simulated_scans(tmp_path, capsys):
+    from reidmot.data.sim import simulate
+
+    torch.set_num_threads(2)
+    sim = simulate("crossing", 2, 0, tmp_path / "sim", images=False, lidar=True)
+    out = tmp_path / "res"
+    rc = main(["run", "--kitti-root", str(sim.root), "--split", str(sim.root / "evaluate_tracking.seqmap.sim"),
+               "--detector", "pointpillars", "--preset", "paper", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    assert (out / "data" / "0000.txt").is_file()
+    cfg = (out / "config.yaml").read_text()
+    assert "pointpillars" in cfg
+    m = json.loads((out / "metrics.json").read_text())["pedestrian"]["COMBINED"]
+    assert "HOTA" in m  # random weights: the numbers mean nothing, the pipeline must run
+    assert "COMBINED" in capsys.readouterr().out
