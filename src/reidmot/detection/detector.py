@@ -285,10 +285,12 @@ class PointPillarsDetector:
         calib = seq.calibration()
         frame_list = list(range(seq.num_frames())) if frames is None else [int(f) for f in frames]
         out: dict[int, Detections3D] = {}
+        size = None  # the frames of a sequence share one image size: read it from the first image found
         for f in tqdm(frame_list, desc=f"PointPillars {seq.name}", disable=not progress, unit="scan"):
             points = read_velodyne(seq.velodyne_path(f))
-            size = _image_size(seq, f) or self.default_image_size
-            out[f] = self.detect_scan(points, calib, size, source=f"{seq.name} frame {f}")
+            if size is None:
+                size = _image_size(seq, f)
+            out[f] = self.detect_scan(points, calib, size or self.default_image_size, source=f"{seq.name} frame {f}")
         return SequenceDetections(out, path=str(seq.root / "velodyne" / seq.name))
 
     def __repr__(self) -> str:

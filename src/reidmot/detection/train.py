@@ -173,6 +173,7 @@ class TrainConfig:
     rot_range: tuple[float, float] = (-math.pi / 4, math.pi / 4)
     scale_range: tuple[float, float] = (0.95, 1.05)
     max_iters_per_epoch: int | None = None
+    cache_points: bool = True  # keep the FOV-cropped scans in memory between epochs
     num_threads: int | None = None  # torch CPU threads for this run (None: leave torch's setting)
 
 
@@ -209,11 +210,21 @@ def boxes_in_range(boxes: np.ndarray, pc_range) -> np.ndarray:
     return inside.any(axis=1)
 
 
-def prepare(sample: Sample, cfg: PointPillarsConfig, rng: np.random.Generator | None, tcfg: TrainConfig | None):
-    """Points and targets of one sample ready for pillarisation (augmented when ``rng`` is given)."""
+def load_points(sample: Sample, cfg: PointPillarsConfig) -> np.ndarray:
+    """The scan's points the model uses: ``num_point_features`` columns, FOV-cropped when configured."""
     pts = sample.points()[:, : cfg.num_point_features]
     if cfg.fov_points_only:
         pts = pts[fov_mask(pts, sample.calib, sample.image_size)]
+    return pts
+
+
+def prepare(sample: Sample, cfg: PointPillarsConfig, rng: np.random.Generator | None, tcfg: TrainConfig | None,
+            points: np.ndarray | None = None):
+    """Points and targets of one sample ready for pillarisation (augmented when ``rng`` is given).
+
+    ``points`` may pass the result of :func:`load_points` (e.g. cached) to skip reading the scan.
+    """
+    pts = load_points(sample, cfg) if points is None else points
     boxes, labels = sample.gt_lidar(cfg.class_names)
     if rng is not None and tcfg is not None and tcfg.augment:
         pts, boxes = augment(pts, boxes, rng, tcfg)
@@ -293,6 +304,15 @@ def _train(cfg, tcfg, samples, out_dir, val_samples, resume, device, progress, e
         start_epoch = int(ckpt["epoch"])
         history = json.loads(ckpt.get("reidmot", {}).get("history", "[]"))
     t_start = time.perf_counter()
+    cache: dict[int, np.ndarray] = {}
+
+    def points_of(i: int) -> np.ndarray:
+        if not tcfg.cache_points:
+            return load_points(samples[i], cfg)
+        if i not in cache:
+            cache[i] = load_points(samples[i], cfg)
+        return cache[i]
+
     end_epoch = tcfg.epochs if stop_after is None else min(tcfg.epochs, start_epoch + int(stop_after))
     for epoch in range(start_epoch, end_epoch):
         model.train()
@@ -303,7 +323,7 @@ def _train(cfg, tcfg, samples, out_dir, val_samples, resume, device, progress, e
         bar = tqdm(range(iters), desc=f"train epoch {epoch + 1}/{tcfg.epochs}", disable=not progress, unit="it")
         for it in bar:
             idx = order[it * tcfg.batch_size:(it + 1) * tcfg.batch_size]
-            batch = [prepare(samples[i], cfg, rng, tcfg) for i in idx]
+            batch = [prepare(samples[i], cfg, rng, tcfg, points_of(i)) for i in idx]
             loss, parts = _batch_loss(model, batch, anchors_grid, cfg, device)
             opt.zero_grad(set_to_none=True)
             loss.backward()
