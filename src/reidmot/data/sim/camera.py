@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reidmot.data.sim import raycast as rc
-from reidmot.data.sim.cast import GROUND, NONE, CastResult, FrameGeometry, cast, cast_static
+from reidmot.data.sim.cast import GROUND, NONE, Blocks, CastResult, FrameGeometry, cast, cast_static
 from reidmot.data.sim.raycast import dot3, mm3
 from reidmot.data.sim.rig import CameraModel
 
@@ -50,6 +50,7 @@ class CameraRenderer:
         self._static: dict = {}
         self._dirs_key = None
         self._dirs = None
+        self._vig = None
 
     def _rays(self, pose: np.ndarray):
         R, tr = pose[:3, :3], pose[:3, 3]
@@ -60,6 +61,11 @@ class CameraRenderer:
             self._dirs = dirs if np.array_equal(R, np.eye(3)) else mm3(dirs, R.T)
             self._dirs_key = key
         return origin, self._dirs
+
+    def _vignette(self, H: int, W: int) -> np.ndarray:
+        if self._vig is None or self._vig.shape != (H, W):
+            self._vig = _vignette_map(H, W)
+        return self._vig
 
     def cast_frame(self, geom: FrameGeometry, pose: np.ndarray, shade: bool) -> CastResult:
         """Cast every pixel's ray (``pose``: camera-to-world of this frame)."""
@@ -73,10 +79,13 @@ class CameraRenderer:
         static = self._static.get(key)
         if static is None:
             static = cast_static(geom, origin, dirs, windows, shade=shade)
-            self._static = {key: static}  # static robot: every frame reuses it
-        def blocks(centres, radii):
-            return self.camera.sphere_blocks(rc.mm3(centres - tr, R), radii)
-
+            if len(self._static) > 3:  # a moving robot: keep only recent poses
+                self._static.clear()
+            self._static[key] = static  # a static robot: every frame reuses it
+        blocks = Blocks(
+            spheres=lambda c, r: self.camera.sphere_blocks(rc.mm3(c - tr, R), r),
+            capsules=lambda a, b, r: self.camera.capsule_blocks(rc.mm3(a - tr, R), rc.mm3(b - tr, R), r),
+        )
         return cast(geom, origin, dirs, windows, blocks, shade=shade, static=static)
 
     def shade(self, res: CastResult, geom: FrameGeometry, pose: np.ndarray, light: Lighting, frame: int,
@@ -110,21 +119,27 @@ class CameraRenderer:
         sky = res.owner == NONE
         light_map[sky] = 0.95 + 0.1 * I
         img = res.albedo * light_map[..., None]
-        # haze with distance
+        # haze with distance, then vignetting
         tt = np.where(np.isfinite(res.t), res.t, 1e4).astype(np.float32)
-        haze = (1.0 - np.exp(-tt / 260.0))[..., None]
-        img = img * (1 - haze) + np.array([0.75, 0.8, 0.86], dtype=np.float32) * haze * (0.9 + 0.1 * I)
-        # vignetting
-        yy, xx = np.mgrid[0:H, 0:W]
-        r2 = ((xx - W / 2) / (W / 2)) ** 2 * 0.6 + ((yy - H / 2) / (H / 2)) ** 2 * 0.25
-        img *= (1.0 - 0.22 * r2).astype(np.float32)[..., None]
-        img = np.clip(img, 0, 1) ** (1 / 2.2)
+        haze = (1.0 - np.exp(-tt / 700.0))[..., None]
+        img += (np.array([0.75, 0.8, 0.86], dtype=np.float32) * (0.9 + 0.1 * I) - img) * haze
+        img *= self._vignette(H, W)[..., None]
+        img = np.clip(img, 0, 1, out=img) ** np.float32(1 / 2.2)
         # slight optical blur ([1, 2, 1] / 4 both ways)
-        img = 0.5 * img + 0.25 * (np.roll(img, 1, 0) + np.roll(img, -1, 0))
-        img = 0.5 * img + 0.25 * (np.roll(img, 1, 1) + np.roll(img, -1, 1))
-        gain = 1.0 + rng.normal(0, 0.01)
-        img = img * gain + rng.normal(0, self.noise, size=img.shape).astype(np.float32)
+        b = img.copy()
+        b[1:-1] = 0.5 * img[1:-1] + 0.25 * (img[:-2] + img[2:])
+        img[:, 1:-1] = 0.5 * b[:, 1:-1] + 0.25 * (b[:, :-2] + b[:, 2:])
+        img[:, 0], img[:, -1] = b[:, 0], b[:, -1]
+        gain = np.float32(1.0 + rng.normal(0, 0.01))
+        img *= gain
+        img += rng.standard_normal(size=img.shape, dtype=np.float32) * np.float32(self.noise)
         return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+def _vignette_map(H: int, W: int) -> np.ndarray:
+    yy, xx = np.mgrid[0:H, 0:W]
+    r2 = ((xx - W / 2) / (W / 2)) ** 2 * 0.6 + ((yy - H / 2) / (H / 2)) ** 2 * 0.25
+    return (1.0 - 0.22 * r2).astype(np.float32)
 
 
 def encode_png(img: np.ndarray, compress_level: int = 1) -> bytes:

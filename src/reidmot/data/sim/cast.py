@@ -58,6 +58,14 @@ class CastResult:
 WindowFn = Callable[[np.ndarray, np.ndarray], list]
 
 
+@dataclass
+class Blocks:
+    """Vectorized window functions of a sensor for one frame (world-frame inputs)."""
+
+    spheres: Callable
+    capsules: Callable
+
+
 def _occluder_sphere(o: Occluder, ground_y: float):
     c = np.array([o.x, ground_y - o.h / 2, o.z])
     if o.is_cylinder:
@@ -100,13 +108,15 @@ def _cast_people(geom, origin, dirs, blocks, shade, t, owner, albedo, normal, ow
     e_part, e_own, c_part, c_own = map(np.concatenate, (e_part, e_own, c_part, c_own))
     e_inv = np.linalg.inv(e_m)
     Ke = len(e_c)
-    centres = np.concatenate([e_c, (c_a + c_b) / 2])
-    radii = np.concatenate([np.linalg.norm(e_m, axis=1).max(1), np.linalg.norm(c_b - c_a, axis=1) / 2 + c_r])
     prim_own = np.concatenate([e_own, c_own])
     person_ids = np.array([p for p, _a, _b in geom.persons])
     for p in person_ids:
         own[int(p)] = 0
-    idx, r0, r1, c0, c1 = blocks(centres, radii)
+    ie, er0, er1, ec0, ec1 = blocks.spheres(e_c, np.linalg.norm(e_m, axis=1).max(1))
+    ic, cr0, cr1, cc0, cc1 = blocks.capsules(c_a, c_b, c_r)
+    idx = np.concatenate([ie, ic + Ke])
+    r0, r1 = np.concatenate([er0, cr0]), np.concatenate([er1, cr1])
+    c0, c1 = np.concatenate([ec0, cc0]), np.concatenate([ec1, cc1])
     if len(idx) == 0:
         return
     sizes = (r1 - r0) * (c1 - c0)
@@ -146,24 +156,26 @@ def _cast_people(geom, origin, dirs, blocks, shade, t, owner, albedo, normal, ow
     p3 = origin[None, :] + ht[:, None] * dm
     alb = np.empty((len(hr), 3))
     nrm = np.empty((len(hr), 3))
-    order = np.argsort(hp, kind="stable")
-    ups, starts = np.unique(hp[order], return_index=True)
-    ends = np.r_[starts[1:], len(order)]
-    for j, s0, s1 in zip(ups, starts, ends, strict=True):
-        sel = order[s0:s1]
-        app = geom.persons[prim_own[j]][1]
-        if j < Ke:
-            q = rc.mm3(p3[sel] - e_c[j], e_inv[j].T)
-            n = rc.mm3(q, e_inv[j])
-            nrm[sel] = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
-            alb[sel] = M.ellipsoid_albedo(app, int(e_part[j]), q, geom.ground_y - p3[sel, 1])
-        else:
-            c = j - Ke
-            pa, pb = c_a[c], c_b[c]
-            ba = pb - pa
-            sp = np.clip(rc.dot3(p3[sel] - pa, ba) / max(float(ba @ ba), 1e-12), 0.0, 1.0)
-            nrm[sel] = rc.capsule_normals(p3[sel], pa, pb, sp)
-            alb[sel] = M.capsule_albedo(app, int(c_part[c]), sp)
+    tab = M.AppearanceTable([app for _p, app, _b in geom.persons])
+    who = prim_own[hp]
+    sel = hp < Ke
+    if sel.any():
+        j = hp[sel]
+        inv = e_inv[j]
+        rel = p3[sel] - e_c[j]
+        q = inv[:, :, 0] * rel[:, 0:1] + inv[:, :, 1] * rel[:, 1:2] + inv[:, :, 2] * rel[:, 2:3]
+        n = inv[:, 0, :] * q[:, 0:1] + inv[:, 1, :] * q[:, 1:2] + inv[:, 2, :] * q[:, 2:3]  # inv^T q
+        nrm[sel] = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+        alb[sel] = M.ellipsoid_albedo_vec(tab, who[sel], e_part[j], q, geom.ground_y - p3[sel, 1])
+    sel = ~sel
+    if sel.any():
+        j = hp[sel] - Ke
+        pa, pb = c_a[j], c_b[j]
+        ba = pb - pa
+        sp = np.clip(((p3[sel] - pa) * ba).sum(1) / np.maximum((ba * ba).sum(1), 1e-12), 0.0, 1.0)
+        n = p3[sel] - (pa + sp[:, None] * ba)
+        nrm[sel] = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+        alb[sel] = M.capsule_albedo_vec(tab, who[sel], c_part[j], sp)
     albedo.reshape(-1, 3)[hr] = alb
     normal.reshape(-1, 3)[hr] = nrm
 
@@ -247,8 +259,9 @@ def cast(geom: FrameGeometry, origin: np.ndarray, dirs: np.ndarray, windows: Win
     """Cast the ray grid ``dirs (R, C, 3)`` (world frame, unit) from ``origin`` through ``geom``.
 
     ``windows(centres, radii[, corners])`` maps world bounding spheres (and optionally box corners)
-    to lists of ray blocks ``(r0, r1, c0, c1)``; ``blocks(centres, radii)`` is its vectorized form for
-    spheres, returning ``(index, r0, r1, c0, c1)`` arrays. ``static`` is a precomputed
+    to lists of ray blocks ``(r0, r1, c0, c1)``; ``blocks`` gives the vectorized forms
+    ``blocks.spheres(centres, radii)`` and ``blocks.capsules(a, b, radii)`` returning
+    ``(index, r0, r1, c0, c1)`` arrays (world-frame inputs). ``static`` is a precomputed
     :func:`cast_static` result for the same rays (it is copied, not modified).
     """
     R, C = dirs.shape[:2]

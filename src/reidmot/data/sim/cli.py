@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -29,6 +30,8 @@ def register(subparsers) -> None:
     p.add_argument("--azimuth-res", type=float, default=0.18, help="LiDAR azimuth resolution (degrees)")
     p.add_argument("--reid-crops", type=Path, default=None, metavar="DIR",
                    help="also export Market-1501-style ReID crops of every identity to DIR")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="processes rendering frames in parallel (the output does not depend on it)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -41,7 +44,7 @@ def run(args) -> int:
     cfg = SimConfig(image_width=args.width, image_height=args.height, lidar_azimuth_res=args.azimuth_res)
     t0 = time.perf_counter()
     res = simulate(args.scenario, args.frames, args.seed, args.out, seq_name=args.seq, images=not args.no_images,
-                   lidar=not args.no_lidar, progress=not args.quiet, config=cfg)
+                   lidar=not args.no_lidar, progress=not args.quiet, config=cfg, workers=args.workers)
     dt = time.perf_counter() - t0
     print(f"simulated {args.scenario!r} seed {args.seed}: {args.frames} frames in {dt:.1f} s "
           f"({dt / args.frames * 1000:.0f} ms/frame)")

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reidmot.data.sim.cast import NONE, CastResult, FrameGeometry, cast, cast_static
+from reidmot.data.sim.cast import NONE, Blocks, CastResult, FrameGeometry, cast, cast_static
 from reidmot.data.sim.raycast import dot3, mm3
 from reidmot.data.sim.rig import LIDAR_IN_CAMERA, VELO_TO_CAM_R, LidarModel
 
@@ -67,15 +67,18 @@ class LidarScanner:
             if len(self._static) > 3:
                 self._static.clear()
             self._static[key] = static
-        def blocks(centres, radii):
-            return self.lidar.sphere_blocks(mm3(centres - origin, Rl), radii, c0, c1)
+        blocks = Blocks(
+            spheres=lambda c, r: self.lidar.sphere_blocks(mm3(c - origin, Rl), r, c0, c1),
+            capsules=lambda a, b, r: self.lidar.capsule_blocks(mm3(a - origin, Rl), mm3(b - origin, Rl), r, c0, c1),
+        )
 
         res = cast(geom, origin, dirs, windows, blocks, shade=shade, max_t=self.lidar.max_range, static=static)
         return res, origin, dirs
 
     def scan(self, geom: FrameGeometry, pose: np.ndarray, rng: np.random.Generator | None,
-             noise: LidarNoise | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """One full scan: ``(points (n, 4) float32 [x, y, z, reflectance] in the LiDAR frame, owner (n,))``.
+             noise: LidarNoise | None = None, return_cast: bool = False):
+        """One full scan: ``(points (n, 4) float32 [x, y, z, reflectance] in the LiDAR frame, owner (n,))``
+        (and the noise-free :class:`CastResult` with ``return_cast``).
 
         ``rng=None`` gives the noise-free scan (no dropout, exact ranges).
         """
@@ -99,7 +102,7 @@ class LidarScanner:
         _, Rl = self.frame_axes(pose)
         pts = mm3(t[:, None] * d, Rl)  # world offsets -> LiDAR axes
         out = np.column_stack([pts, np.clip(refl, 0.0, 0.99)]).astype(np.float32)
-        return out, owner
+        return (out, owner, res) if return_cast else (out, owner)
 
 
 def encode_velodyne(points: np.ndarray) -> bytes:

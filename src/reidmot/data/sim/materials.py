@@ -113,6 +113,106 @@ def capsule_albedo(app: Appearance, part: int, s: np.ndarray) -> np.ndarray:
     return _col((0.5, 0.5, 0.5), n)
 
 
+class AppearanceTable:
+    """The appearances of several people as arrays (row ``i`` = person ``i``), for vectorized shading."""
+
+    COLOURS = ("skin", "hair", "shirt", "shirt2", "trousers", "shoes", "bag_colour")
+
+    def __init__(self, apps: list[Appearance]):
+        for name in self.COLOURS:
+            setattr(self, name, np.array([getattr(a, name) for a in apps], dtype=np.float64).reshape(-1, 3))
+        self.pattern = np.array([PATTERN_CODES[a.pattern] for a in apps], dtype=np.int64)
+        self.bag = np.array([BAG_CODES[a.bag] for a in apps], dtype=np.int64)
+        self.stripe_period = np.array([a.stripe_period for a in apps], dtype=np.float64)
+        for name in ("long_sleeves", "shorts", "long_hair", "hat"):
+            setattr(self, name, np.array([getattr(a, name) for a in apps], dtype=bool))
+
+
+PATTERN_CODES = {"solid": 0, "stripes": 1, "two_tone": 2, "logo": 3}
+BAG_CODES = {"none": 0, "backpack": 1, "shoulder": 2}
+
+
+def _put(out, mask, colours):
+    out[mask] = colours[mask] if np.ndim(colours) == 2 and len(colours) == len(out) else colours
+
+
+def ellipsoid_albedo_vec(tab: AppearanceTable, who: np.ndarray, part: np.ndarray, q: np.ndarray,
+                         height_u: np.ndarray) -> np.ndarray:
+    """Vectorized :func:`ellipsoid_albedo` for hits on several people (``who``: row in ``tab``)."""
+    n = len(who)
+    out = np.full((n, 3), 0.5)
+    front, side, up = q[:, 0], q[:, 1], q[:, 2]
+    skin, hair, shirt, shirt2 = tab.skin[who], tab.hair[who], tab.shirt[who], tab.shirt2[who]
+    trousers, bagc = tab.trousers[who], tab.bag_colour[who]
+    pattern, bag = tab.pattern[who], tab.bag[who]
+    head = part == B.HEAD
+    if head.any():
+        out[head] = skin[head]
+        long_hair = tab.long_hair[who]
+        hairm = (up > 0.42) | ((front < -0.25) & (up > np.where(long_hair, -0.75, -0.05)))
+        hairm |= (np.abs(side) > 0.8) & (up > 0.1)
+        m = head & hairm
+        out[m] = hair[m]
+        m = head & tab.hat[who] & (up > 0.55)
+        out[m] = shirt2[m]
+        m = head & (front > 0.8) & (np.abs(np.abs(side) - 0.33) < 0.12) & (np.abs(up - 0.12) < 0.08)
+        out[m] *= 0.35
+    torso = part == B.TORSO
+    if torso.any():
+        out[torso] = shirt[torso]
+        stripe = (np.floor(height_u / tab.stripe_period[who]).astype(np.int64) % 2) == 1
+        m = torso & (((pattern == 1) & stripe) | ((pattern == 2) & (up < -0.05))
+                     | ((pattern == 3) & (front > 0.55) & (np.abs(side) < 0.42) & (up > 0.0) & (up < 0.5)))
+        out[m] = shirt2[m]
+        m = torso & (((bag == 1) & (np.abs(np.abs(side) - 0.45) < 0.09) & (up > -0.3) & (front > -0.2))
+                     | ((bag == 2) & (np.abs(side - (0.9 * up - 0.1)) < 0.1)))
+        out[m] = bagc[m] * 0.7
+        m = torso & (up < -0.9)
+        out[m] = trousers[m]
+    hips = part == B.HIPS
+    if hips.any():
+        out[hips] = trousers[hips]
+        m = hips & (up > 0.78)
+        out[m] = trousers[m] * 0.45
+    bg = part == B.BAG
+    if bg.any():
+        out[bg] = bagc[bg]
+        m = bg & (np.abs(up - 0.2) < 0.08)
+        out[m] *= 0.55
+    return out
+
+
+def capsule_albedo_vec(tab: AppearanceTable, who: np.ndarray, part: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Vectorized :func:`capsule_albedo` for hits on several people."""
+    n = len(who)
+    out = np.full((n, 3), 0.5)
+    skin, shirt, shirt2 = tab.skin[who], tab.shirt[who], tab.shirt2[who]
+    trousers, shoes = tab.trousers[who], tab.shoes[who]
+    sleeve = np.where((tab.pattern[who] == 2)[:, None], shirt2, shirt)
+    long_sl, shorts = tab.long_sleeves[who], tab.shorts[who]
+    m = part == B.NECK
+    out[m] = skin[m]
+    m = part == B.UPPER_ARM
+    out[m] = sleeve[m]
+    mm = m & ~long_sl & (s > 0.55)
+    out[mm] = skin[mm]
+    m = part == B.FOREARM
+    out[m] = np.where(long_sl[:, None], sleeve, skin)[m]
+    mm = m & (s > 0.86)
+    out[mm] = skin[mm]
+    m = part == B.THIGH
+    out[m] = trousers[m]
+    mm = m & shorts & (s > 0.7)
+    out[mm] = skin[mm]
+    m = part == B.SHIN
+    out[m] = np.where(shorts[:, None], skin, trousers)[m]
+    mm = m & (s > 0.9)
+    out[mm] = shoes[mm]
+    m = part == B.FOOT
+    out[m] = shoes[m]
+    return out
+
+
 # ------------------------------------------------------------------------------------------------ occluders
 def box_albedo(kind: str, colour, l: float, w: float, h: float, local: np.ndarray, axis: np.ndarray, salt: int) -> np.ndarray:
     """Albedo of a box occluder at local hit coordinates (x along the length, y down from the centre, z across)."""

@@ -139,6 +139,26 @@ class CameraModel:
         return idx, r0[idx], r1[idx], c0[idx], c1[idx]
 
 
+    def capsule_blocks(self, a_cam: np.ndarray, b_cam: np.ndarray, radii: np.ndarray):
+        """Blocks of capsules (segments ``a``–``b`` with radii): the union of the end spheres' blocks
+        (exact: a capsule is the convex hull of its end spheres, and projection keeps hulls)."""
+        n = len(radii)
+        ia, ra0, ra1, ca0, ca1 = self.sphere_blocks(a_cam, radii)
+        ib, rb0, rb1, cb0, cb1 = self.sphere_blocks(b_cam, radii)
+        big = np.iinfo(np.int64).max
+        r0 = np.full(n, big)
+        r1 = np.full(n, -1)
+        c0 = np.full(n, big)
+        c1 = np.full(n, -1)
+        for idx, q0, q1, p0, p1 in ((ia, ra0, ra1, ca0, ca1), (ib, rb0, rb1, cb0, cb1)):
+            r0[idx] = np.minimum(r0[idx], q0)
+            r1[idx] = np.maximum(r1[idx], q1)
+            c0[idx] = np.minimum(c0[idx], p0)
+            c1[idx] = np.maximum(c1[idx], p1)
+        idx = np.flatnonzero(r1 >= 0)
+        return idx, r0[idx], r1[idx], c0[idx], c1[idx]
+
+
 @dataclass
 class LidarModel:
     """A spinning multi-beam LiDAR: ``beams`` evenly spaced elevations from ``fov_up`` to ``fov_down``
@@ -261,6 +281,36 @@ class LidarModel:
             idx = np.flatnonzero(ok)
             out.append((idx, r0[idx], r1[idx], c0[idx] - col_lo, c1[idx] - col_lo))
         return tuple(np.concatenate([o[k] for o in out]) for k in range(5))
+
+    def capsule_blocks(self, a_l, b_l, radii, col_lo=0, col_hi=None):
+        """Blocks of capsules for the LiDAR: beams from the enclosing sphere (elevation can bulge between
+        the ends), columns from the union of the end spheres' azimuth spans (azimuth is monotonic along a
+        segment). Capsules whose ends straddle the ±pi seam use the enclosing sphere."""
+        a_l = np.asarray(a_l, dtype=np.float64).reshape(-1, 3)
+        b_l = np.asarray(b_l, dtype=np.float64).reshape(-1, 3)
+        radii = np.asarray(radii, dtype=np.float64)
+        centre = (a_l + b_l) / 2
+        rad = np.linalg.norm(b_l - a_l, axis=1) / 2 + radii
+        idx, r0, r1, c0, c1 = self.sphere_blocks(centre, rad, col_lo, col_hi)
+        ia, _, _, ca0, ca1 = self.sphere_blocks(a_l, radii, col_lo, col_hi)
+        ib, _, _, cb0, cb1 = self.sphere_blocks(b_l, radii, col_lo, col_hi)
+        n = len(radii)
+        cnt = np.bincount(idx, minlength=n)
+        ca = np.bincount(ia, minlength=n)
+        cb = np.bincount(ib, minlength=n)
+        simple = (cnt == 1) & (ca == 1) & (cb == 1)
+        lo = np.zeros(n, dtype=np.int64)
+        hi = np.zeros(n, dtype=np.int64)
+        lo[ia], hi[ia] = ca0, ca1
+        lo2 = np.zeros(n, dtype=np.int64)
+        hi2 = np.zeros(n, dtype=np.int64)
+        lo2[ib], hi2[ib] = cb0, cb1
+        # a capsule's end sphere may be cut away by the column range: keep the enclosing block then
+        span_ok = simple & (np.maximum(hi, hi2) - np.minimum(lo, lo2) < (self.cols // 2))
+        sel = span_ok[idx]
+        c0 = np.where(sel, np.minimum(lo, lo2)[idx], c0)
+        c1 = np.where(sel, np.maximum(hi, hi2)[idx], c1)
+        return idx, r0, r1, c0, c1
 
 
 def make_calibration(camera: CameraModel) -> Calibration:

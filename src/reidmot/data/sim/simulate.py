@@ -183,6 +183,84 @@ def _fmt(v: float) -> str:
     return f"{v:.6f}"
 
 
+@dataclass
+class _Job:
+    run: SceneRunner
+    images: bool
+    lidar: bool
+    img_dir: Path
+    velo_dir: Path
+
+
+_JOB: _Job | None = None  # the job a forked worker process inherits
+
+
+def _frame(job: _Job, f: int) -> tuple[int, list[str], list[str], object]:
+    """Everything about frame ``f``: writes its image and scan, returns label and object lines and detections."""
+    run, cfg, seed = job.run, job.run.config, job.run.seed
+    persons = run.scene.persons
+    pose = run.scene.ego_poses[f]
+    geom = run.geometry(f)
+    P2 = run.calib.P2
+    size = (run.camera.width, run.camera.height)
+    cam = run.renderer.cast_frame(geom, pose, shade=job.images)
+    visible = cam.visible_counts(len(persons))
+    if job.lidar:
+        scan, _owner, full = run.scanner.scan(geom, pose, _rng(seed, _LIDAR, f), cfg.lidar_noise, return_cast=True)
+        c0, c1 = run.scanner.fov_cols
+        o = full.owner[:, c0:c1].ravel()
+        pts = np.bincount(o[o >= 0], minlength=len(persons))
+        atomic_write_bytes(job.velo_dir / f"{f:06d}.bin", encode_velodyne(scan))
+    else:
+        front, _, _ = run.scanner.cast_frame(geom, pose, shade=False, front_only=True)
+        pts = front.visible_counts(len(persons))
+    if job.images:
+        img = run.renderer.shade(cam, geom, pose, run.lighting, f, _rng(seed, _IMAGE, f))
+        atomic_write_bytes(job.img_dir / f"{f:06d}.png", encode_png(img, cfg.png_compress_level))
+
+    idx, boxes = run.camera_boxes(f)
+    rows = []
+    if len(idx):
+        b2d, valid = project_boxes_to_image(boxes, P2, size)
+        raw, raw_valid = project_boxes_to_image(boxes, P2, None)
+        area_raw = np.where(raw_valid, (raw[:, 2] - raw[:, 0]) * (raw[:, 3] - raw[:, 1]), 1.0)
+        area_in = np.where(valid, (b2d[:, 2] - b2d[:, 0]) * (b2d[:, 3] - b2d[:, 1]), 0.0)
+        frac_out = 1.0 - np.clip(area_in / np.maximum(area_raw, 1e-9), 0.0, 1.0)
+        dist = np.hypot(boxes[:, 0], boxes[:, 2])
+        for k, i in enumerate(idx):
+            own = cam.own.get(int(i), 0)
+            if not valid[k] or own == 0 or boxes[k, 2] < 0.5 or dist[k] > cfg.max_label_range:
+                continue
+            rows.append((k, int(i), own, int(visible[i]), float(visible[i]) / own, int(pts[i]), float(frac_out[k]),
+                         b2d[k]))
+    rows.sort(key=lambda r: persons[r[1]].track_id)
+    ped = [r for r in rows if persons[r[1]].label == "Pedestrian"]
+    det, detected = detect_frame(
+        _rng(seed, _DETECT, f), cfg.detector,
+        np.array([boxes[r[0]] for r in ped]).reshape(-1, 7),
+        np.array([r[5] for r in ped], dtype=np.float64),
+        np.array([r[4] for r in ped], dtype=np.float64),
+        run.scene.occluders, run.ground_y, np.linalg.inv(pose), P2, size,
+    )
+    det_of = {r[1]: bool(d) for r, d in zip(ped, detected, strict=True)}
+    label_lines, object_lines = [], []
+    for k, i, own, vis_px, vis, npts, fo, (x1, y1, x2, y2) in rows:
+        pl = persons[i]
+        x, y, z, ry, l, w, h = boxes[k]
+        alpha = float(wrap_angle(ry - np.arctan2(x, z)))
+        label_lines.append(" ".join([
+            str(f), str(pl.track_id), pl.label, str(int(truncation_level(fo))), str(int(occlusion_level(vis))),
+            _fmt(alpha), _fmt(x1), _fmt(y1), _fmt(x2), _fmt(y2), _fmt(h), _fmt(w), _fmt(l), _fmt(x), _fmt(y), _fmt(z),
+            _fmt(float(wrap_angle(ry))),
+        ]))
+        object_lines.append(f"{f} {pl.track_id} {own} {vis_px} {vis:.4f} {npts} {fo:.4f} {int(det_of.get(i, False))}")
+    return f, label_lines, object_lines, det
+
+
+def _frame_in_worker(f: int):
+    return _frame(_JOB, f)
+
+
 def simulate(
     scenario: str,
     num_frames: int,
@@ -193,6 +271,7 @@ def simulate(
     lidar: bool = True,
     progress: bool = False,
     config: SimConfig | None = None,
+    workers: int = 1,
 ) -> SimResult:
     """Simulate ``num_frames`` frames of ``scenario`` and write them as KITTI sequence ``seq_name``.
 
@@ -200,14 +279,16 @@ def simulate(
         scenario: ``crossing``, ``crowd``, ``long_occlusion`` or ``robot_moving``.
         num_frames: sequence length (10 frames per second).
         seed: everything (scene, motion, appearance, lighting, noise, detections) follows from it;
-            the same arguments give byte-identical files.
+            the same arguments give byte-identical files (whatever ``workers`` is).
         out_root: output folder; other sequences already there are kept (the seqmap is updated).
         seq_name: the sequence name (KITTI style, e.g. ``"0003"``).
         images: write camera frames (PNG).
         lidar: write LiDAR scans (``.bin``).
         progress: show a progress bar.
         config: sensor/detector settings (:class:`SimConfig`).
+        workers: processes rendering frames in parallel (forked; 1 = in this process).
     """
+    global _JOB
     cfg = config or SimConfig()
     out_root = Path(out_root)
     seq_name = str(seq_name)
@@ -228,69 +309,42 @@ def simulate(
                 if old.suffix in (".png", ".bin") and old.stem.isdigit() and int(old.stem) >= num_frames:
                     old.unlink()
 
-    P2 = run.calib.P2
-    size = (run.camera.width, run.camera.height)
-    label_lines, object_lines = [], []
-    dets = {}
-    frames = range(num_frames)
+    job = _Job(run, images, lidar, img_dir, velo_dir)
+    bar = None
     if progress:
         from tqdm import tqdm
 
-        frames = tqdm(frames, desc=f"sim {scenario} {seq_name}", unit="frame")
-    persons = run.scene.persons
-    for f in frames:
-        pose = run.scene.ego_poses[f]
-        geom = run.geometry(f)
-        cam = run.renderer.cast_frame(geom, pose, shade=images)
-        visible = cam.visible_counts(len(persons))
-        front, _, _ = run.scanner.cast_frame(geom, pose, shade=False, front_only=True)
-        pts = front.visible_counts(len(persons))
-        if images:
-            img = run.renderer.shade(cam, geom, pose, run.lighting, f, _rng(seed, _IMAGE, f))
-            atomic_write_bytes(img_dir / f"{f:06d}.png", encode_png(img, cfg.png_compress_level))
-        if lidar:
-            scan, _owner = run.scanner.scan(geom, pose, _rng(seed, _LIDAR, f), cfg.lidar_noise)
-            atomic_write_bytes(velo_dir / f"{f:06d}.bin", encode_velodyne(scan))
+        bar = tqdm(total=num_frames, desc=f"sim {scenario} {seq_name}", unit="frame")
+    results = []
+    workers = max(1, int(workers))
+    ctx = None
+    if workers > 1 and num_frames > 1:
+        import multiprocessing as mp
 
-        idx, boxes = run.camera_boxes(f)
-        rows = []
-        if len(idx):
-            b2d, valid = project_boxes_to_image(boxes, P2, size)
-            raw, raw_valid = project_boxes_to_image(boxes, P2, None)
-            area_raw = np.where(raw_valid, (raw[:, 2] - raw[:, 0]) * (raw[:, 3] - raw[:, 1]), 1.0)
-            area_in = np.where(valid, (b2d[:, 2] - b2d[:, 0]) * (b2d[:, 3] - b2d[:, 1]), 0.0)
-            frac_out = 1.0 - np.clip(area_in / np.maximum(area_raw, 1e-9), 0.0, 1.0)
-            dist = np.hypot(boxes[:, 0], boxes[:, 2])
-            for k, i in enumerate(idx):
-                own = cam.own.get(int(i), 0)
-                if not valid[k] or own == 0 or boxes[k, 2] < 0.5 or dist[k] > cfg.max_label_range:
-                    continue
-                rows.append((k, int(i), own, int(visible[i]), float(visible[i]) / own, int(pts[i]), float(frac_out[k])))
-        rows.sort(key=lambda r: persons[r[1]].track_id)
-        ped = [r for r in rows if persons[r[1]].label == "Pedestrian"]
-        det, detected = detect_frame(
-            _rng(seed, _DETECT, f), cfg.detector,
-            np.array([boxes[r[0]] for r in ped]).reshape(-1, 7),
-            np.array([r[5] for r in ped], dtype=np.float64),
-            np.array([r[4] for r in ped], dtype=np.float64),
-            run.scene.occluders, run.ground_y, np.linalg.inv(pose), P2, size,
-        )
-        if len(det):
-            dets[f] = det
-        det_of = {r[1]: bool(d) for r, d in zip(ped, detected, strict=True)}
-        for k, i, own, vis_px, vis, npts, fo in rows:
-            pl = persons[i]
-            x, y, z, ry, l, w, h = boxes[k]
-            alpha = float(wrap_angle(ry - np.arctan2(x, z)))
-            x1, y1, x2, y2 = project_boxes_to_image(boxes[k:k + 1], P2, size)[0][0]
-            occ = int(occlusion_level(vis))
-            tr = int(truncation_level(fo))
-            label_lines.append(" ".join([
-                str(f), str(pl.track_id), pl.label, str(tr), str(occ), _fmt(alpha),
-                _fmt(x1), _fmt(y1), _fmt(x2), _fmt(y2), _fmt(h), _fmt(w), _fmt(l), _fmt(x), _fmt(y), _fmt(z),
-                _fmt(float(wrap_angle(ry))),
-            ]))
-            object_lines.append(f"{f} {pl.track_id} {own} {vis_px} {vis:.4f} {npts} {fo:.4f} {int(det_of.get(i, False))}")
+        if "fork" in mp.get_all_start_methods():
+            ctx = mp.get_context("fork")
+    if ctx is not None:
+        _JOB = job
+        try:
+            with ctx.Pool(min(workers, num_frames)) as pool:
+                for r in pool.imap(_frame_in_worker, range(num_frames), chunksize=2):
+                    results.append(r)
+                    if bar is not None:
+                        bar.update(1)
+        finally:
+            _JOB = None
+    else:
+        for f in range(num_frames):
+            results.append(_frame(job, f))
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    results.sort(key=lambda r: r[0])
+    label_lines = [ln for r in results for ln in r[1]]
+    object_lines = [ln for r in results for ln in r[2]]
+    dets = {r[0]: r[3] for r in results if len(r[3])}
+    persons = run.scene.persons
 
     atomic_write_text(label_path, "\n".join(label_lines) + ("\n" if label_lines else ""))
     write_calibration(calib_path, run.calib)
