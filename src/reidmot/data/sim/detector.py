@@ -45,6 +45,7 @@ class DetectorConfig:
     clutter_score: tuple = (-1.0, 1.0)  # mean, sigma
     ghost_score: tuple = (0.6, 1.1)
     max_range: float = 45.0
+    person_rate: float = 0.5  # detection-probability factor for seated people (``Person``), reported as pedestrians
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -76,6 +77,7 @@ def detect_frame(
     world_to_cam: np.ndarray,
     P2: np.ndarray,
     image_size: tuple[int, int],
+    gt_detect_scale: np.ndarray | None = None,
 ) -> tuple[Detections3D, np.ndarray]:
     """Detections of one frame and, per ground-truth row, whether it was detected.
 
@@ -88,6 +90,8 @@ def detect_frame(
     u_flip = rng.uniform(size=n)
     z = rng.normal(size=(n, 9))
     p_det = (1 - cfg.base_miss) * _sigmoid((gt_points - cfg.points_50) / cfg.points_slope)
+    if gt_detect_scale is not None:
+        p_det = p_det * np.asarray(gt_detect_scale, dtype=np.float64).reshape(n)
     dist = np.hypot(gt_boxes[:, 0], gt_boxes[:, 2]) if n else np.zeros(0)
     detected = (u_det < p_det) & (dist <= cfg.max_range)
     boxes, scores = [], []

@@ -254,6 +254,10 @@ def box_albedo(kind: str, colour, l: float, w: float, h: float, local: np.ndarra
             poster = (axis == 2) & (np.abs(lx) < 0.35 * l) & (hgt > 0.6) & (hgt < h - 0.3)
             pc = np.where((np.floor((lx + l) / 0.6) % 2 == 0)[:, None], [[0.8, 0.2, 0.15]], [[0.95, 0.85, 0.3]])
             out[poster] = pc[poster]
+    elif kind == "bench":
+        slat = (np.floor((hgt + 10.0) / 0.06) % 2) == 0
+        out[slat] *= 0.8
+        out[hgt < 0.3] = (0.15, 0.15, 0.16)  # metal legs / shadow under the seat
     elif kind == "kiosk":
         panel = (np.floor((lx + lz + 5) / 0.8) % 2) == 0
         out[panel] *= 0.75

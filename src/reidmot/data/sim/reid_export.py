@@ -139,11 +139,12 @@ def export_reid_crops(
         for f, box, seg in crops:
             by_cam.setdefault(min(seg, 5) + 1, []).append((f, box))
         chosen_query = {}
-        if split == "test":
+        if split == "test" and len(by_cam) >= 2:
+            # one query per camera with at least two crops: the rest stays in the gallery, so every
+            # query has a positive from another camera
             for cam, lst in by_cam.items():
-                chosen_query[cam] = lst[int(rng.integers(len(lst)))][0]
-            if len(by_cam) < 2:  # a query needs a positive in another camera
-                chosen_query = {}
+                if len(lst) >= 2:
+                    chosen_query[cam] = lst[int(rng.integers(len(lst)))][0]
         for cam, lst in sorted(by_cam.items()):
             if len(lst) > max_per_camera:
                 sel = np.linspace(0, len(lst) - 1, max_per_camera).round().astype(int)

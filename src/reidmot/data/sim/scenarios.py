@@ -49,12 +49,12 @@ def _backdrop(rng, z_far=50.0, x_half=42.0) -> list[Occluder]:
     x = -x_half
     while x < x_half:
         wdt = float(rng.uniform(14, 22))
-        col = tuple(float(c) for c in rng.uniform(0.35, 0.75, 3) * np.array([1.0, 0.95, 0.9]))
+        col = tuple(float(c) for c in rng.uniform(0.14, 0.5, 3) * np.array([1.0, 0.95, 0.9]))
         out.append(Occluder("building", x + wdt / 2, z_far + 6 + float(rng.uniform(0, 6)), 0.0, wdt - 1.0, 12.0,
                             float(rng.uniform(9, 22)), col))
         x += wdt
     for side in (-1, 1):
-        col = tuple(float(c) for c in rng.uniform(0.35, 0.7, 3))
+        col = tuple(float(c) for c in rng.uniform(0.14, 0.45, 3))
         out.append(Occluder("building", side * (x_half - 4), z_far / 2 + 8, np.pi / 2, z_far + 4, 8.0,
                             float(rng.uniform(10, 18)), col))
     return out
@@ -151,6 +151,17 @@ def crowd(num_frames: int, rng: np.random.Generator) -> Scene:
     ] + _backdrop(rng)
     ids = _Ids()
     persons: list[PersonPlan] = []
+    # two benches with seated people: the KITTI "Person" (sitting) distractor class
+    for bx, bz, bry in ((5.5, 9.0, 0.0), (-6.0, 24.0, 0.2)):
+        occ.insert(0, Occluder("bench", bx, bz, bry, 1.8, 0.45, 0.42, (0.45, 0.3, 0.18)))
+        c, s = np.cos(bry), np.sin(bry)
+        for k in range(int(rng.integers(1, 3))):
+            off = -0.45 + 0.9 * k
+            x, z = bx + off * c, bz - off * s
+            # facing the robot: forward = -z (the box's width side faces the camera)
+            persons.append(PersonPlan(ids(), sample_appearance(rng), 0, (x - 0.0 * s, z - 0.05), [],
+                                      label="Person", static=True, heading=-np.pi / 2 - bry * 0, sitting=True,
+                                      tags=("sitting",)))
     target = 24
 
     def plan(spawn, start, n_goals):
@@ -303,9 +314,9 @@ def robot_moving(num_frames: int, rng: np.random.Generator) -> Scene:
     zz = -5.0
     while zz < length + 20:
         wdt = float(rng.uniform(10, 18))
-        col = tuple(float(c) for c in rng.uniform(0.35, 0.75, 3))
+        col = tuple(float(c) for c in rng.uniform(0.14, 0.5, 3))
         occ.append(Occluder("building", -10.0, zz + wdt / 2, np.pi / 2, wdt - 0.5, 8.0, float(rng.uniform(8, 16)), col))
-        col = tuple(float(c) for c in rng.uniform(0.35, 0.75, 3))
+        col = tuple(float(c) for c in rng.uniform(0.14, 0.5, 3))
         occ.append(Occluder("building", 18.0, zz + wdt / 2, np.pi / 2, wdt - 0.5, 8.0, float(rng.uniform(8, 20)), col))
         zz += wdt
     occ.append(Occluder("building", 4.0, length + 30, 0.0, 40.0, 10.0, 18.0, (0.6, 0.55, 0.5)))

@@ -21,7 +21,7 @@ from reidmot.data.sim.appearance import Appearance
 DT = 0.1  # seconds per frame (10 Hz)
 CAMERA_HEIGHT = 1.65  # metres above the ground (KITTI's left colour camera)
 
-OCCLUDER_KINDS = ("van", "truck", "pillar", "wall", "kiosk", "building")
+OCCLUDER_KINDS = ("van", "truck", "pillar", "wall", "kiosk", "bench", "building")
 
 
 @dataclass(frozen=True)
@@ -108,6 +108,7 @@ class PersonPlan:
     static: bool = False
     heading: float | None = None  # initial heading (radians in the x–z plane); default towards the first goal
     tags: tuple[str, ...] = ()
+    sitting: bool = False  # seated (a ``Person`` distractor on a bench); implies ``static``
 
 
 @dataclass

@@ -142,7 +142,7 @@ class SceneRunner:
         self.renderer = CameraRenderer(self.camera, self.ground_y, self.config.image_noise)
         self.scanner = LidarScanner(self.config.lidar())
         self.lighting = make_lighting(num_frames, _rng(seed, _LIGHT))
-        self.sizes = np.array([box_size(p.appearance) for p in self.scene.persons]).reshape(-1, 3)
+        self.sizes = np.array([box_size(p.appearance, p.sitting) for p in self.scene.persons]).reshape(-1, 3)
 
     @property
     def num_frames(self) -> int:
@@ -170,9 +170,10 @@ class SceneRunner:
             x, z = self.traj.pos[frame, i]
             if np.hypot(x - pose[0, 3], z - pose[2, 3]) > self.config.render_range:
                 continue
-            app = self.scene.persons[i].appearance
+            pl = self.scene.persons[i]
+            app = pl.appearance
             bp = body_world(app, x, z, self.ground_y, self.traj.heading[frame, i], self.traj.phase[frame, i],
-                            self.traj.speed[frame, i])
+                            self.traj.speed[frame, i], pl.sitting)
             persons.append((int(i), app, bp))
             ground.append((x, z))
         return FrameGeometry(self.ground_y, self.scene.road, self.scene.occluders, persons,
@@ -234,13 +235,15 @@ def _frame(job: _Job, f: int) -> tuple[int, list[str], list[str], object]:
             rows.append((k, int(i), own, int(visible[i]), float(visible[i]) / own, int(pts[i]), float(frac_out[k]),
                          b2d[k]))
     rows.sort(key=lambda r: persons[r[1]].track_id)
-    ped = [r for r in rows if persons[r[1]].label == "Pedestrian"]
+    ped = [r for r in rows if persons[r[1]].label in ("Pedestrian", "Person")]
     det, detected = detect_frame(
         _rng(seed, _DETECT, f), cfg.detector,
         np.array([boxes[r[0]] for r in ped]).reshape(-1, 7),
         np.array([r[5] for r in ped], dtype=np.float64),
         np.array([r[4] for r in ped], dtype=np.float64),
         run.scene.occluders, run.ground_y, np.linalg.inv(pose), P2, size,
+        # seated people (the Person distractor class) are sometimes taken for pedestrians
+        gt_detect_scale=np.array([1.0 if persons[r[1]].label == "Pedestrian" else cfg.detector.person_rate for r in ped]),
     )
     det_of = {r[1]: bool(d) for r, d in zip(ped, detected, strict=True)}
     label_lines, object_lines = [], []
