@@ -76,6 +76,22 @@ def test_same_seed_same_bytes(tmp_path):
     assert _digest(c)["training/label_02/0000.txt"] != da["training/label_02/0000.txt"]
 
 
+def test_workers_give_the_same_files(tmp_path):
+    simulate("crowd", 4, 5, tmp_path / "one", config=LOW, workers=1)
+    simulate("crowd", 4, 5, tmp_path / "two", config=LOW, workers=2)
+    assert _digest(tmp_path / "one") == _digest(tmp_path / "two")
+
+
+def test_rerun_leaves_no_stale_frames(tmp_path):
+    simulate("crossing", 5, 0, tmp_path, config=LOW)
+    simulate("crossing", 3, 1, tmp_path, config=LOW)
+    assert sorted(p.name for p in (tmp_path / "training" / "image_02" / "0000").iterdir()) == [
+        "000000.png", "000001.png", "000002.png"]
+    simulate("crossing", 3, 1, tmp_path, images=False, lidar=False, config=LOW)
+    assert not (tmp_path / "training" / "image_02" / "0000").exists()
+    assert not (tmp_path / "training" / "velodyne" / "0000").exists()
+
+
 def test_labels_do_not_depend_on_sensor_flags(tmp_path):
     full, bare = tmp_path / "full", tmp_path / "bare"
     simulate("crowd", 3, 2, full, config=LOW)

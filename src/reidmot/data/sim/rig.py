@@ -121,19 +121,15 @@ class CameraModel:
         r = np.asarray(radii, dtype=np.float64)
         fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
         x, y, z = c[:, 0], c[:, 1], c[:, 2]
-        near = z - r <= 0.05
-        zn = np.where(near, 1.0, z - r)
-        zf = z + r
+        # the part of the sphere in front of the near plane has x/z, y/z between these corner values
+        zn = np.maximum(z - r, 0.05)
+        zf = np.maximum(z + r, 0.05)
         us = np.stack([(x - r) / zn, (x - r) / zf, (x + r) / zn, (x + r) / zf])
         vs = np.stack([(y - r) / zn, (y - r) / zf, (y + r) / zn, (y + r) / zf])
-        c0 = np.floor(cx + fx * us.min(0)).astype(np.int64) - 1
-        c1 = np.ceil(cx + fx * us.max(0)).astype(np.int64) + 2
-        r0 = np.floor(cy + fy * vs.min(0)).astype(np.int64) - 1
-        r1 = np.ceil(cy + fy * vs.max(0)).astype(np.int64) + 2
-        c0 = np.where(near, 0, np.clip(c0, 0, self.width))
-        c1 = np.where(near, self.width, np.clip(c1, 0, self.width))
-        r0 = np.where(near, 0, np.clip(r0, 0, self.height))
-        r1 = np.where(near, self.height, np.clip(r1, 0, self.height))
+        c0 = np.clip(np.floor(cx + fx * us.min(0)) - 1, 0, self.width).astype(np.int64)
+        c1 = np.clip(np.ceil(cx + fx * us.max(0)) + 2, 0, self.width).astype(np.int64)
+        r0 = np.clip(np.floor(cy + fy * vs.min(0)) - 1, 0, self.height).astype(np.int64)
+        r1 = np.clip(np.ceil(cy + fy * vs.max(0)) + 2, 0, self.height).astype(np.int64)
         ok = (z + r > 0.05) & (c1 > c0) & (r1 > r0)
         idx = np.flatnonzero(ok)
         return idx, r0[idx], r1[idx], c0[idx], c1[idx]

@@ -308,9 +308,12 @@ def simulate(
     for d, on in ((img_dir, images), (velo_dir, lidar)):
         if on:
             d.mkdir(parents=True, exist_ok=True)
-            for old in d.iterdir():  # a shorter rerun must not leave stale frames behind
-                if old.suffix in (".png", ".bin") and old.stem.isdigit() and int(old.stem) >= num_frames:
+        if d.is_dir():  # a rerun must not leave stale frames of an earlier run behind
+            for old in d.iterdir():
+                if old.suffix in (".png", ".bin") and old.stem.isdigit() and (not on or int(old.stem) >= num_frames):
                     old.unlink()
+            if not on and not any(d.iterdir()):
+                d.rmdir()
 
     job = _Job(run, images, lidar, img_dir, velo_dir)
     bar = None
