@@ -102,6 +102,8 @@ class OnnxEmbedder(Embedder):
         if num_threads:
             so.intra_op_num_threads = int(num_threads)
             so.inter_op_num_threads = 1
+        # no busy-waiting worker threads: the embedder shares the CPU with the tracker and the detector
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
         src = str(model) if isinstance(model, (str, Path)) else model
         if isinstance(src, str) and not Path(src).is_file():
             raise FileNotFoundError(f"ONNX model not found: {src}")

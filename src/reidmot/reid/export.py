@@ -40,21 +40,27 @@ def export_onnx_bytes(model, opset: int = DEFAULT_OPSET, dynamic_batch: bool = T
     h, w = model.input_size
     dummy = torch.zeros(2, 3, h, w)
     buf = io.BytesIO()
-    # traced with autograd on: that keeps nn.MultiheadAttention off its fused fast path
-    # (aten::_native_multi_head_attention has no ONNX symbolic), so ViTs export too
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(
-            _InferenceWrapper(m),
-            (dummy,),
-            buf,
-            input_names=["input"],
-            output_names=["embedding"],
-            dynamic_axes={"input": {0: "batch"}, "embedding": {0: "batch"}} if dynamic_batch else None,
-            opset_version=opset,
-            dynamo=False,
-            do_constant_folding=True,
-        )
+    # nn.MultiheadAttention's fused fast path (aten::_native_multi_head_attention) has no ONNX symbolic:
+    # switch it off while tracing so ViTs export too, and restore the user's setting afterwards.
+    # Constant folding is left to onnxruntime (it folds at session creation; tracing-time folding is slow).
+    fastpath = torch.backends.mha.get_fastpath_enabled()
+    torch.backends.mha.set_fastpath_enabled(False)
+    try:
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(
+                _InferenceWrapper(m),
+                (dummy,),
+                buf,
+                input_names=["input"],
+                output_names=["embedding"],
+                dynamic_axes={"input": {0: "batch"}, "embedding": {0: "batch"}} if dynamic_batch else None,
+                opset_version=opset,
+                dynamo=False,
+                do_constant_folding=False,
+            )
+    finally:
+        torch.backends.mha.set_fastpath_enabled(fastpath)
     proto = onnx.load_from_string(buf.getvalue())
     cfg = model.config.to_dict()
     cfg["embedding_dim"] = int(model.embedding_dim)

@@ -264,7 +264,10 @@ def build_backbone(name: str, pretrained=False, input_size=DEFAULT_INPUT_SIZE, n
         path = _torchvision_weights_file(tv_name) if pretrained is True else Path(pretrained)
         sd = _load_state_dict_file(path)
         # ImageNet files carry the 1000-class head; a file without it (backbone-only) is fine too
-        res = tv.load_state_dict(sd, strict=False)
+        try:
+            res = tv.load_state_dict(sd, strict=False)
+        except RuntimeError as err:  # shape mismatches
+            raise ValueError(f"{path}: not {tv_name} weights ({str(err).splitlines()[-1].strip()})") from None
         bad = [k for k in res.missing_keys if not k.startswith(("fc.", "classifier.", "head.", "heads."))]
         if bad or res.unexpected_keys:
             raise ValueError(f"{path}: not {tv_name} weights (missing {bad[:5]}, unexpected {res.unexpected_keys[:5]})")
