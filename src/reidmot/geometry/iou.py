@@ -1,12 +1,9 @@
 """Vectorized pairwise overlap measures for yaw-rotated 3D boxes.
 
-All functions take ``boxes_a (n, 7)`` and ``boxes_b (m, 7)`` as ``[x, y, z, ry, l, w, h]`` in the
-rectified camera frame (``(x, y, z)`` the bottom centre, y down) and return an ``(n, m)`` matrix.
-The bird's-eye view is the camera ``x``–``z`` plane; heights are intervals ``[y - h, y]``.
-
-No Python loop runs over pairs: the intersection of two rotated rectangles is computed by clipping
-each edge of one rectangle against the other (Cyrus–Beck), and the convex hull needed by GIoU by
-pruning reflex vertices of the angle-sorted corner set; both are batched over all ``n * m`` pairs.
+All box functions take ``boxes_a (n, 7)`` and ``boxes_b (m, 7)`` as ``[x, y, z, ry, l, w, h]`` in the
+rectified camera frame (``(x, y, z)`` the bottom centre, y down; metres and radians) and return an
+``(n, m)`` matrix. The bird's-eye view (BEV) is the camera ``x``–``z`` plane; heights are the
+intervals ``[y - h, y]``.
 
 Definitions (following AB3DMOT / Rezatofighi et al.):
 
@@ -14,81 +11,153 @@ Definitions (following AB3DMOT / Rezatofighi et al.):
 * ``U = vol(A) + vol(B) - I``;  ``IoU3D = I / U``
 * ``C = area(convex hull of A ∪ B in BEV) * extent of the union of the height intervals``
 * ``GIoU3D = I / U - (C - U) / C``   (in ``(-1, 1]``)
+
+How the BEV terms of boxes are computed, with no Python loop over pairs and a fixed number of NumPy
+calls per matrix (small matrices — a few detections × a few tracks, the usual tracking case — cost
+little more than a single pair):
+
+1. **Side table.** For every pair, the signed distance of each corner of one rectangle to each edge
+   line of the other (``> 0`` inside) and its rate of change along each edge of the first, in both
+   orders, plus the cross products of the corners. It is one stack of small matrix products of
+   homogeneous corner/edge rows with edge-line columns, and those come from one linear map of the
+   products of per-box parameters (:func:`_footprint_maps`).
+2. **Intersection** by Green's theorem: the boundary of ``A ∩ B`` is the part of A's edges inside
+   B plus the part of B's edges inside A. Each edge is clipped against the other rectangle's two
+   slabs (Cyrus–Beck) and contributes ``(t_hi - t_lo) · cross(p_i, p_{i+1}) / 2``.
+3. **Convex hull** of ``A ∪ B``: its edges are A's edges with every corner of B on their inner side,
+   B's edges with every corner of A on their inner side, and the *bridges* ``a_i → b_k`` (or
+   ``b_k → a_i``) with both neighbours of each end on their left — four signs that are already in
+   the side table. ``2 · area = Σ cross(start, end)`` over the hull edges.
+
+Degenerate configurations (identical boxes, touching or collinear edges, a corner on an edge) are
+resolved by *simulation of simplicity*: B is moved by a fixed translation of 1e-9 m in a generic
+direction (:data:`_SHIFT`), so that no side value is a coincidental zero. Every decision is then that
+of one valid configuration, and the results differ from the exact ones by less than about 1e-9 m ×
+the perimeter (identical boxes give IoU = 1 - O(1e-9), touching boxes IoU = 0).
+
+Small matrices (at most :data:`_SMALL_PAIRS` pairs) compare all ``n + m`` boxes with all in one
+table (part of it unused: fewer, larger NumPy calls); larger ones build the A-vs-B and B-vs-A
+tables separately, in row blocks of about :data:`_MAX_PAIRS_PER_BLOCK` pairs, which bounds the
+temporary memory (about 4 KiB per pair).
+
+:func:`polygon_intersection_area` (general convex polygons, used by the LiDAR NMS) resolves
+degenerate contacts exactly instead, by symbolic perturbation: a side value within a tolerance of
+zero takes the sign it would have if B were moved by an infinitesimal translation.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from reidmot.geometry.boxes import _shoelace, as_boxes, bev_corners, box_volume
+from reidmot.geometry.boxes import _shoelace, as_boxes
 
 _EPS = 1e-9
+#: B is moved by this translation (metres, a generic direction) before anything is evaluated:
+#: "simulation of simplicity". Identical boxes, touching or collinear edges and corners on edges
+#: then stop being exact coincidences (side values of the order of 1e-9 m instead of rounding noise
+#: around zero), every decision is that of one valid configuration, and areas change by less than
+#: 1e-9 m × the perimeter (relative errors below 1e-8 for boxes of a few dm).
+_SHIFT = 1e-9 * np.array([np.cos(0.9372310543), np.sin(0.9372310543)])
+#: matrices with more pairs than this are processed in row blocks of about this many pairs
+_MAX_PAIRS_PER_BLOCK = 4096
+#: general polygons: side values within this (relative to the squared largest edge) of zero are
+#: ties, broken by the sign they take when B moves by an infinitesimal ε·_TIE_V
+_TOL_SIDE = 1e-9
+#: general polygons: |rate| at or below this (relative, as above) means an edge parallel to a line
+_TOL_PARALLEL = 1e-10
+_TIE_V = np.array([np.cos(0.9372310543), np.sin(0.9372310543)])
+#: stands for "no bound" / "empty" in the Cyrus–Beck parameters of parallel edges
+_BIG = 1e300
+
+#: a box's corner i is centre + F_i·hl·û + L_i·hw·v̂ (counter-clockwise in the x–z plane)
+_CORNER_F = np.array([1.0, -1.0, -1.0, 1.0])
+_CORNER_L = np.array([1.0, 1.0, -1.0, -1.0])
+_PREV = np.array([3, 0, 1, 2])  # index of the previous corner / edge
+#: (x, y) @ _ROT90 = (-y, x), the left normal of an edge; a @ (b @ _HALF_ROT) = cross(a, b) / 2
+_ROT90 = np.array([[0.0, 1.0], [-1.0, 0.0]])
+_HALF_ROT = -0.5 * _ROT90
 
 
-def _cross(ax, ay, bx, by):
-    return ax * by - ay * bx
-
-
-def _fold(op, arr: np.ndarray, axis: int) -> np.ndarray:
-    """Reduce a short axis with a binary ufunc by slicing (much faster than ``ufunc.reduce`` on tiny axes)."""
-    arr = np.moveaxis(arr, axis, 0)
-    out = arr[0]
-    for i in range(1, arr.shape[0]):
-        out = op(out, arr[i])
+# ---------------------------------------------------------------------------------------------
+# general convex polygons
+# ---------------------------------------------------------------------------------------------
+def _fold(op, arr: np.ndarray) -> np.ndarray:
+    """Reduce the (short) last axis with a binary ufunc by slicing (faster than ``ufunc.reduce``)."""
+    out = arr[..., 0]
+    for i in range(1, arr.shape[-1]):
+        out = op(out, arr[..., i])
     return out
 
 
-def polygon_intersection_area(poly_a: np.ndarray, poly_b: np.ndarray) -> np.ndarray:
-    """Area of the intersection of convex CCW polygons, batched: ``(..., k, 2)`` each → ``(...)``.
+def _tie_signs(edges: np.ndarray) -> np.ndarray:
+    """``sign(cross(e, v))`` per edge ``(..., k, 2) → (..., k)``: how the tie direction ``v`` moves a
+    point across the edge's line."""
+    return np.sign(edges[..., 0] * _TIE_V[1] - edges[..., 1] * _TIE_V[0])
 
-    Uses Green's theorem: the boundary of ``A ∩ B`` consists of the parts of A's edges inside B
-    and the parts of B's edges inside A. Each edge is clipped against the other polygon's
-    half-planes (Cyrus–Beck). Edges lying on the other polygon's boundary are counted once (A's
-    edges use closed half-planes, B's open ones), so identical or edge-sharing boxes are exact.
+
+def _clip_edges(side: np.ndarray, rate: np.ndarray, tie: np.ndarray, edge_cross: np.ndarray,
+                tol_side: float, tol_parallel: float) -> np.ndarray:
+    """Twice the area contributed by the parts of X's edges inside Y (Cyrus–Beck), ``(...)``.
+
+    Args:
+        side: ``(..., i, j)`` side value of X's vertex ``i`` w.r.t. Y's edge line ``j`` (``> 0`` inside).
+        rate: ``(..., i, j)`` its change along X's edge ``i`` (vertex ``i`` at ``t = 0``, ``i + 1`` at 1).
+        tie: ``(..., 1, j)`` sign given to a side value within ``tol_side`` of zero.
+        edge_cross: ``(..., i)`` ``cross(p_i, p_{i+1})`` of X's edges.
+    """
+    sign = np.where(np.abs(side) <= tol_side, tie, np.sign(side))
+    parallel = np.abs(rate) <= tol_parallel
+    # a parallel edge is wholly inside (bound t >= -BIG: none) or wholly outside (t >= BIG: empty)
+    r = np.where(parallel, 1.0, rate)
+    t = np.where(parallel, sign * _BIG, side) / -r  # side + t·rate = 0
+    t_lo = np.maximum(_fold(np.maximum, np.where(r > 0, t, -np.inf)), 0.0)
+    t_hi = np.minimum(_fold(np.minimum, np.where(r < 0, t, np.inf)), 1.0)
+    return _fold(np.add, np.maximum(t_hi - t_lo, 0.0) * edge_cross)
+
+
+def polygon_intersection_area(poly_a: np.ndarray, poly_b: np.ndarray) -> np.ndarray:
+    """Area of the intersection of convex counter-clockwise polygons, batched.
+
+    ``poly_a (..., ka, 2)`` and ``poly_b (..., kb, 2)`` (batch shapes broadcast) → ``(...)``, any
+    length unit. The polygons must be strictly convex (no repeated or collinear consecutive
+    vertices). Shared or collinear edges and touching polygons are handled exactly (see the module
+    docstring; tolerances relative to the largest edge).
     """
     a = np.asarray(poly_a, dtype=np.float64)
     b = np.asarray(poly_b, dtype=np.float64)
     shape = np.broadcast_shapes(a.shape[:-2], b.shape[:-2])
-    a = np.ascontiguousarray(np.broadcast_to(a, shape + a.shape[-2:])).reshape(-1, a.shape[-2], 2)
-    b = np.ascontiguousarray(np.broadcast_to(b, shape + b.shape[-2:])).reshape(-1, b.shape[-2], 2)
-    area = _clipped_edges_area(a, b, closed=True) + _clipped_edges_area(b, a, closed=False)
-    return np.maximum(area, 0.0).reshape(shape)
-
-
-def _clipped_edges_area(edges_of: np.ndarray, clip_by: np.ndarray, closed: bool) -> np.ndarray:
-    """Sum over edges of ``edges_of`` (P, k, 2) of ``cross(p0, p1) / 2`` for the part inside ``clip_by``."""
-    px, py = edges_of[..., 0], edges_of[..., 1]  # (P, k)
-    dx = np.roll(px, -1, axis=1) - px
-    dy = np.roll(py, -1, axis=1) - py
-    qx, qy = clip_by[..., 0], clip_by[..., 1]  # (P, k2)
-    ex = np.roll(qx, -1, axis=1) - qx
-    ey = np.roll(qy, -1, axis=1) - qy
-    # side of p0 w.r.t. clip edge j: cross(e_j, p0 - q_j) >= 0 is inside (left of a CCW edge);
-    # along the edge p(t) = p0 + t d the side changes by t * cross(e_j, d).
-    s0 = ex[:, None, :] * (py[:, :, None] - qy[:, None, :]) - ey[:, None, :] * (px[:, :, None] - qx[:, None, :])
-    ds = ex[:, None, :] * dy[:, :, None] - ey[:, None, :] * dx[:, :, None]
-    elen = np.abs(ex) + np.abs(ey)
-    dlen = np.abs(dx) + np.abs(dy)
-    tol = 1e-10 * (elen[:, None, :] * (dlen[:, :, None] + 1.0))
-    parallel = np.abs(ds) <= tol
-    out_par = parallel & ((s0 < -tol) if closed else (s0 <= tol))
-    safe = np.where(parallel, 1.0, ds)
-    t_cross = -s0 / safe
-    t_lo = np.maximum(_fold(np.maximum, np.where(~parallel & (ds > 0), t_cross, 0.0), 2), 0.0)
-    t_hi = np.minimum(_fold(np.minimum, np.where(~parallel & (ds < 0), t_cross, 1.0), 2), 1.0)
-    valid = (~_fold(np.logical_or, out_par, 2)) & (t_hi > t_lo)
-    # cross(p0 + lo d, p0 + hi d) = (hi - lo) * cross(p0, d)
-    contrib = np.where(valid, (t_hi - t_lo) * (px * dy - py * dx), 0.0)
-    return 0.5 * _fold(np.add, contrib, 1)
+    a = np.broadcast_to(a, shape + a.shape[-2:]).reshape(-1, a.shape[-2], 2)
+    b = np.broadcast_to(b, shape + b.shape[-2:]).reshape(-1, b.shape[-2], 2)
+    if a.shape[0] == 0:
+        return np.zeros(shape)
+    origin = b[:, :1, :]  # per-pair origin: keeps the cross products small
+    a, b = a - origin, b - origin
+    ea = np.roll(a, -1, axis=1) - a
+    eb = np.roll(b, -1, axis=1) - b
+    na, nb = ea @ _ROT90, eb @ _ROT90  # left (inward) normals
+    scale = max(np.abs(ea).max(), np.abs(eb).max())
+    tol_side, tol_par = _TOL_SIDE * scale * scale, _TOL_PARALLEL * scale * scale
+    # side of a vertex p w.r.t. the line through q along e: cross(e, p - q) = n·p - n·q
+    side_ab = a @ nb.transpose(0, 2, 1) - np.einsum("pkx,pkx->pk", nb, b)[:, None, :]
+    side_ba = b @ na.transpose(0, 2, 1) - np.einsum("pkx,pkx->pk", na, a)[:, None, :]
+    cross_a = a[..., 0] * ea[..., 1] - a[..., 1] * ea[..., 0]  # cross(p_i, p_{i+1})
+    cross_b = b[..., 0] * eb[..., 1] - b[..., 1] * eb[..., 0]
+    # B is the polygon moved by the tie-breaking translation δ: the side of A's vertex w.r.t. B's
+    # edge f changes by -cross(f, δ), that of B's vertex w.r.t. A's edge e by +cross(e, δ)
+    area2 = (_clip_edges(side_ab, ea @ nb.transpose(0, 2, 1), -_tie_signs(eb)[:, None, :], cross_a, tol_side, tol_par)
+             + _clip_edges(side_ba, eb @ na.transpose(0, 2, 1), _tie_signs(ea)[:, None, :], cross_b, tol_side, tol_par))
+    return np.maximum(0.5 * area2, 0.0).reshape(shape)
 
 
 def convex_hull_area(points: np.ndarray) -> np.ndarray:
     """Area of the convex hull of point sets, batched: ``(..., k, 2)`` → ``(...)``.
 
-    Points are sorted by angle about their centroid and the strictly reflex vertices of the resulting
-    star-shaped polygon are pruned until none is left. A reflex vertex of a polygon that is star-shaped
-    about an interior point is never a hull vertex, so all of them can go at once; duplicate and
-    collinear points may stay, as they add nothing to the area. At most ``k - 3`` rounds are needed.
+    General point sets (any order; duplicates and collinear points allowed). Points are sorted by
+    angle about their centroid and the strictly reflex vertices of the resulting star-shaped polygon
+    are pruned until none is left. A reflex vertex of a polygon that is star-shaped about an
+    interior point is never a hull vertex, so all of them can go at once; duplicate and collinear
+    points may stay, as they add nothing to the area. At most ``k - 3`` rounds are needed.
+    (The box functions use the two-rectangle hull of the module docstring instead.)
     """
     pts = np.asarray(points, dtype=np.float64)
     batch_shape = pts.shape[:-2]
@@ -126,23 +195,203 @@ def convex_hull_area(points: np.ndarray) -> np.ndarray:
     return np.abs(0.5 * contrib.sum(axis=1)).reshape(batch_shape)
 
 
-def _pairwise_bev(boxes_a: np.ndarray, boxes_b: np.ndarray):
-    ca = bev_corners(boxes_a)  # (n, 4, 2)
-    cb = bev_corners(boxes_b)
-    n, m = ca.shape[0], cb.shape[0]
-    pa = np.broadcast_to(ca[:, None], (n, m, 4, 2))
-    pb = np.broadcast_to(cb[None, :], (n, m, 4, 2))
-    return pa, pb
+# ---------------------------------------------------------------------------------------------
+# boxes: rectangles in the bird's-eye view
+# ---------------------------------------------------------------------------------------------
+#: a box's parameters ``u = [cx, cz, c, s, l, w, 1]`` (centre in x–z, ``c, s = cos ry, sin ry``, length
+#: and width, metres); the linear maps of :func:`_footprint_maps` act on all products ``u_a · u_b``
+_U = ("cx", "cz", "c", "s", "l", "w", "one")
+#: the monomials the maps are written in, as (factor a, factor b, coefficient)
+_MONOMIALS = {
+    "cx": ("cx", "one", 1.0), "cz": ("cz", "one", 1.0), "c": ("c", "one", 1.0), "s": ("s", "one", 1.0),
+    "hlc": ("l", "c", 0.5), "hls": ("l", "s", 0.5), "hwc": ("w", "c", 0.5), "hws": ("w", "s", 0.5),
+    "hl": ("l", "one", 0.5), "hw": ("w", "one", 0.5), "one": ("one", "one", 1.0),
+    "c_cx": ("c", "cx", 1.0), "s_cx": ("s", "cx", 1.0), "c_cz": ("c", "cz", 1.0), "s_cz": ("s", "cz", 1.0),
+}
+#: edge line j of a box is stored in column c = 2·k + half with j = k + 2·half, so that the two
+#: lines of a slab (j, j + 2) are the two halves: _LINE_OF_COLUMN[c] = j (an involution)
+_LINE_OF_COLUMN = np.array([0, 2, 1, 3])
+#: the column of the line before (j - 1) the line in each column: the lines of columns 3, 2, 0, 1
+_PREV_COLUMN = np.array([3, 2, 0, 1])
 
 
-def _height_terms(a: np.ndarray, b: np.ndarray):
-    top_a, bot_a = a[:, 1] - a[:, 6], a[:, 1]  # y down: top = y - h
-    top_b, bot_b = b[:, 1] - b[:, 6], b[:, 1]
-    lo = np.maximum(top_a[:, None], top_b[None, :])
-    hi = np.minimum(bot_a[:, None], bot_b[None, :])
-    overlap = np.maximum(hi - lo, 0.0)
-    union_extent = np.maximum(bot_a[:, None], bot_b[None, :]) - np.minimum(top_a[:, None], top_b[None, :])
-    return overlap, union_extent
+def _footprint_maps() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Linear maps ``(49, ·)`` from the products ``u ⊗ u`` of a box's parameters to its table entries.
+
+    In the (x, z) plane the forward axis is ``û = (c, -s)`` and the lateral axis ``v̂ = (s, c)``;
+    corner ``i`` is ``centre + F_i·hl·û + L_i·hw·v̂`` (``hl, hw = l/2, w/2``; counter-clockwise)
+    and edge ``e_i`` runs from corner ``i`` to corner ``i + 1``.
+
+    * rows (8 per box, homogeneous): the 4 corners ``[x, z, 1]``, then the 4 edges reversed
+      ``[-dx, -dz, 0]`` — a row times a line gives the side value of a corner, or minus its rate
+      along an edge;
+    * lines (4 per box, in column order, see :data:`_LINE_OF_COLUMN`): ``[n_x, n_z, k]`` with the
+      unit inward normal ``n``, the side of a point ``p`` being ``n·p + k`` (metres, ``> 0``
+      inside). Edge 0 lies at lateral ``+hw`` (``n = -v̂``), edge 1 at forward ``-hl`` (``n = û``),
+      edge 2 at lateral ``-hw`` (``n = v̂``), edge 3 at forward ``+hl`` (``n = -û``), and
+      ``k = h - n·centre`` with ``û·centre = c·cx - s·cz`` and ``v̂·centre = s·cx + c·cz``;
+    * then 4 cross columns ``[z, -x, 0] / 2`` of the corners ``q_k``, so that a corner row times one
+      is ``cross(p_i, q_k) / 2``;
+    * turned edges (4 per box): ``(e_z, -e_x) / 2``, so that ``p_i ·`` it is ``cross(p_i, e_i) / 2``.
+    """
+    index = {name: i for i, name in enumerate(_U)}
+    rows = np.zeros((7, 7, 8, 3))
+    lines = np.zeros((7, 7, 8, 3))
+    turned = np.zeros((7, 7, 4, 2))
+
+    def put(target, at, coefs: dict[str, float], scale: float = 1.0) -> None:
+        for name, coef in coefs.items():
+            a, b, k = _MONOMIALS[name]
+            target[(index[a], index[b]) + at] += scale * k * coef
+
+    for i in range(4):
+        f, lat = _CORNER_F[i], _CORNER_L[i]
+        px = {"cx": 1.0, "hlc": f, "hws": lat}  # F·hl·û + L·hw·v̂ = (F·hl·c + L·hw·s,
+        pz = {"cz": 1.0, "hls": -f, "hwc": lat}  # -F·hl·s + L·hw·c)
+        put(rows, (i, 0), px)
+        put(rows, (i, 1), pz)
+        put(rows, (i, 2), {"one": 1.0})
+        put(lines, (4 + i, 0), pz, 0.5)  # cross(p, q) / 2 = (p_x q_z - p_z q_x) / 2
+        put(lines, (4 + i, 1), px, -0.5)
+        df, dl = _CORNER_F[(i + 1) % 4] - f, _CORNER_L[(i + 1) % 4] - lat
+        ex, ez = {"hlc": df, "hws": dl}, {"hls": -df, "hwc": dl}  # edge i
+        put(rows, (4 + i, 0), ex, -1.0)
+        put(rows, (4 + i, 1), ez, -1.0)
+        put(turned, (i, 0), ez, 0.5)
+        put(turned, (i, 1), ex, -0.5)
+    alpha = {"c_cx": 1.0, "s_cz": -1.0}  # û·centre
+    beta = {"s_cx": 1.0, "c_cz": 1.0}  # v̂·centre
+    by_line = (  # n_x, n_z, h, n·centre = sign · (α or β)
+        ({"s": -1.0}, {"c": -1.0}, "hw", beta, -1.0),  # n = -v̂
+        ({"c": 1.0}, {"s": -1.0}, "hl", alpha, 1.0),  # n = û
+        ({"s": 1.0}, {"c": 1.0}, "hw", beta, 1.0),  # n = v̂
+        ({"c": -1.0}, {"s": 1.0}, "hl", alpha, -1.0),  # n = -û
+    )
+    for c, j in enumerate(_LINE_OF_COLUMN):
+        nx, nz, h, n_centre, sgn = by_line[j]
+        put(lines, (c, 0), nx)
+        put(lines, (c, 1), nz)
+        put(lines, (c, 2), {h: 1.0})
+        put(lines, (c, 2), n_centre, -sgn)
+    return rows.reshape(49, 24), lines.reshape(49, 24), turned.reshape(49, 8)
+
+
+_M_ROWS, _M_LINES, _M_TURNED = _footprint_maps()
+_PHASE = np.array([0.0, np.pi / 2])  # cos(ry - π/2) = sin(ry)
+#: the rates given to parallel edges, per half of the slab columns (lines 0, 1 | lines 2, 3)
+_SLAB_EPS = np.array([[1e-200], [-1e-200]])
+_ONES4 = np.ones(4)
+_ONES16 = np.ones(16)
+
+
+class _Footprints:
+    """The BEV rectangles of ``boxes (K, 7)``: the first ``n`` of set A, the others of set B, which are
+    moved by :data:`_SHIFT`.
+
+    Attributes:
+        rows: ``(K, 8, 3)`` corner and reversed-edge rows (see :func:`_footprint_maps`).
+        lines: ``(3, 8, K)`` ``[coordinate, column, box]``: the 4 edge lines (column ``c = 2·k +
+            half``) and the 4 cross columns.
+        half_cross: ``(K, 4)`` ``cross(p_i, p_{i+1}) / 2`` per edge; ``half_cross_cols (4, K)`` the
+            same per line column.
+    """
+
+    def __init__(self, boxes: np.ndarray, n: int):
+        K = boxes.shape[0]
+        u = np.concatenate([boxes[:, 0:3:2], np.cos(boxes[:, 3:4] - _PHASE), np.abs(boxes[:, 4:6]),
+                            np.ones((K, 1))], axis=1)
+        u[n:, :2] += _SHIFT  # B moved by the tie-breaking translation
+        uu = (u[:, :, None] * u[:, None, :]).reshape(K, 49)
+        self.rows = (uu @ _M_ROWS).reshape(K, 8, 3)
+        self.lines = (uu @ _M_LINES).reshape(K, 8, 3).transpose(2, 1, 0).copy()
+        self.half_cross = np.vecdot(self.rows[:, :4, :2], (uu @ _M_TURNED).reshape(K, 4, 2))
+        self.half_cross_cols = self.half_cross.T[_LINE_OF_COLUMN]
+
+
+def _clip_table(f: _Footprints, X: slice, Y: slice, hull: bool):
+    """Cyrus–Beck of the rectangles ``X`` (edges) against the rectangles ``Y`` (slabs), every pair.
+
+    The side table ``rows_X @ lines_Y`` is ``[x, row, column, y]`` (one matrix product): side
+    values of X's corners w.r.t. Y's edge lines (rows 0–3, columns 0–3, seen as ``[k, half]``),
+    minus their rates along X's edges (rows 4–7) and ``cross(p_i, q_k) / 2`` (rows 0–3, columns
+    4–7). Y's lines ``k`` and ``k + 2`` (the two halves) bound a slab with opposite normals, so
+    opposite rates: along an edge the smaller of its two crossing parameters enters the slab and
+    the larger one leaves it. The rates of a parallel edge w.r.t. the two lines (zero or rounding
+    noise) are exact opposites, made non-zero by ``±1e-200`` (:data:`_SLAB_EPS`): its two
+    parameters are then huge, with signs that give "no bound" when its start corner is inside both
+    lines and an empty interval otherwise (the side values are never zero, see :data:`_SHIFT`).
+
+    Returns: the area contributed by X's edges inside Y ``(|X|, |Y|)``; with ``hull``, also the
+    area contributed to the convex hull by Y's own edges (those with all four of X's corners
+    inside their line), the signs ``(|X|, 4, 4, |Y|)`` ``[x, corner, column, y]`` of the side values
+    and the half cross products ``(|X|, 4, 4, |Y|)`` ``[x, corner i, corner k, y]``.
+    """
+    rows, lines = f.rows[X], f.lines[:, :, Y]
+    nx, ny = rows.shape[0], lines.shape[2]
+    # a stack of small products (never a multi-threaded BLAS call on a large matrix)
+    table = (rows @ lines.reshape(3, 8 * ny)).reshape(nx, 8, 8, ny)
+    side = table[:, :4, :4].reshape(nx, 4, 2, 2, ny)
+    t = side / (table[:, 4:, :4].reshape(nx, 4, 2, 2, ny) + _SLAB_EPS)  # side + t·rate = 0
+    lo = np.minimum(t[:, :, :, 0], t[:, :, :, 1])  # (x, i, k, y) per slab
+    hi = np.maximum(t[:, :, :, 0], t[:, :, :, 1])
+    t_lo = np.maximum(np.maximum(lo[:, :, 0], lo[:, :, 1]), 0.0)  # (x, i, y)
+    t_hi = np.minimum(np.minimum(hi[:, :, 0], hi[:, :, 1]), 1.0)
+    inter = (f.half_cross[X, None, :] @ np.maximum(t_hi - t_lo, 0.0))[:, 0]
+    if not hull:
+        return inter, None, None, None
+    sign = np.sign(side)
+    inside = np.maximum(_ONES4 @ sign.reshape(nx, 4, 4 * ny) - 3.0, 0.0)  # 1 iff all 4 corners inside
+    own = _ONES4 @ (inside.reshape(nx, 4, ny) * f.half_cross_cols[:, Y])
+    return inter, own, sign.reshape(nx, 4, 4, ny), table[:, :4, 4:]
+
+
+def _steps(sign: np.ndarray) -> np.ndarray:
+    """``sign(line j) - sign(line j - 1)`` per corner, lines in natural order: ``(x, 4, 4, y)``."""
+    return sign.take(_LINE_OF_COLUMN, axis=2) - sign.take(_PREV_COLUMN[_LINE_OF_COLUMN], axis=2)
+
+
+def _bridges(step_ab: np.ndarray, step_ba: np.ndarray, half_cross_ab: np.ndarray) -> np.ndarray:
+    """The area contributed to the hull of ``A ∪ B`` by the bridges between A's and B's corners.
+
+    ``a_i → b_k`` is a hull edge iff ``b_k`` is outside A's line ``i`` and inside line ``i - 1``
+    and ``a_i`` is inside B's line ``k`` and outside line ``k - 1`` (both neighbours of each end
+    on its left); ``b_k → a_i`` iff all four are reversed: in terms of :func:`_steps`,
+    ``q = step_ab[a, i, k, b] - step_ba[b, k, i, a]`` is ``+4`` or ``-4``. ``half_cross_ab
+    (n, 4, 4, m)`` holds ``cross(a_i, b_k) / 2``.
+    """
+    n, m = step_ab.shape[0], step_ab.shape[3]
+    q = step_ab - step_ba.transpose(3, 2, 1, 0)
+    return _ONES16 @ (np.trunc(0.25 * q) * half_cross_ab).reshape(n, 16, m)
+
+
+#: matrices with at most this many pairs compare all boxes with all in one table (a part of it is
+#: unused); larger ones build the A-vs-B and B-vs-A tables, in row blocks of _MAX_PAIRS_PER_BLOCK
+_SMALL_PAIRS = 128
+
+
+def _bev_terms(a: np.ndarray, b: np.ndarray, hull: bool):
+    """BEV intersection areas ``(n, m)`` (m²) and, with ``hull``, the areas of the convex hulls."""
+    n, m = len(a), len(b)
+    f = _Footprints(np.concatenate([a, b]), n)
+    A, B = slice(0, n), slice(n, n + m)
+    if n * m <= _SMALL_PAIRS:
+        c, own, sign, half_cross = _clip_table(f, slice(None), slice(None), hull)
+        inter = c[A, B] + c[B, A].T
+        if not hull:
+            return inter, None
+        step = _steps(sign)
+        return inter, own[A, B] + own[B, A].T + _bridges(step[A, :, :, B], step[B, :, :, A], half_cross[A, :, :, B])
+    inter = np.empty((n, m))
+    hull_area = np.empty((n, m)) if hull else None
+    rows_per_block = max(1, _MAX_PAIRS_PER_BLOCK // m)
+    for r0 in range(0, n, rows_per_block):
+        R = slice(r0, min(r0 + rows_per_block, n))
+        c_ab, own_ab, sign_ab, half_cross = _clip_table(f, R, B, hull)
+        c_ba, own_ba, sign_ba, _ = _clip_table(f, B, R, hull)
+        inter[R] = c_ab + c_ba.T
+        if hull:
+            hull_area[R] = own_ab + own_ba.T + _bridges(_steps(sign_ab), _steps(sign_ba), half_cross)
+    return inter, hull_area
 
 
 def bev_iou(boxes_a, boxes_b) -> np.ndarray:
@@ -150,8 +399,7 @@ def bev_iou(boxes_a, boxes_b) -> np.ndarray:
     a, b = as_boxes(boxes_a), as_boxes(boxes_b)
     if len(a) == 0 or len(b) == 0:
         return np.zeros((len(a), len(b)))
-    pa, pb = _pairwise_bev(a, b)
-    inter = polygon_intersection_area(pa, pb)
+    inter = np.maximum(_bev_terms(a, b, hull=False)[0], 0.0)
     area_a = (a[:, 4] * a[:, 5])[:, None]
     area_b = (b[:, 4] * b[:, 5])[None, :]
     return inter / np.maximum(area_a + area_b - inter, _EPS)
@@ -161,16 +409,15 @@ def _overlaps(boxes_a, boxes_b, generalized: bool) -> np.ndarray:
     a, b = as_boxes(boxes_a), as_boxes(boxes_b)
     if len(a) == 0 or len(b) == 0:
         return np.zeros((len(a), len(b)))
-    pa, pb = _pairwise_bev(a, b)
-    inter_bev = polygon_intersection_area(pa, pb)
-    h_overlap, h_union = _height_terms(a, b)
-    inter = inter_bev * h_overlap
-    union = box_volume(a)[:, None] + box_volume(b)[None, :] - inter
+    inter_bev, hull_bev = _bev_terms(a, b, hull=generalized)
+    # height intervals [y - h, y] (y down): overlap = min(bottoms) - max(tops), union extent = h_a + h_b - overlap
+    overlap = np.minimum(a[:, 1:2], b[:, 1]) - np.maximum((a[:, 1] - a[:, 6])[:, None], b[:, 1] - b[:, 6])
+    inter = np.maximum(inter_bev * np.maximum(overlap, 0.0), 0.0)
+    union = (a[:, 4] * a[:, 5] * a[:, 6])[:, None] + b[:, 4] * b[:, 5] * b[:, 6] - inter
     iou = inter / np.maximum(union, _EPS)
     if not generalized:
         return iou
-    hull = convex_hull_area(np.concatenate([pa, pb], axis=2))
-    enclose = hull * h_union
+    enclose = hull_bev * (a[:, 6:7] + b[:, 6] - overlap)
     return iou - (enclose - union) / np.maximum(enclose, _EPS)
 
 
