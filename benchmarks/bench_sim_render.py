@@ -84,11 +84,19 @@ def bench_scenario(name: str, frames: int, seed: int = 0) -> dict:
     }
 
 
+def _cpu() -> float:
+    import resource
+
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
 def end_to_end(frames: int, workers: int) -> tuple[float, float]:
+    """Wall seconds and CPU seconds (this process and its workers) of a full crowd run."""
     with tempfile.TemporaryDirectory() as d:
-        w, c = time.perf_counter(), time.process_time()
+        w, c = time.perf_counter(), _cpu()
         simulate("crowd", frames, 0, d, images=True, lidar=True, workers=workers)
-        return time.perf_counter() - w, time.process_time() - c
+        return time.perf_counter() - w, _cpu() - c
 
 
 def main() -> None:
@@ -113,10 +121,12 @@ def main() -> None:
     e2e = {}
     if args.end_to_end:
         for workers in (1, 2):
+            load = os.getloadavg()[0]
             wall, cpu = end_to_end(args.end_to_end, workers)
-            e2e[workers] = {"wall_s": wall, "parent_cpu_s": cpu}
+            e2e[workers] = {"wall_s": wall, "cpu_s": cpu, "load_before": load}
             print(f"\nsimulate('crowd', {args.end_to_end}, images+LiDAR, workers={workers}): {wall:.1f} s wall "
-                  f"({1000 * wall / args.end_to_end:.0f} ms/frame)")
+                  f"({1000 * wall / args.end_to_end:.0f} ms/frame), {cpu:.1f} CPU s "
+                  f"({1000 * cpu / args.end_to_end:.0f} CPU ms/frame); load average before: {load:.2f}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"scenarios": results, "end_to_end": e2e, "cores": os.cpu_count()}, fh, indent=1)
