@@ -173,6 +173,18 @@ def test_precision_recall_matching():
     assert r["at"]["0.1"] == {"tp": 1, "fp": 3, "fn": 1, "precision": 0.25, "recall": 0.5}
     assert r["at"]["0.5"]["precision"] == pytest.approx(1 / 3)
     assert r["ap"] == pytest.approx(0.5)
+    # a "don't care" box absorbs the prediction that matches it
+    r = precision_recall(pred, scores, gt, 0.5, score_threshs=(0.1,),
+                         ignore_boxes=[np.zeros((0, 7)), np.array([[1, 1.5, 5, 0, 0.8, 0.6, 1.7]])])
+    assert r["num_pred"] == 3 and r["at"]["0.1"]["fp"] == 2
+
+
+def test_count_points_in_boxes():
+    from reidmot.detection.train import count_points_in_boxes
+
+    pts = np.array([[1.0, 0.0, 0.0], [1.3, 0.0, 0.0], [1.0, 0.45, 0.0], [1.0, 0.0, 1.0]])
+    boxes = np.array([[1.0, 0.0, 0.0, 0.8, 0.4, 1.0, 0.0], [1.0, 0.0, 0.0, 0.8, 0.4, 1.0, math.pi / 2]])
+    assert count_points_in_boxes(pts, boxes).tolist() == [2, 1]
 
 
 def test_short_training_resumes_and_detects(synth_root, tmp_path):

@@ -118,8 +118,9 @@ def _samples(args, seqs, frames):
 
 
 def _print_eval(ev: dict) -> None:
+    ign = f", {ev['ignored_gt']} with < {ev['min_points']} points ignored" if ev.get("min_points") else ""
     print(f"evaluation ({ev['class']}, BEV IoU ≥ {ev['iou_thresh']}, {ev['frames']} frames, "
-          f"{ev['num_gt']} ground-truth boxes): AP {ev['ap']:.3f}")
+          f"{ev['num_gt']} ground-truth boxes{ign}): AP {ev['ap']:.3f}")
     for t, r in ev["at"].items():
         print(f"  score ≥ {t}: precision {r['precision']:.3f}  recall {r['recall']:.3f}  "
               f"(tp {r['tp']}, fp {r['fp']}, fn {r['fn']})")
@@ -158,7 +159,8 @@ def _cmd_eval(args) -> int:
     samples = _samples(args, _parse_sequences(args.sequences), _parse_frames(args.frames))
     if not samples:
         raise FileNotFoundError(f"no labelled scans under {args.data}")
-    ev = evaluate(det, samples, class_name=args.eval_class, iou_thresh=args.iou, progress=not args.quiet)
+    ev = evaluate(det, samples, class_name=args.eval_class, iou_thresh=args.iou, progress=not args.quiet,
+                  min_points=args.min_points)
     _print_eval(ev)
     if args.json:
         atomic_write_json(args.json, ev)
@@ -237,6 +239,8 @@ def register(subparsers) -> None:
     e.add_argument("--eval-class", default="Pedestrian")
     e.add_argument("--iou", type=float, default=0.5)
     e.add_argument("--score-thresh", type=float, default=None)
+    e.add_argument("--min-points", type=int, default=0,
+                   help="ground truth with fewer LiDAR points inside is 'don't care'")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
     e.set_defaults(func=_cmd_eval)
 

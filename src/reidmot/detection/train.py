@@ -356,18 +356,23 @@ def _train(cfg, tcfg, samples, out_dir, val_samples, resume, device, progress, e
 
 # ---------------------------------------------------------------------------------------------- evaluation
 def precision_recall(pred_boxes: list[np.ndarray], pred_scores: list[np.ndarray], gt_boxes: list[np.ndarray],
-                     iou_thresh: float = 0.5, score_threshs: Sequence[float] = (0.1, 0.3, 0.5)) -> dict:
+                     iou_thresh: float = 0.5, score_threshs: Sequence[float] = (0.1, 0.3, 0.5),
+                     ignore_boxes: list[np.ndarray] | None = None) -> dict:
     """Greedy BEV-IoU matching per frame (camera-frame boxes): precision/recall at score thresholds and AP.
 
     A prediction is a true positive if its BEV IoU with a not yet matched ground-truth box of its frame
     is ≥ ``iou_thresh`` (predictions visited by decreasing score). AP is the area under the
     precision–recall curve with precision made monotone (all-point interpolation).
+    ``ignore_boxes`` (per frame) are "don't care" regions: an unmatched prediction overlapping one at
+    ``iou_thresh`` or more counts neither as a true nor as a false positive.
     """
     records = []  # (score, tp)
     n_gt = sum(len(g) for g in gt_boxes)
-    for pb, ps, gb in zip(pred_boxes, pred_scores, gt_boxes, strict=True):
+    ignore_boxes = ignore_boxes if ignore_boxes is not None else [np.zeros((0, 7))] * len(gt_boxes)
+    for pb, ps, gb, ib in zip(pred_boxes, pred_scores, gt_boxes, ignore_boxes, strict=True):
         order = np.argsort(-ps, kind="stable")
         iou = bev_iou(pb[order], gb) if len(pb) and len(gb) else np.zeros((len(pb), len(gb)))
+        ign = bev_iou(pb[order], ib).max(axis=1) >= iou_thresh if len(pb) and len(ib) else np.zeros(len(pb), bool)
         used = np.zeros(len(gb), dtype=bool)
         for r, i in enumerate(order):
             tp = False
@@ -377,6 +382,8 @@ def precision_recall(pred_boxes: list[np.ndarray], pred_scores: list[np.ndarray]
                 if cand[j] >= iou_thresh:
                     used[j] = True
                     tp = True
+            if not tp and ign[r]:
+                continue
             records.append((float(ps[i]), tp))
     records.sort(key=lambda x: -x[0])
     scores = np.array([r[0] for r in records])
@@ -402,24 +409,43 @@ def precision_recall(pred_boxes: list[np.ndarray], pred_scores: list[np.ndarray]
     return out
 
 
+def count_points_in_boxes(points: np.ndarray, boxes_lidar: np.ndarray) -> np.ndarray:
+    """Number of points ``(n, 3+)`` inside each LiDAR box ``(m, 7)`` (yaw-rotated, gravity centre)."""
+    out = np.zeros(len(boxes_lidar), dtype=np.int64)
+    for k, b in enumerate(boxes_lidar):
+        d = points[:, :2] - b[:2]
+        c, s = math.cos(-b[6]), math.sin(-b[6])
+        u, v = c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]
+        out[k] = int(((np.abs(u) <= b[3] / 2) & (np.abs(v) <= b[4] / 2) & (np.abs(points[:, 2] - b[2]) <= b[5] / 2)).sum())
+    return out
+
+
 def evaluate(detector: PointPillarsDetector, samples: list[Sample], class_name: str = "Pedestrian",
-             iou_thresh: float = 0.5, progress: bool = True) -> dict:
+             iou_thresh: float = 0.5, progress: bool = True, min_points: int = 0) -> dict:
     """Detect in ``samples`` and score ``class_name`` against the labels at BEV IoU ``iou_thresh``.
 
-    Ground truth outside the model's x–y range is not counted. Boxes are compared in the camera frame
-    (so this also checks the LiDAR → camera conversion of the outputs).
+    Ground truth outside the model's x–y range is not counted; ground truth with fewer than
+    ``min_points`` LiDAR points inside its box is treated as "don't care" (neither missed nor, when
+    detected, a false positive). Boxes are compared in the camera frame (so this also checks the
+    LiDAR → camera conversion of the outputs).
     """
     cfg = detector.cfg
-    preds, scores, gts = [], [], []
+    preds, scores, gts, ignored = [], [], [], []
     for s in tqdm(samples, desc="evaluate", disable=not progress, unit="scan"):
-        d = detector.detect_scan(s.points(), s.calib, s.image_size)
+        pts = s.points()
+        d = detector.detect_scan(pts, s.calib, s.image_size)
         d = d.subset(d.labels == class_name)
         preds.append(d.boxes)
         scores.append(d.scores)
         g = s.gt_boxes_camera[s.gt_names == class_name]
         if len(g):
             g = g[boxes_in_range(s.calib.boxes_camera_to_lidar(g), cfg.point_cloud_range)]
-        gts.append(g)
-    res = precision_recall(preds, scores, gts, iou_thresh)
-    res.update({"class": class_name, "frames": len(samples), "latency_ms": detector.times.ms_per_scan()})
+        few = np.zeros(len(g), dtype=bool)
+        if min_points > 0 and len(g):
+            few = count_points_in_boxes(pts, s.calib.boxes_camera_to_lidar(g)) < min_points
+        gts.append(g[~few])
+        ignored.append(g[few])
+    res = precision_recall(preds, scores, gts, iou_thresh, ignore_boxes=ignored)
+    res.update({"class": class_name, "frames": len(samples), "min_points": int(min_points),
+                "ignored_gt": int(sum(len(i) for i in ignored)), "latency_ms": detector.times.ms_per_scan()})
     return res
