@@ -96,7 +96,9 @@ def draw_bev(points_cam: np.ndarray | None, gt_boxes: np.ndarray, tracks: list, 
         t = np.clip(hgt[~ground] / 2.0, 0, 1)[:, None]
         col = (np.array([[60, 200, 255]]) * (1 - t) + np.array([[255, 230, 90]]) * t).astype(np.uint8)
         o = np.argsort(hgt[~ground])
-        arr[vi[~ground][o], ui[~ground][o]] = col[o]
+        vo, uo = vi[~ground][o], ui[~ground][o]
+        for dv, du in ((0, 0), (1, 0), (0, 1), (1, 1)):  # 2x2 dots: still visible when the video is scaled down
+            arr[np.minimum(vo + dv, H - 1), np.minimum(uo + du, W - 1)] = col[o]
         img = Image.fromarray(arr)
         dr = ImageDraw.Draw(img)
     # field of view
@@ -186,7 +188,7 @@ def render_tracking_video(
         show_gt: draw the ground truth (grey) too, when the sequence has labels.
         fps: frames per second of the video.
         scale: resize factor of the output (default 0.6 for GIF, 1.0 otherwise).
-        bev: the bird's-eye-view window (default 40 m x 40 m ahead).
+        bev: the bird's-eye-view window (default: fitted to the ground truth's depth range, 15–45 m ahead).
         trail: frames of track history drawn in the bird's-eye view.
 
     Returns:
@@ -208,7 +210,13 @@ def render_tracking_video(
         if cand.is_file():
             poses = read_poses(cand)
             break
-    view = bev or BevView()
+    view = bev
+    if view is None:
+        view = BevView()
+        if labels is not None and len(labels):
+            zf = float(np.percentile(labels.boxes[:, 2], 95)) + 4.0
+            z_max = float(np.clip(zf, 15.0, 45.0))
+            view = BevView(x_range=round(0.55 * z_max, 1), z_min=-2.0, z_max=z_max)
     is_gif = out_path.suffix.lower() == ".gif"
     scale = (0.6 if is_gif else 1.0) if scale is None else scale
     history: dict[int, list] = {}
