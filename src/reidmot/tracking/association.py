@@ -43,23 +43,26 @@ def geometry_affinity(det_boxes: np.ndarray, trk_boxes: np.ndarray, metric: str)
 
 
 def greedy_assignment(cost: np.ndarray) -> np.ndarray:
-    """AB3DMOT's greedy matching: visit pairs by increasing cost, take a pair if both ends are free."""
+    """AB3DMOT's greedy matching: visit pairs by increasing cost, take a pair if both ends are free.
+
+    Ties keep the row-major order of the matrix (stable sort). The loop over the sorted pairs is
+    inherently sequential; it stops as soon as ``min(n_det, n_trk)`` pairs are taken.
+    """
     n_det, n_trk = cost.shape
     if n_det == 0 or n_trk == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    order = np.argsort(cost, axis=None, kind="stable")
-    det_used = np.zeros(n_det, dtype=bool)
-    trk_used = np.zeros(n_trk, dtype=bool)
+    det_used = [False] * n_det
+    trk_used = [False] * n_trk
     pairs = []
     limit = min(n_det, n_trk)
-    for flat in order:
-        d, t = divmod(int(flat), n_trk)
+    for flat in np.argsort(cost, axis=None, kind="stable").tolist():
+        d, t = divmod(flat, n_trk)
         if not det_used[d] and not trk_used[t]:
             det_used[d] = trk_used[t] = True
             pairs.append((d, t))
             if len(pairs) == limit:
                 break
-    return np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    return np.array(pairs, dtype=np.int64)
 
 
 def hungarian_assignment(cost: np.ndarray) -> np.ndarray:
@@ -100,6 +103,8 @@ def associate(
         return Matches.none(n_det, n_trk), np.zeros((n_det, n_trk))
     aff = geometry_affinity(det_boxes, trk_boxes, config.geometry_metric)
     geo_ok = aff >= config.geometry_threshold
+    if similarity is None:  # no appearance at all: every strategy is the geometry-only one
+        return solve(-aff, geo_ok, config.matcher), aff
     has_sim = np.zeros_like(geo_ok) if similarity is None else np.isfinite(similarity)
     sim = np.zeros_like(aff) if similarity is None else np.where(has_sim, similarity, 0.0)
 

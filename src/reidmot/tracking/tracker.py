@@ -10,10 +10,15 @@ counter). Each call runs the staged life cycle, top to bottom:
 4. **birth**: unmatched detections (above ``birth_min_score``) start new tracks;
 5. **output** the reportable tracks, then **delete** tracks unmatched for ``max_age`` frames.
 
-All track states live in arrays (``x (T, 10)``, ``P (T, 10, 10)``…), so steps 1 and 3 are batched.
 Boxes are ``[x, y, z, ry, l, w, h]`` in the rectified camera frame of the *current* frame (bottom
 centre, y down). With ``ego_motion`` and a pose per frame, tracks are kept in the first frame's
 camera frame and mapped back for output. Nothing is read from disk.
+
+Storage: all per-track numbers live in one float table ``(capacity, 26)`` whose first
+``num_tracks`` rows are the live tracks (columns below), plus an object array of class labels.
+Steps 1 and 3 are batched over tracks, a frame's births are one block copy and a deletion one
+compaction, so a frame costs a fixed, small number of NumPy calls whatever the number of tracks.
+The Kalman covariance is kept in the compact form of :class:`~reidmot.tracking.kalman.CompactKalman`.
 """
 
 from __future__ import annotations
@@ -28,10 +33,26 @@ from reidmot.geometry.frames import pose_to_4x4, transform_boxes
 from reidmot.geometry.projection import project_boxes_to_image
 from reidmot.tracking.association import Matches, associate
 from reidmot.tracking.config import TrackerConfig
-from reidmot.tracking.kalman import BatchKalman, KalmanModel, orientation_correction, within_range
+from reidmot.tracking.kalman import CompactKalman, KalmanModel, compact_to_full, wrap_pi_once
 from reidmot.tracking.memory import build_memory
 
 TENTATIVE, CONFIRMED, COASTING = "tentative", "confirmed", "coasting"
+
+# Columns of the track table. Counters and IDs are stored as floats (exact below 2**53).
+_X = slice(0, 10)  # Kalman state (x, y, z, ry, l, w, h, vx, vy, vz): metres, radians, metres/frame
+_BOX = slice(0, 7)
+_VEL = slice(7, 10)
+_COV = slice(10, 14)  # compact covariance (a, b, c, d), see CompactKalman
+_DET = slice(14, 20)  # last matched detection: box2d x1, y1, x2, y2 (pixels), score, alpha (rad)
+_BOX2D = slice(14, 18)
+_SCORE, _ALPHA, _SCORE_SUM = 18, 19, 20  # score_sum: sum of the matched detections' scores
+_HITS, _STREAK, _AGE, _TSU, _ID = 21, 22, 23, 24, 25  # matches, consecutive matches, frames, frames unmatched
+_HITS_STREAK = slice(21, 23)
+_AGE_TSU = slice(23, 25)
+_NUM_COLUMNS = 26
+# A frame's detections as a table: box (7), box2d (4), score, alpha, score again (for score_sum),
+# laid out so that columns 7–14 map onto the track columns 14–21.
+_DET_TO_TRACK = slice(7, 14)
 
 
 @dataclass(frozen=True)
@@ -64,6 +85,8 @@ class Tracker:
         P2: optional ``(3, 4)`` camera matrix, needed when ``box2d_source`` projects 3D boxes.
         image_size: optional ``(width, height)`` to clip projected 2D boxes.
         kalman: noise model (AB3DMOT's by default).
+
+    The appearance memory (``memory``) is only maintained for configurations that use appearance.
     """
 
     def __init__(self, config: TrackerConfig, P2=None, image_size=None, kalman: KalmanModel | None = None):
@@ -72,7 +95,7 @@ class Tracker:
         self.image_size = image_size
         if config.box2d_source != "detection" and self.P2 is None:
             raise ValueError(f"box2d_source={config.box2d_source!r} needs the camera matrix P2")
-        self.kf = BatchKalman(kalman)
+        self.kf = CompactKalman(kalman)
         self.frame_count = 0
         self._next_id = 1
         self._world_from_cam: np.ndarray | None = None
@@ -80,33 +103,81 @@ class Tracker:
         self.last_matches: Matches | None = None
         #: cumulative wall time of each stage over all update() calls, seconds
         self.stage_seconds = {"predict": 0.0, "associate": 0.0, "update": 0.0, "birth_output": 0.0}
-        self._alloc(0)
+        self._table = np.zeros((16, _NUM_COLUMNS))
+        self._labels = np.zeros(16, dtype=object)
+        self._n = 0
+        #: a new track may hold a yaw outside [-π, π]: the next prediction wraps it (AB3DMOT)
+        self._unwrapped_yaw = False
+        # a new track's row: zero velocity, initial covariance, one hit, age 0
+        self._new_row = np.zeros(_NUM_COLUMNS)
+        self._new_row[_COV] = self.kf.cov0
+        self._new_row[_HITS_STREAK] = 1.0
 
-    # ------------------------------------------------------------------ track arrays
-    def _alloc(self, n):
-        self.x = np.zeros((n, 10))
-        self.P = np.zeros((n, 10, 10))
-        self.ids = np.zeros(n, dtype=np.int64)
-        self.hits = np.zeros(n, dtype=np.int64)
-        self.streak = np.zeros(n, dtype=np.int64)
-        self.age = np.zeros(n, dtype=np.int64)
-        self.tsu = np.zeros(n, dtype=np.int64)  # time since update (frames)
-        self.det_box2d = np.zeros((n, 4))
-        self.det_score = np.zeros(n)
-        self.det_alpha = np.zeros(n)
-        self.det_label = np.zeros(n, dtype=object)
-        self.score_sum = np.zeros(n)
-        self.matched_now = np.zeros(n, dtype=bool)
-
-    _ARRAYS = ("x", "P", "ids", "hits", "streak", "age", "tsu", "det_box2d", "det_score", "det_alpha",
-               "det_label", "score_sum", "matched_now")
-
+    # ------------------------------------------------------------------ track arrays (views)
     def __len__(self) -> int:
-        return len(self.ids)
+        return self._n
 
     @property
     def num_tracks(self) -> int:
-        return len(self.ids)
+        return self._n
+
+    @property
+    def x(self) -> np.ndarray:
+        """``(T, 10)`` Kalman states (view)."""
+        return self._table[: self._n, _X]
+
+    @property
+    def P(self) -> np.ndarray:
+        """``(T, 10, 10)`` Kalman covariances (rebuilt from the compact form)."""
+        return compact_to_full(self._table[: self._n, _COV])
+
+    @property
+    def ids(self) -> np.ndarray:
+        return self._table[: self._n, _ID].astype(np.int64)
+
+    @property
+    def hits(self) -> np.ndarray:
+        return self._table[: self._n, _HITS].astype(np.int64)
+
+    @property
+    def streak(self) -> np.ndarray:
+        """Consecutive matches up to this frame (0 for a track unmatched in the last update)."""
+        t = self._table[: self._n]
+        return np.where(t[:, _TSU] == 0, t[:, _STREAK], 0).astype(np.int64)
+
+    @property
+    def age(self) -> np.ndarray:
+        return self._table[: self._n, _AGE].astype(np.int64)
+
+    @property
+    def tsu(self) -> np.ndarray:
+        """Frames since the last match."""
+        return self._table[: self._n, _TSU].astype(np.int64)
+
+    @property
+    def det_box2d(self) -> np.ndarray:
+        return self._table[: self._n, _BOX2D]
+
+    @property
+    def det_score(self) -> np.ndarray:
+        return self._table[: self._n, _SCORE]
+
+    @property
+    def det_alpha(self) -> np.ndarray:
+        return self._table[: self._n, _ALPHA]
+
+    @property
+    def det_label(self) -> np.ndarray:
+        return self._labels[: self._n]
+
+    @property
+    def score_sum(self) -> np.ndarray:
+        return self._table[: self._n, _SCORE_SUM]
+
+    @property
+    def matched_now(self) -> np.ndarray:
+        """Tracks matched (or born) in the last update."""
+        return self._table[: self._n, _TSU] == 0
 
     def reset(self) -> None:
         """Forget every track and restart ID allocation (a new sequence)."""
@@ -124,70 +195,76 @@ class Tracker:
                 frame) camera frame; used when ``config.ego_motion`` is on.
         """
         cfg = self.config
-        dets = detections if detections is not None else Detections3D.empty()
+        clock = time.perf_counter
+        t0 = clock()
         self.frame_count += 1
-        det_boxes = dets.boxes
+        n_det = 0 if detections is None else len(detections)
+        det_boxes = detections.boxes if n_det else None
         world_from_cam = None
         if cfg.ego_motion and pose is not None:
             world_from_cam = pose_to_4x4(pose)
-            if len(dets):
+            if n_det:
                 det_boxes = transform_boxes(det_boxes, world_from_cam)
         self._world_from_cam = world_from_cam
+        uses_memory = cfg.uses_appearance
 
         # 1. predict
-        clock = time.perf_counter
-        t0 = clock()
-        self.x, self.P = self.kf.predict(self.x, self.P)
-        self.tsu += 1
-        self.age += 1
-        self.matched_now[:] = False
+        n = self._n
+        tracks = self._table[:n]
+        if n:
+            if cfg.count_consecutive_hits:  # tracks unmatched in the last frame lose their streak
+                tracks[:, _STREAK] *= tracks[:, _TSU] == 0
+            self.kf.predict(tracks[:, _X], tracks[:, _COV])
+            if self._unwrapped_yaw:
+                tracks[:, 3] = wrap_pi_once(tracks[:, 3])
+                self._unwrapped_yaw = False
+            tracks[:, _AGE_TSU] += 1.0
 
         # 2. associate
         t1 = clock()
         similarity = None
-        if cfg.uses_appearance and dets.embeddings is not None and len(self) and len(dets):
-            similarity = self.memory.similarity(dets.embeddings).T  # (n_det, T)
-        matches, _ = associate(cfg, det_boxes, self.x[:, :7], similarity)
+        if uses_memory and n_det and n and detections.embeddings is not None:
+            similarity = self.memory.similarity(detections.embeddings).T  # (n_det, T)
+        if n_det and n:
+            matches, _ = associate(cfg, det_boxes, tracks[:, _BOX], similarity)
+        else:
+            matches = Matches.none(n_det, n)
         self.last_matches = matches
 
         # 3. update matched tracks
         t2 = clock()
-        if len(matches.pairs):
-            d_idx, t_idx = matches.pairs[:, 0], matches.pairs[:, 1]
-            z = det_boxes[d_idx].copy()
-            x = self.x[t_idx].copy()
-            x[:, 3], z[:, 3] = orientation_correction(x[:, 3], z[:, 3])
-            x, P = self.kf.update(x, self.P[t_idx], z)
-            x[:, 3] = within_range(x[:, 3])
-            self.x[t_idx], self.P[t_idx] = x, P
-            self.tsu[t_idx] = 0
-            self.hits[t_idx] += 1
-            self.streak[t_idx] += 1
-            self.matched_now[t_idx] = True
-            self.det_box2d[t_idx] = dets.boxes2d[d_idx]
-            self.det_score[t_idx] = dets.scores[d_idx]
-            self.det_alpha[t_idx] = dets.alphas[d_idx]
-            self.det_label[t_idx] = dets.labels[d_idx]
-            self.score_sum[t_idx] += dets.scores[d_idx]
-            if dets.embeddings is not None:
-                self.memory.update(t_idx, dets.embeddings[d_idx])
-        unmatched_trk = np.ones(len(self), dtype=bool)
-        if len(matches.pairs):
-            unmatched_trk[matches.pairs[:, 1]] = False
-        self.streak[unmatched_trk] = 0
+        det_table = None
+        if n_det:
+            s = detections.scores[:, None]
+            det_table = np.concatenate([det_boxes, detections.boxes2d, s, detections.alphas[:, None], s], axis=1)
+        pairs = matches.pairs
+        if len(pairs):
+            d_idx, t_idx = pairs[:, 0], pairs[:, 1]
+            rows = tracks[t_idx]
+            matched = det_table[d_idx]
+            self.kf.update(rows[:, _X], rows[:, _COV], matched[:, _BOX])
+            rows[:, _DET] = matched[:, 7:13]
+            rows[:, _SCORE_SUM] += matched[:, 11]
+            rows[:, _HITS_STREAK] += 1.0
+            rows[:, _TSU] = 0.0
+            tracks[t_idx] = rows
+            self._labels[t_idx] = detections.labels[d_idx]
+            if uses_memory and detections.embeddings is not None:
+                self.memory.update(t_idx, detections.embeddings[d_idx])
 
         # 4. birth
         t3 = clock()
         new = matches.unmatched_dets
         if cfg.birth_min_score is not None and len(new):
-            new = new[dets.scores[new] >= cfg.birth_min_score]
-        self._birth(det_boxes, dets, new)
+            new = new[detections.scores[new] >= cfg.birth_min_score]
+        if len(new):
+            self._birth(det_table, detections, new)
 
         # 5. output, then delete
         out = self._output()
-        alive = self.tsu < cfg.max_age
-        if not alive.all():
-            self._keep(alive)
+        n = self._n
+        if n and self._table[:n, _TSU].max() >= cfg.max_age:
+            self._keep(self._table[:n, _TSU] < cfg.max_age)
         t4 = clock()
         st = self.stage_seconds
         st["predict"] += t1 - t0
@@ -197,78 +274,89 @@ class Tracker:
         return out
 
     # ------------------------------------------------------------------ helpers
-    def _birth(self, det_boxes, dets: Detections3D, idx: np.ndarray) -> None:
-        n = len(idx)
-        if n == 0:
-            return
-        x, P = self.kf.initiate(det_boxes[idx])
-        new = {
-            "x": x, "P": P,
-            "ids": np.arange(self._next_id, self._next_id + n),
-            "hits": np.ones(n, dtype=np.int64), "streak": np.ones(n, dtype=np.int64),
-            "age": np.zeros(n, dtype=np.int64), "tsu": np.zeros(n, dtype=np.int64),
-            "det_box2d": dets.boxes2d[idx], "det_score": dets.scores[idx], "det_alpha": dets.alphas[idx],
-            "det_label": dets.labels[idx].astype(object), "score_sum": dets.scores[idx].astype(np.float64),
-            "matched_now": np.ones(n, dtype=bool),
-        }
-        self._next_id += n
-        for k in self._ARRAYS:
-            setattr(self, k, np.concatenate([getattr(self, k), new[k]]))
-        self.memory.add(None if dets.embeddings is None else dets.embeddings[idx], n)
+    def _birth(self, det_table: np.ndarray, dets: Detections3D, idx: np.ndarray) -> None:
+        n, b = self._n, len(idx)
+        if n + b > len(self._table):  # grow the capacity geometrically
+            cap = max(2 * len(self._table), n + b)
+            table = np.zeros((cap, _NUM_COLUMNS))
+            table[:n] = self._table[:n]
+            labels = np.zeros(cap, dtype=object)
+            labels[:n] = self._labels[:n]
+            self._table, self._labels = table, labels
+        new = det_table[idx]
+        block = self._table[n:n + b]
+        block[:] = self._new_row
+        block[:, _BOX] = new[:, _BOX]
+        block[:, 14:21] = new[:, _DET_TO_TRACK]
+        block[:, _ID] = np.arange(self._next_id, self._next_id + b)
+        self._labels[n:n + b] = dets.labels[idx]
+        self._next_id += b
+        self._n = n + b
+        if not self._unwrapped_yaw and (np.abs(new[:, 3]) > np.pi).any():
+            self._unwrapped_yaw = True
+        if self.config.uses_appearance:
+            self.memory.add(None if dets.embeddings is None else dets.embeddings[idx], b)
 
     def _keep(self, mask: np.ndarray) -> None:
-        for k in self._ARRAYS:
-            setattr(self, k, getattr(self, k)[mask])
-        self.memory.keep(mask)
+        n = self._n
+        k = int(np.count_nonzero(mask))
+        self._table[:k] = self._table[:n][mask]
+        self._labels[:k] = self._labels[:n][mask]
+        self._n = k
+        if self.config.uses_appearance:
+            self.memory.keep(mask)
+
+    def _hit_counts(self, tracks: np.ndarray) -> np.ndarray:
+        """The hits that ``min_hits`` is compared with: all matches, or consecutive ones."""
+        if self.config.count_consecutive_hits:
+            return np.where(tracks[:, _TSU] == 0, tracks[:, _STREAK], 0.0)
+        return tracks[:, _HITS]
 
     def _reportable(self) -> np.ndarray:
         cfg = self.config
-        hits = self.streak if cfg.count_consecutive_hits else self.hits
-        ok = self.tsu < cfg.max_age
-        warm = cfg.output_initial_frames and self.frame_count <= cfg.min_hits
-        ok &= (hits >= cfg.min_hits) | warm
+        t = self._table[: self._n]
+        ok = t[:, _TSU] < cfg.max_age
+        if not (cfg.output_initial_frames and self.frame_count <= cfg.min_hits):
+            ok &= self._hit_counts(t) >= cfg.min_hits
         if not cfg.output_coasting:
-            ok &= self.tsu == 0
+            ok &= t[:, _TSU] == 0
         if cfg.output_min_score is not None:
-            ok &= self.score_sum / np.maximum(self.hits, 1) >= cfg.output_min_score
+            ok &= t[:, _SCORE_SUM] / np.maximum(t[:, _HITS], 1) >= cfg.output_min_score
         return ok
 
     def _output(self) -> list[TrackOutput]:
         cfg = self.config
+        if self._n == 0:
+            return []
         sel = np.flatnonzero(self._reportable())
         if len(sel) == 0:
             return []
-        boxes = self.x[sel, :7].copy()
-        vel = self.x[sel, 7:10].copy()
+        t = self._table[sel]
+        boxes, vel = t[:, _BOX], t[:, _VEL]
         if self._world_from_cam is not None:
             cam_from_world = np.linalg.inv(self._world_from_cam)
             boxes = transform_boxes(boxes, cam_from_world)
             vel = vel @ cam_from_world[:3, :3].T
-        box2d = self.det_box2d[sel].copy()
+        box2d = t[:, _BOX2D]
         if cfg.box2d_source != "detection":
             proj, valid = project_boxes_to_image(boxes, self.P2, self.image_size)
             if cfg.box2d_source == "projection":
                 box2d = proj
             else:
-                use = ~self.matched_now[sel] | ~np.all(np.isfinite(box2d), axis=1)
-                box2d[use] = proj[use]
+                use = (t[:, _TSU] > 0) | ~np.all(np.isfinite(box2d), axis=1)
+                box2d = np.where(use[:, None], proj, box2d)
         if cfg.score_source == "mean":
-            scores = self.score_sum[sel] / np.maximum(self.hits[sel], 1)
+            scores = (t[:, _SCORE_SUM] / np.maximum(t[:, _HITS], 1)).tolist()
         else:
-            scores = self.det_score[sel]
-        hits = self.streak if cfg.count_consecutive_hits else self.hits
+            scores = t[:, _SCORE].tolist()
+        confirmed = (self._hit_counts(t) >= cfg.min_hits).tolist()
+        labels = self._labels[sel].tolist()
         out = []
-        for j, i in enumerate(sel):
-            if self.tsu[i] > 0:
-                state = COASTING
-            elif hits[i] >= cfg.min_hits:
-                state = CONFIRMED
-            else:
-                state = TENTATIVE
+        for j, (alpha, hits, age, tsu, tid) in enumerate(t[:, [_ALPHA, _HITS, _AGE, _TSU, _ID]].tolist()):
+            state = COASTING if tsu > 0 else CONFIRMED if confirmed[j] else TENTATIVE
             out.append(TrackOutput(
-                track_id=int(self.ids[i]), box=boxes[j], score=float(scores[j]), box2d=box2d[j],
-                label=str(self.det_label[i]), alpha=float(self.det_alpha[i]), state=state,
-                hits=int(self.hits[i]), age=int(self.age[i]), time_since_update=int(self.tsu[i]),
+                track_id=int(tid), box=boxes[j], score=scores[j], box2d=box2d[j], label=str(labels[j]),
+                alpha=alpha, state=state, hits=int(hits), age=int(age), time_since_update=int(tsu),
                 velocity=vel[j],
             ))
         return out
