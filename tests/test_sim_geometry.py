@@ -126,3 +126,31 @@ def test_moving_poses_convention(moving):
         assert np.allclose(poses[f] @ cam, world)
     # the camera keeps its height: the ground stays at y = 1.65 in every camera frame
     assert np.allclose(poses[:, 1, 3], 0.0) and np.allclose(poses[:, 1, 1], 1.0)
+
+
+def test_written_occlusion_levels_are_the_rendered_visibility(tmp_path):
+    """Labels written by simulate() carry exactly the visibility of the z-buffer that drew the image."""
+    from reidmot.data import KittiTracking
+    from reidmot.data.sim import simulate
+
+    res = simulate("crowd", 3, 9, tmp_path, config=LOW, lidar=False)
+    lab = KittiTracking(tmp_path).sequence("0000").labels()
+    rows = np.loadtxt(res.objects_path, comments="#")
+    assert len(rows) == len(lab)
+    run = SceneRunner("crowd", 3, seed=9, config=LOW)
+    frame = 2
+    cast = run.renderer.cast_frame(run.geometry(frame), run.scene.ego_poses[frame], shade=True)
+    vis_px = cast.visible_counts(len(run.scene.persons))
+    tid_to_idx = {p.track_id: i for i, p in enumerate(run.scene.persons)}
+    sel = lab.frame == frame
+    assert sel.sum() > 5
+    for tid, occ, row in zip(lab.track_id[sel], lab.occluded[sel], rows[rows[:, 0] == frame], strict=True):
+        i = tid_to_idx[int(tid)]
+        assert row[1] == tid and row[2] == cast.own[i] and row[3] == vis_px[i]
+        assert occ == occlusion_level(vis_px[i] / cast.own[i])
+    # and the rendered image shows the owner buffer: a visible person's pixels differ from the empty scene
+    from PIL import Image
+
+    img = np.asarray(Image.open(res.image_path(frame))).astype(float)
+    people = cast.owner >= 0
+    assert people.any() and img[people].std() > 5
