@@ -140,5 +140,12 @@ def test_detect_scan_filters_classes(kitti_object):
     det = PointPillarsDetector(classes=("Pedestrian",), score_thresh=0.0)
     d = det.detect_scan(kitti_object.velodyne(0), kitti_object.calibration(0), kitti_object.image_size(0))
     assert len(d) > 0 and set(d.labels) == {"Pedestrian"}
+    torch.manual_seed(1)
+    logit = PointPillarsDetector(classes=("Pedestrian",), score_thresh=0.0, score_format="logit")
+    d2 = logit.detect_scan(kitti_object.velodyne(0), kitti_object.calibration(0), kitti_object.image_size(0))
+    np.testing.assert_allclose(d2.boxes, d.boxes)
+    np.testing.assert_allclose(d2.scores, np.log(d.scores / (1 - d.scores)), rtol=1e-6)
+    with pytest.raises(ValueError, match="score_format"):
+        PointPillarsDetector(score_format="raw")
     with pytest.raises(ValueError, match="not predicted"):
         PointPillarsDetector(classes=("Tram",))

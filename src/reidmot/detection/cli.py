@@ -61,7 +61,8 @@ def _cmd_run(args) -> int:
     ds = KittiTracking(args.data)
     seqs = ds.split(args.split) if args.split else ds.sequences()
     det = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=_parse_list(args.classes),
-                               score_thresh=args.score_thresh, default_image_size=(1242, 375))
+                               score_thresh=args.score_thresh, default_image_size=(1242, 375),
+                               score_format=args.score_format)
     out = Path(args.out)
     frames = _parse_frames(args.frames)
     written = 0
@@ -199,6 +200,8 @@ def register(subparsers) -> None:
     r.add_argument("--classes", default="Pedestrian", help="comma-separated classes to write")
     r.add_argument("--score-thresh", type=float, default=None, help="override the score threshold (0.1)")
     r.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    r.add_argument("--score-format", choices=("probability", "logit"), default="probability",
+                   help="write sigmoid probabilities (OpenPCDet) or logits (PointRCNN/AB3DMOT scale)")
     r.set_defaults(func=_cmd_run)
 
     t = sub.add_parser("train", help="train PointPillars (KITTI object or tracking layout)")

@@ -163,6 +163,9 @@ class PointPillarsDetector:
             a given config overrides the checkpoint's post-processing settings but must match its shapes.
         score_thresh: override the config's score threshold.
         default_image_size: ``(width, height)`` used when the sequence has no image for a frame.
+        score_format: ``"probability"`` (OpenPCDet's sigmoid scores in [0, 1]) or ``"logit"``
+            (``log(p / (1 - p))``, the scale of PointRCNN's AB3DMOT detections, for tracker presets
+            whose score thresholds were tuned on those).
     """
 
     def __init__(
@@ -173,7 +176,11 @@ class PointPillarsDetector:
         config: PointPillarsConfig | None = None,
         score_thresh: float | None = None,
         default_image_size: tuple[int, int] | None = None,
+        score_format: str = "probability",
     ):
+        if score_format not in ("probability", "logit"):
+            raise ValueError(f"score_format must be 'probability' or 'logit', got {score_format!r}")
+        self.score_format = score_format
         ckpt = None
         if checkpoint is not None:
             ckpt = read_checkpoint(checkpoint) if isinstance(checkpoint, (str, Path)) else dict(checkpoint)
@@ -211,6 +218,7 @@ class PointPillarsDetector:
         det.model.to(det.device)
         det.classes = None if classes is None else tuple(classes)
         det.default_image_size = None
+        det.score_format = "probability"
         det.times = StageTimes()
         return det
 
@@ -267,6 +275,9 @@ class PointPillarsDetector:
         image_size = image_size or self.default_image_size
         boxes, scores, labels = self.predict_lidar(points, calib, image_size)
         t0 = time.perf_counter()
+        if self.score_format == "logit":
+            p = np.clip(scores, 1e-6, 1 - 1e-6)
+            scores = np.log(p / (1 - p))
         dets = lidar_boxes_to_detections(
             boxes, scores, labels, self.cfg.class_names, calib, image_size, self.classes, source
         )
