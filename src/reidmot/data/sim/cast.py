@@ -216,13 +216,10 @@ def cast_static(geom: FrameGeometry, origin: np.ndarray, dirs: np.ndarray, windo
                 if not m.any():
                     continue
                 sel = ix[m]
-                tcur = tcur.copy()
-                tcur[sel] = tn[m]
-                Tb[...] = tcur.reshape(Tb.shape)
-                Ob = owner[r0:r1, c0:c1]
-                ob = Ob.reshape(-1).copy()
-                ob[sel] = occluder_owner(k)
-                Ob[...] = ob.reshape(Ob.shape)
+                wb = c1 - c0
+                gidx = (r0 + sel // wb) * C + (c0 + sel % wb)  # flat indices into the full grid
+                t.reshape(-1)[gidx] = tn[m]
+                owner.reshape(-1)[gidx] = occluder_owner(k)
                 if shade:
                     if occ.is_cylinder:
                         p = origin[None, :] + tn[m, None] * d[m]
@@ -237,11 +234,8 @@ def cast_static(geom: FrameGeometry, origin: np.ndarray, dirs: np.ndarray, windo
                     else:
                         n = rc.box_normals(local[m], axis[m], occ.ry)
                         a = M.box_albedo(occ.kind, occ.colour, occ.l, occ.w, occ.h, local[m], axis[m], k)
-                    for buf, val in ((albedo, a), (normal, n)):
-                        Bb = buf[r0:r1, c0:c1]
-                        bb = Bb.reshape(-1, 3).copy()
-                        bb[sel] = val
-                        Bb[...] = bb.reshape(Bb.shape)
+                    albedo.reshape(-1, 3)[gidx] = a
+                    normal.reshape(-1, 3)[gidx] = n
     if shade:
         g = owner == GROUND
         if g.any():
