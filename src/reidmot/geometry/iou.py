@@ -208,11 +208,6 @@ _MONOMIALS = {
     "hl": ("l", "one", 0.5), "hw": ("w", "one", 0.5), "one": ("one", "one", 1.0),
     "c_cx": ("c", "cx", 1.0), "s_cx": ("s", "cx", 1.0), "c_cz": ("c", "cz", 1.0), "s_cz": ("s", "cz", 1.0),
 }
-#: edge line j of a box is stored in column c = 2·k + half with j = k + 2·half, so that the two
-#: lines of a slab (j, j + 2) are the two halves: _LINE_OF_COLUMN[c] = j (an involution)
-_LINE_OF_COLUMN = np.array([0, 2, 1, 3])
-#: the column of the line before (j - 1) the line in each column: the lines of columns 3, 2, 0, 1
-_PREV_COLUMN = np.array([3, 2, 0, 1])
 
 
 def _footprint_maps() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -225,7 +220,7 @@ def _footprint_maps() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     * rows (8 per box, homogeneous): the 4 corners ``[x, z, 1]``, then the 4 edges reversed
       ``[-dx, -dz, 0]`` — a row times a line gives the side value of a corner, or minus its rate
       along an edge;
-    * lines (4 per box, in column order, see :data:`_LINE_OF_COLUMN`): ``[n_x, n_z, k]`` with the
+    * lines (4 per box): ``[n_x, n_z, k]`` with the
       unit inward normal ``n``, the side of a point ``p`` being ``n·p + k`` (metres, ``> 0``
       inside). Edge 0 lies at lateral ``+hw`` (``n = -v̂``), edge 1 at forward ``-hl`` (``n = û``),
       edge 2 at lateral ``-hw`` (``n = v̂``), edge 3 at forward ``+hl`` (``n = -û``), and
@@ -267,19 +262,20 @@ def _footprint_maps() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ({"s": 1.0}, {"c": 1.0}, "hw", beta, 1.0),  # n = v̂
         ({"c": -1.0}, {"s": 1.0}, "hl", alpha, -1.0),  # n = -û
     )
-    for c, j in enumerate(_LINE_OF_COLUMN):
-        nx, nz, h, n_centre, sgn = by_line[j]
-        put(lines, (c, 0), nx)
-        put(lines, (c, 1), nz)
-        put(lines, (c, 2), {h: 1.0})
-        put(lines, (c, 2), n_centre, -sgn)
+    for j, (nx, nz, h, n_centre, sgn) in enumerate(by_line):
+        put(lines, (j, 0), nx)
+        put(lines, (j, 1), nz)
+        put(lines, (j, 2), {h: 1.0})
+        put(lines, (j, 2), n_centre, -sgn)
     return rows.reshape(49, 24), lines.reshape(49, 24), turned.reshape(49, 8)
 
 
 _M_ROWS, _M_LINES, _M_TURNED = _footprint_maps()
+#: one map for all: rows (24 columns), edge lines (12), cross columns (12), turned edges (8)
+_M_ALL = np.concatenate([_M_ROWS, _M_LINES, _M_TURNED], axis=1)
 _PHASE = np.array([0.0, np.pi / 2])  # cos(ry - π/2) = sin(ry)
-#: the rates given to parallel edges, per half of the slab columns (lines 0, 1 | lines 2, 3)
-_SLAB_EPS = np.array([[1e-200], [-1e-200]])
+#: added to the rates: exactly opposite for the two lines of a slab (lines 0, 1 | lines 2, 3)
+_SLAB_EPS = np.array([[1e-200], [1e-200], [-1e-200], [-1e-200]])
 _ONES4 = np.ones(4)
 _ONES16 = np.ones(16)
 
@@ -290,10 +286,10 @@ class _Footprints:
 
     Attributes:
         rows: ``(K, 8, 3)`` corner and reversed-edge rows (see :func:`_footprint_maps`).
-        lines: ``(3, 8, K)`` ``[coordinate, column, box]``: the 4 edge lines (column ``c = 2·k +
-            half``) and the 4 cross columns.
-        half_cross: ``(K, 4)`` ``cross(p_i, p_{i+1}) / 2`` per edge; ``half_cross_cols (4, K)`` the
-            same per line column.
+        lines: ``(3, 4, K)`` ``[coordinate, line, box]`` edge lines; ``cross (3, 4, K)`` the cross
+            columns of the corners.
+        half_cross: ``(K, 4)`` ``cross(p_i, p_{i+1}) / 2`` per edge; ``half_cross_t`` its ``(4, K)``
+            transpose.
     """
 
     def __init__(self, boxes: np.ndarray, n: int):
@@ -301,53 +297,56 @@ class _Footprints:
         u = np.concatenate([boxes[:, 0:3:2], np.cos(boxes[:, 3:4] - _PHASE), np.abs(boxes[:, 4:6]),
                             np.ones((K, 1))], axis=1)
         u[n:, :2] += _SHIFT  # B moved by the tie-breaking translation
-        uu = (u[:, :, None] * u[:, None, :]).reshape(K, 49)
-        self.rows = (uu @ _M_ROWS).reshape(K, 8, 3)
-        self.lines = (uu @ _M_LINES).reshape(K, 8, 3).transpose(2, 1, 0).copy()
-        self.half_cross = np.vecdot(self.rows[:, :4, :2], (uu @ _M_TURNED).reshape(K, 4, 2))
-        self.half_cross_cols = self.half_cross.T[_LINE_OF_COLUMN]
+        out = (u[:, :, None] * u[:, None, :]).reshape(K, 49) @ _M_ALL
+        self.rows = out[:, :24].reshape(K, 8, 3)
+        columns = out[:, 24:48].reshape(K, 8, 3).transpose(2, 1, 0)
+        self.lines, self.cross = columns[:, :4], columns[:, 4:]
+        self.half_cross = np.vecdot(self.rows[:, :4, :2], out[:, 48:].reshape(K, 4, 2))
+        self.half_cross_t = self.half_cross.T
 
 
 def _clip_table(f: _Footprints, X: slice, Y: slice, hull: bool):
     """Cyrus–Beck of the rectangles ``X`` (edges) against the rectangles ``Y`` (slabs), every pair.
 
-    The side table ``rows_X @ lines_Y`` is ``[x, row, column, y]`` (one matrix product): side
-    values of X's corners w.r.t. Y's edge lines (rows 0–3, columns 0–3, seen as ``[k, half]``),
-    minus their rates along X's edges (rows 4–7) and ``cross(p_i, q_k) / 2`` (rows 0–3, columns
-    4–7). Y's lines ``k`` and ``k + 2`` (the two halves) bound a slab with opposite normals, so
-    opposite rates: along an edge the smaller of its two crossing parameters enters the slab and
-    the larger one leaves it. The rates of a parallel edge w.r.t. the two lines (zero or rounding
-    noise) are exact opposites, made non-zero by ``±1e-200`` (:data:`_SLAB_EPS`): its two
-    parameters are then huge, with signs that give "no bound" when its start corner is inside both
-    lines and an empty interval otherwise (the side values are never zero, see :data:`_SHIFT`).
+    The side table ``rows_X @ lines_Y`` is ``[x, row, (line, y)]`` (one stack of small matrix
+    products): side values of X's corners w.r.t. Y's edge lines (rows 0–3) and minus their rates
+    along X's edges (rows 4–7). Y's lines ``k`` and ``k + 2`` (the two halves of the last axis)
+    bound a slab with opposite normals, so opposite rates: along an edge the smaller of its two
+    crossing parameters enters the slab and the larger one leaves it. The rates of a parallel edge
+    w.r.t. the two lines (zero or rounding noise) are exact opposites, made non-zero by ``±1e-200``
+    (:data:`_SLAB_EPS`): its two parameters are then huge, with signs that give "no bound" when its
+    start corner is inside both lines and an empty interval otherwise (side values are never zero,
+    see :data:`_SHIFT`).
 
     Returns: the area contributed by X's edges inside Y ``(|X|, |Y|)``; with ``hull``, also the
     area contributed to the convex hull by Y's own edges (those with all four of X's corners
-    inside their line), the signs ``(|X|, 4, 4, |Y|)`` ``[x, corner, column, y]`` of the side values
+    inside their line), the signs ``(|X|, 4, 4, |Y|)`` ``[x, corner, line, y]`` of the side values
     and the half cross products ``(|X|, 4, 4, |Y|)`` ``[x, corner i, corner k, y]``.
     """
-    rows, lines = f.rows[X], f.lines[:, :, Y]
-    nx, ny = rows.shape[0], lines.shape[2]
-    # a stack of small products (never a multi-threaded BLAS call on a large matrix)
-    table = (rows @ lines.reshape(3, 8 * ny)).reshape(nx, 8, 8, ny)
-    side = table[:, :4, :4].reshape(nx, 4, 2, 2, ny)
-    t = side / (table[:, 4:, :4].reshape(nx, 4, 2, 2, ny) + _SLAB_EPS)  # side + t·rate = 0
-    lo = np.minimum(t[:, :, :, 0], t[:, :, :, 1])  # (x, i, k, y) per slab
-    hi = np.maximum(t[:, :, :, 0], t[:, :, :, 1])
-    t_lo = np.maximum(np.maximum(lo[:, :, 0], lo[:, :, 1]), 0.0)  # (x, i, y)
-    t_hi = np.minimum(np.minimum(hi[:, :, 0], hi[:, :, 1]), 1.0)
+    rows = f.rows[X]
+    nx, ny = rows.shape[0], f.lines[0, 0, Y].shape[0]
+    # stacks of small products (never a multi-threaded BLAS call on a large matrix)
+    table = rows @ f.lines[:, :, Y].reshape(3, 4 * ny)  # (x, 8, 4·y)
+    side = table[:, :4]
+    t = (side.reshape(nx, 4, 4, ny) / (table[:, 4:].reshape(nx, 4, 4, ny) + _SLAB_EPS)).reshape(nx, 4, 4 * ny)
+    half = 2 * ny
+    lo = np.minimum(t[..., :half], t[..., half:])  # (x, i, (k, y)) per slab
+    hi = np.maximum(t[..., :half], t[..., half:])
+    t_lo = np.maximum(np.maximum(lo[..., :ny], lo[..., ny:]), 0.0)  # (x, i, y)
+    t_hi = np.minimum(np.minimum(hi[..., :ny], hi[..., ny:]), 1.0)
     inter = (f.half_cross[X, None, :] @ np.maximum(t_hi - t_lo, 0.0))[:, 0]
     if not hull:
         return inter, None, None, None
     sign = np.sign(side)
-    inside = np.maximum(_ONES4 @ sign.reshape(nx, 4, 4 * ny) - 3.0, 0.0)  # 1 iff all 4 corners inside
-    own = _ONES4 @ (inside.reshape(nx, 4, ny) * f.half_cross_cols[:, Y])
-    return inter, own, sign.reshape(nx, 4, 4, ny), table[:, :4, 4:]
+    inside = np.maximum(_ONES4 @ sign - 3.0, 0.0)  # 1 iff all 4 corners inside the line
+    own = _ONES4 @ (inside.reshape(nx, 4, ny) * f.half_cross_t[:, Y])
+    half_cross = (rows[:, :4] @ f.cross[:, :, Y].reshape(3, 4 * ny)).reshape(nx, 4, 4, ny)
+    return inter, own, sign.reshape(nx, 4, 4, ny), half_cross
 
 
 def _steps(sign: np.ndarray) -> np.ndarray:
-    """``sign(line j) - sign(line j - 1)`` per corner, lines in natural order: ``(x, 4, 4, y)``."""
-    return sign.take(_LINE_OF_COLUMN, axis=2) - sign.take(_PREV_COLUMN[_LINE_OF_COLUMN], axis=2)
+    """``sign(line j) - sign(line j - 1)`` per corner: ``(x, 4, 4, y)``."""
+    return sign - sign.take(_PREV, axis=2)
 
 
 def _bridges(step_ab: np.ndarray, step_ba: np.ndarray, half_cross_ab: np.ndarray) -> np.ndarray:
@@ -376,7 +375,7 @@ def _bev_terms(a: np.ndarray, b: np.ndarray, hull: bool):
     A, B = slice(0, n), slice(n, n + m)
     if n * m <= _SMALL_PAIRS:
         c, own, sign, half_cross = _clip_table(f, slice(None), slice(None), hull)
-        inter = c[A, B] + c[B, A].T
+        inter = np.maximum(c[A, B] + c[B, A].T, 0.0)
         if not hull:
             return inter, None
         step = _steps(sign)
@@ -388,7 +387,7 @@ def _bev_terms(a: np.ndarray, b: np.ndarray, hull: bool):
         R = slice(r0, min(r0 + rows_per_block, n))
         c_ab, own_ab, sign_ab, half_cross = _clip_table(f, R, B, hull)
         c_ba, own_ba, sign_ba, _ = _clip_table(f, B, R, hull)
-        inter[R] = c_ab + c_ba.T
+        inter[R] = np.maximum(c_ab + c_ba.T, 0.0)
         if hull:
             hull_area[R] = own_ab + own_ba.T + _bridges(_steps(sign_ab), _steps(sign_ba), half_cross)
     return inter, hull_area
@@ -399,9 +398,9 @@ def bev_iou(boxes_a, boxes_b) -> np.ndarray:
     a, b = as_boxes(boxes_a), as_boxes(boxes_b)
     if len(a) == 0 or len(b) == 0:
         return np.zeros((len(a), len(b)))
-    inter = np.maximum(_bev_terms(a, b, hull=False)[0], 0.0)
+    inter = _bev_terms(a, b, hull=False)[0]
     area_a = (a[:, 4] * a[:, 5])[:, None]
-    area_b = (b[:, 4] * b[:, 5])[None, :]
+    area_b = b[:, 4] * b[:, 5]
     return inter / np.maximum(area_a + area_b - inter, _EPS)
 
 
@@ -410,15 +409,17 @@ def _overlaps(boxes_a, boxes_b, generalized: bool) -> np.ndarray:
     if len(a) == 0 or len(b) == 0:
         return np.zeros((len(a), len(b)))
     inter_bev, hull_bev = _bev_terms(a, b, hull=generalized)
-    # height intervals [y - h, y] (y down): overlap = min(bottoms) - max(tops), union extent = h_a + h_b - overlap
+    # height intervals [y - h, y] (y down): overlap = min(bottoms) - max(tops) (negative when apart);
+    # the union of the two intervals then spans h_a + h_b - overlap
     overlap = np.minimum(a[:, 1:2], b[:, 1]) - np.maximum((a[:, 1] - a[:, 6])[:, None], b[:, 1] - b[:, 6])
-    inter = np.maximum(inter_bev * np.maximum(overlap, 0.0), 0.0)
+    inter = inter_bev * np.maximum(overlap, 0.0)
     union = (a[:, 4] * a[:, 5] * a[:, 6])[:, None] + b[:, 4] * b[:, 5] * b[:, 6] - inter
     iou = inter / np.maximum(union, _EPS)
     if not generalized:
         return iou
     enclose = hull_bev * (a[:, 6:7] + b[:, 6] - overlap)
-    return iou - (enclose - union) / np.maximum(enclose, _EPS)
+    # I/U - (C - U)/C = I/U + U/C - 1
+    return iou + union / np.maximum(enclose, _EPS) - 1.0
 
 
 def box3d_iou(boxes_a, boxes_b) -> np.ndarray:

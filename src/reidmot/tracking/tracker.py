@@ -352,11 +352,15 @@ class Tracker:
         confirmed = (self._hit_counts(t) >= cfg.min_hits).tolist()
         labels = self._labels[sel].tolist()
         out = []
+        new = object.__new__
         for j, (alpha, hits, age, tsu, tid) in enumerate(t[:, [_ALPHA, _HITS, _AGE, _TSU, _ID]].tolist()):
-            state = COASTING if tsu > 0 else CONFIRMED if confirmed[j] else TENTATIVE
-            out.append(TrackOutput(
+            # the frozen dataclass is filled through its __dict__ (its generated __init__ costs
+            # several µs per object through object.__setattr__); same fields, same values
+            track = new(TrackOutput)
+            track.__dict__.update(
                 track_id=int(tid), box=boxes[j], score=scores[j], box2d=box2d[j], label=str(labels[j]),
-                alpha=alpha, state=state, hits=int(hits), age=int(age), time_since_update=int(tsu),
-                velocity=vel[j],
-            ))
+                alpha=alpha, state=COASTING if tsu > 0 else CONFIRMED if confirmed[j] else TENTATIVE,
+                hits=int(hits), age=int(age), time_since_update=int(tsu), velocity=vel[j],
+            )
+            out.append(track)
         return out
