@@ -42,15 +42,10 @@ def geometry_affinity(det_boxes: np.ndarray, trk_boxes: np.ndarray, metric: str)
     raise ValueError(f"unknown geometry metric {metric!r}")
 
 
-def greedy_assignment(cost: np.ndarray) -> np.ndarray:
-    """AB3DMOT's greedy matching: visit pairs by increasing cost, take a pair if both ends are free.
-
-    Ties keep the row-major order of the matrix (stable sort). The loop over the sorted pairs is
-    inherently sequential; it stops as soon as ``min(n_det, n_trk)`` pairs are taken.
-    """
+def _greedy_pairs(cost: np.ndarray) -> list[tuple[int, int]]:
+    """AB3DMOT's greedy pass as a list of ``(det, trk)``: visit pairs by increasing cost (stable,
+    row-major on ties), take a pair if both ends are free; stop once ``min(n_det, n_trk)`` are taken."""
     n_det, n_trk = cost.shape
-    if n_det == 0 or n_trk == 0:
-        return np.zeros((0, 2), dtype=np.int64)
     det_used = [False] * n_det
     trk_used = [False] * n_trk
     pairs = []
@@ -62,7 +57,14 @@ def greedy_assignment(cost: np.ndarray) -> np.ndarray:
             pairs.append((d, t))
             if len(pairs) == limit:
                 break
-    return np.array(pairs, dtype=np.int64)
+    return pairs
+
+
+def greedy_assignment(cost: np.ndarray) -> np.ndarray:
+    """AB3DMOT's greedy matching: visit pairs by increasing cost, take a pair if both ends are free."""
+    if cost.shape[0] == 0 or cost.shape[1] == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    return np.array(_greedy_pairs(cost), dtype=np.int64).reshape(-1, 2)
 
 
 def hungarian_assignment(cost: np.ndarray) -> np.ndarray:
@@ -74,16 +76,28 @@ def hungarian_assignment(cost: np.ndarray) -> np.ndarray:
 
 
 def solve(cost: np.ndarray, accept: np.ndarray, matcher: str) -> Matches:
-    """Assign on ``cost``, then keep the pairs where ``accept`` is true."""
+    """Assign on ``cost``, then keep the pairs where ``accept`` is true (the small bookkeeping of a
+    frame's handful of pairs is done on Python lists)."""
     n_det, n_trk = cost.shape
-    pairs = greedy_assignment(cost) if matcher == "greedy" else hungarian_assignment(cost)
-    if len(pairs):
-        pairs = pairs[accept[pairs[:, 0], pairs[:, 1]]]
-    det_free = np.ones(n_det, dtype=bool)
-    trk_free = np.ones(n_trk, dtype=bool)
-    det_free[pairs[:, 0]] = False
-    trk_free[pairs[:, 1]] = False
-    return Matches(pairs, np.flatnonzero(det_free), np.flatnonzero(trk_free), np.zeros(len(pairs), dtype=np.int64))
+    if n_det == 0 or n_trk == 0:
+        return Matches.none(n_det, n_trk)
+    if matcher == "greedy":
+        pairs = _greedy_pairs(cost)
+    else:
+        rows, cols = linear_sum_assignment(cost)
+        pairs = list(zip(rows.tolist(), cols.tolist(), strict=True))
+    ok = accept.ravel().tolist()
+    pairs = [(d, t) for d, t in pairs if ok[d * n_trk + t]]
+    det_free = [True] * n_det
+    trk_free = [True] * n_trk
+    for d, t in pairs:
+        det_free[d] = trk_free[t] = False
+    return Matches(
+        np.array(pairs, dtype=np.int64).reshape(-1, 2),
+        np.array([d for d in range(n_det) if det_free[d]], dtype=np.int64),
+        np.array([t for t in range(n_trk) if trk_free[t]], dtype=np.int64),
+        np.zeros(len(pairs), dtype=np.int64),
+    )
 
 
 def associate(
