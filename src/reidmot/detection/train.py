@@ -409,6 +409,10 @@ def precision_recall(pred_boxes: list[np.ndarray], pred_scores: list[np.ndarray]
     return out
 
 
+#: ground truth of these classes is "don't care" when evaluating the key class (KITTI's convention)
+SIMILAR_CLASSES = {"Pedestrian": ("Person", "Person_sitting"), "Car": ("Van",)}
+
+
 def count_points_in_boxes(points: np.ndarray, boxes_lidar: np.ndarray) -> np.ndarray:
     """Number of points ``(n, 3+)`` inside each LiDAR box ``(m, 7)`` (yaw-rotated, gravity centre)."""
     out = np.zeros(len(boxes_lidar), dtype=np.int64)
@@ -425,8 +429,9 @@ def evaluate(detector: PointPillarsDetector, samples: list[Sample], class_name: 
     """Detect in ``samples`` and score ``class_name`` against the labels at BEV IoU ``iou_thresh``.
 
     Ground truth outside the model's x–y range is not counted; ground truth with fewer than
-    ``min_points`` LiDAR points inside its box is treated as "don't care" (neither missed nor, when
-    detected, a false positive). Boxes are compared in the camera frame (so this also checks the
+    ``min_points`` LiDAR points inside its box, and boxes of the neighbouring class (``Person`` for
+    ``Pedestrian``, ``Van`` for ``Car``) are "don't care" (neither missed nor, when detected, a false
+    positive). Boxes are compared in the camera frame (so this also checks the
     LiDAR → camera conversion of the outputs).
     """
     cfg = detector.cfg
@@ -444,7 +449,9 @@ def evaluate(detector: PointPillarsDetector, samples: list[Sample], class_name: 
         if min_points > 0 and len(g):
             few = count_points_in_boxes(pts, s.calib.boxes_camera_to_lidar(g)) < min_points
         gts.append(g[~few])
-        ignored.append(g[few])
+        # KITTI's neighbouring classes: a detection of a seated Person (or of a Van as a Car) is not an error
+        similar = s.gt_boxes_camera[np.isin(s.gt_names, SIMILAR_CLASSES.get(class_name, ()))]
+        ignored.append(np.concatenate([g[few], similar]))
     res = precision_recall(preds, scores, gts, iou_thresh, ignore_boxes=ignored)
     res.update({"class": class_name, "frames": len(samples), "min_points": int(min_points),
                 "ignored_gt": int(sum(len(i) for i in ignored)), "latency_ms": detector.times.ms_per_scan()})
