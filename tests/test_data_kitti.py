@@ -221,3 +221,16 @@ def test_real_kitti_layout(kitti_root, shared_data):
     assert dets.max_frame <= 208 and len(dets) > 100
     poses = read_poses(shared_data / "kitti" / "poses" / "orbslam3" / "0016.txt")
     np.testing.assert_allclose(poses[0], np.eye(4), atol=1e-6)
+
+
+def test_atomic_writes_have_normal_permissions(tmp_path):
+    import os
+    import stat
+
+    from reidmot.data.atomic import atomic_write_text
+
+    p = atomic_write_text(tmp_path / "x.txt", "hello")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask
+    assert p.read_text() == "hello" and not list(tmp_path.glob(".x.txt.*"))

@@ -183,15 +183,17 @@ PRESETS: dict[str, TrackerConfig] = {
     "paper_filtered": _AB3DMOT.replace(name="paper_filtered", matcher="hungarian", geometry_threshold=0.0,
                                        min_hits=5, max_age=10, post_min_mean_score=AB3DMOT_PEDESTRIAN_SCORE_THRESHOLD),
 }
-# reidmot's own default (chosen on the KITTI *train* split, confirmed on val; see the README):
-# the paper's Hungarian / GIoU3D >= 0 association, tracks kept for 10 frames, plus
+# reidmot's own default (chosen on the KITTI *train* split and the simulator's long_occlusion scenario,
+# confirmed on KITTI val; see the README): the paper's Hungarian / GIoU3D >= 0 association, plus
 #  * ego-motion compensation from per-frame poses (ORB-SLAM3 / oxts): the dominant gain on KITTI,
 #    where the car drives; without poses the tracker runs in the camera frame;
 #  * score-aware, causal output: a track is written only while the mean score of its matched
-#    detections is >= 2.0 (PointRCNN logit scale: re-tune for another detector), from its first hit;
-#  * no rows for coasting tracks (their stale 2D box is mostly a false positive for a 2D evaluator).
+#    detections is >= 2.0 (PointRCNN logit scale: re-tune for another detector);
+#  * min_hits 3 and coasting tracks written with their *projected filtered* 3D box instead of the
+#    stale detection box (needs the camera matrix P2).
 PRESETS["default"] = PRESETS["paper"].replace(
-    name="default", min_hits=1, max_age=10, output_coasting=False, output_min_score=2.0, ego_motion=True,
+    name="default", min_hits=3, max_age=10, output_min_score=2.0, ego_motion=True,
+    box2d_source="detection_or_projection",
 )
 
 
