@@ -150,49 +150,38 @@ def polygon_intersection_area(poly_a: np.ndarray, poly_b: np.ndarray) -> np.ndar
 
 
 def convex_hull_area(points: np.ndarray) -> np.ndarray:
-    """Area of the convex hull of point sets, batched: ``(..., k, 2)`` → ``(...)``.
+    """Area of the convex hull of point sets, batched: ``(..., k, 2)`` → ``(...)``, any length unit.
 
-    General point sets (any order; duplicates and collinear points allowed). Points are sorted by
-    angle about their centroid and the strictly reflex vertices of the resulting star-shaped polygon
-    are pruned until none is left. A reflex vertex of a polygon that is star-shaped about an
-    interior point is never a hull vertex, so all of them can go at once; duplicate and collinear
-    points may stay, as they add nothing to the area. At most ``k - 3`` rounds are needed.
-    (The box functions use the two-rectangle hull of the module docstring instead.)
+    General point sets: any order, duplicates and collinear points allowed. A directed segment
+    ``p_i → p_j`` between two distinct points is a hull edge iff every point lies strictly on its
+    left or on the closed segment itself (so that of collinear hull points only the outermost pair
+    counts, and a fully collinear set gets both directions, area 0); of coincident points only the
+    first one is used. ``area = ½ Σ cross(p_i, p_j)`` over the hull edges. O(k³) per set, vectorized;
+    meant for small ``k`` (the box functions use the two-rectangle hull of the module docstring).
+    Tolerances are relative to the spread of each set (``1e-12`` of its squared radius).
     """
     pts = np.asarray(points, dtype=np.float64)
     batch_shape = pts.shape[:-2]
     k = pts.shape[-2]
     p = pts.reshape(-1, k, 2)
-    nb = p.shape[0]
-    if nb == 0:
+    if p.shape[0] == 0 or k < 3:
         return np.zeros(batch_shape)
-    cx = p[..., 0].mean(axis=1, keepdims=True)
-    cy = p[..., 1].mean(axis=1, keepdims=True)
-    order = np.argsort(np.arctan2(p[..., 1] - cy, p[..., 0] - cx), axis=1)
-    x = np.take_along_axis(p[..., 0], order, axis=1) - cx
-    y = np.take_along_axis(p[..., 1], order, axis=1) - cy
-    scale2 = (x * x + y * y).max(axis=1, keepdims=True) + 1e-300
-    n = np.full(nb, k)
-    idx = np.arange(k)[None, :]
-    rows = np.arange(nb)[:, None]
-    for _ in range(k):
-        nn = n[:, None]
-        ip = (idx - 1) % nn
-        inx = (idx + 1) % nn
-        xp, yp, xn, yn = x[rows, ip], y[rows, ip], x[rows, inx], y[rows, inx]
-        turn = (x - xp) * (yn - y) - (y - yp) * (xn - x)
-        reflex = (idx < nn) & (turn < -1e-12 * scale2)
-        if not reflex.any():
-            break
-        keep = (idx < nn) & ~reflex
-        order = np.argsort(~keep, axis=1, kind="stable")
-        x = np.take_along_axis(x, order, axis=1)
-        y = np.take_along_axis(y, order, axis=1)
-        n = keep.sum(axis=1)
-    nn = n[:, None]
-    inx = (idx + 1) % nn
-    contrib = np.where(idx < nn, x * y[rows, inx] - y * x[rows, inx], 0.0)
-    return np.abs(0.5 * contrib.sum(axis=1)).reshape(batch_shape)
+    p = p - p.mean(axis=1, keepdims=True)
+    tol = 1e-12 * (p * p).sum(-1).max(axis=1)[:, None, None] + 1e-300  # (B, 1, 1)
+    d = p[:, None, :, :] - p[:, :, None, :]  # (B, i, j, 2): p_j - p_i
+    dist2 = (d * d).sum(-1)  # (B, i, j)
+    earlier = np.tril(np.ones((k, k), dtype=bool), -1)  # j < i
+    duplicate = ((dist2 <= tol) & earlier).any(axis=2)  # p_i coincides with an earlier point
+    # cross(d_ij, p_l - p_i) and dot(p_l - p_i, d_ij) for every point l: (B, i, j, l)
+    rel = d  # p_l - p_i is d[:, i, l]
+    crs = d[:, :, :, None, 0] * rel[:, :, None, :, 1] - d[:, :, :, None, 1] * rel[:, :, None, :, 0]
+    dot = d[:, :, :, None, 0] * rel[:, :, None, :, 0] + d[:, :, :, None, 1] * rel[:, :, None, :, 1]
+    scale = np.sqrt(dist2)[..., None] * np.sqrt(tol[..., None])  # |d| × length tolerance
+    on_segment = (np.abs(crs) <= scale) & (dot >= -scale) & (dot <= dist2[..., None] + scale)
+    edge = ((crs > scale) | on_segment).all(axis=3) & (dist2 > tol)
+    edge &= ~duplicate[:, :, None] & ~duplicate[:, None, :]
+    cross_ij = p[:, :, None, 0] * p[:, None, :, 1] - p[:, :, None, 1] * p[:, None, :, 0]
+    return (0.5 * np.where(edge, cross_ij, 0.0).sum(axis=(1, 2))).reshape(batch_shape)
 
 
 # ---------------------------------------------------------------------------------------------
