@@ -14,7 +14,7 @@ from reidmot.detection.nms import bev_corners_lidar  # noqa: E402
 from reidmot.geometry.boxes import wrap_angle  # noqa: E402
 from reidmot.geometry.projection import project_boxes_to_image  # noqa: E402
 
-pytestmark = pytest.mark.shared
+pytestmark = [pytest.mark.shared, pytest.mark.filterwarnings("ignore:PointPillarsDetector without a checkpoint")]
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -145,6 +145,8 @@ def test_detect_scan_filters_classes(kitti_object):
     d2 = logit.detect_scan(kitti_object.velodyne(0), kitti_object.calibration(0), kitti_object.image_size(0))
     np.testing.assert_allclose(d2.boxes, d.boxes)
     np.testing.assert_allclose(d2.scores, np.log(d.scores / (1 - d.scores)), rtol=1e-6)
+    with pytest.warns(UserWarning, match="random weights"):
+        PointPillarsDetector()
     with pytest.raises(ValueError, match="score_format"):
         PointPillarsDetector(score_format="raw")
     with pytest.raises(ValueError, match="not predicted"):

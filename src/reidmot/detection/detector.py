@@ -181,6 +181,11 @@ class PointPillarsDetector:
         if score_format not in ("probability", "logit"):
             raise ValueError(f"score_format must be 'probability' or 'logit', got {score_format!r}")
         self.score_format = score_format
+        if checkpoint is None:
+            import warnings
+
+            warnings.warn("PointPillarsDetector without a checkpoint has random weights: its detections are "
+                          "meaningless (fine for tests and before training)", UserWarning, stacklevel=2)
         ckpt = None
         if checkpoint is not None:
             ckpt = read_checkpoint(checkpoint) if isinstance(checkpoint, (str, Path)) else dict(checkpoint)
