@@ -314,8 +314,11 @@ def _clip_table(f: _Footprints, X: slice, Y: slice, hull: bool):
     """
     rows = f.rows[X]
     nx, ny = rows.shape[0], f.lines[0, 0, Y].shape[0]
-    # stacks of small products (never a multi-threaded BLAS call on a large matrix)
-    table = rows @ f.lines[:, :, Y].reshape(3, 4 * ny)  # (x, 8, 4·y)
+    lines = f.lines[:, :, Y].reshape(3, 4 * ny)
+    if nx * ny <= 256:  # one small matrix product
+        table = (rows.reshape(8 * nx, 3) @ lines).reshape(nx, 8, 4 * ny)  # (x, 8, 4·y)
+    else:  # a stack of small ones (never a multi-threaded BLAS call on a large matrix)
+        table = rows @ lines
     side = table[:, :4]
     t = (side.reshape(nx, 4, 4, ny) / (table[:, 4:].reshape(nx, 4, 4, ny) + _SLAB_EPS)).reshape(nx, 4, 4 * ny)
     half = 2 * ny
