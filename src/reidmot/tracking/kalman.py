@@ -218,13 +218,13 @@ class CompactKalman:
         """
         r = self.model.r_box
         y = z - x[:, :7]
-        y[:, 3] = yaw_innovation(x[:, 3], z[:, 3])
-        x[:, 3] = z[:, 3] - y[:, 3]  # the corrected prediction
-        gain = cov / (cov[:, 0:4:3] + r)[:, _S_OF_GAIN]  # a/S, b/S, (c/S), d/S_box
-        x += gain[:, _GAIN_OF_STATE] * y[:, _INNOVATION_OF_STATE]
+        yaw = y[:, 3]  # = yaw_innovation(x[:, 3], z[:, 3]), in place
+        yaw -= np.pi * np.rint(yaw * (1.0 / np.pi))
+        x[:, 3] = z[:, 3] - yaw  # the corrected prediction
+        gain = cov / (cov[:, 0:4:3] + r).take(_S_OF_GAIN, axis=1)  # a/S, b/S, (c/S), d/S_box
+        x += gain.take(_GAIN_OF_STATE, axis=1) * y.take(_INNOVATION_OF_STATE, axis=1)
         c_new = cov[:, 2] - cov[:, 1] * gain[:, 1]
-        cov[:] = r * gain
+        np.multiply(gain, r, out=cov)
         cov[:, 2] = c_new
-        yaw = x[:, 3]
-        if (np.abs(yaw) >= np.pi).any():
-            x[:, 3] = wrap_angle(yaw)
+        if (np.abs(x[:, 3]) >= np.pi).any():
+            x[:, 3] = wrap_angle(x[:, 3])

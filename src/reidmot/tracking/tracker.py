@@ -328,7 +328,7 @@ class Tracker:
         cfg = self.config
         if self._n == 0:
             return []
-        sel = np.flatnonzero(self._reportable())
+        sel = self._reportable().nonzero()[0]
         if len(sel) == 0:
             return []
         t = self._table[sel]
@@ -353,7 +353,7 @@ class Tracker:
         labels = self._labels[sel].tolist()
         out = []
         new = object.__new__
-        for j, (alpha, hits, age, tsu, tid) in enumerate(t[:, [_ALPHA, _HITS, _AGE, _TSU, _ID]].tolist()):
+        for j, (alpha, _, hits, _, age, tsu, tid) in enumerate(t[:, _ALPHA:_ID + 1].tolist()):
             # the frozen dataclass is filled through its __dict__ (its generated __init__ costs
             # several µs per object through object.__setattr__); same fields, same values
             track = new(TrackOutput)
