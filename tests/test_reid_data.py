@@ -68,6 +68,8 @@ def test_pseudo_cameras_and_split():
     assert sorted((s.pid, s.camid) for s in q) == [(1, 1), (1, 2), (2, 1), (2, 2)]
     assert len(q) + len(g) == len(samples)
     assert any(s.pid == 3 for s in g) and not any(s.pid == 3 for s in q)  # single-camera ids: gallery only
+    q2, g2 = query_gallery_split(assign_pseudo_cameras(samples[:3], 2))  # segments of 2 and 1 samples
+    assert [(s.camid) for s in q2] == [1] and sorted(s.camid for s in g2) == [1, 2]
 
 
 def test_image_folder_dataset(tmp_path):
@@ -121,7 +123,8 @@ def test_build_kitti_reid_writes_market_layout(kitti_root, tmp_path):
     counts = build_kitti_reid(kitti_root, tmp_path / "kr", train_sequences=["0001"], eval_sequences=["0016"],
                               filt=filt, progress=False)
     assert counts["bounding_box_train"] == 0  # sequence 0001 has no pedestrians in its 3 frames
-    assert counts["query"] == 16 and counts["bounding_box_test"] == 8  # 8 ids x 2 pseudo-cameras
+    # 8 ids x 3 crops: pseudo-camera 1 = 2 crops (one is a query), pseudo-camera 2 = 1 crop (gallery only)
+    assert counts["query"] == 8 and counts["bounding_box_test"] == 16
     sp = Market1501(tmp_path / "kr").split()
     assert {s.pid for s in sp.query} == {kitti_pid("0016", t) for t in (5, 6, 7, 22, 23, 24, 25, 26)}
     ids = read_identities(tmp_path / "kr" / "identities.csv")

@@ -45,8 +45,9 @@ def assign_pseudo_cameras(samples: list[ReIDSample], num_pseudo_cams: int = 2) -
 def query_gallery_split(samples: list[ReIDSample], queries_per_camera: int = 1) -> tuple[list, list]:
     """Split evaluation samples into query and gallery.
 
-    For every (identity, camera) pair, ``queries_per_camera`` samples (the middle ones of that segment) become
-    queries, the rest go to the gallery. Identities seen by a single camera go to the gallery only (they have
+    For every (identity, camera) pair, up to ``queries_per_camera`` samples (the middle ones of that segment)
+    become queries, always leaving at least one of the segment in the gallery (so every query of another
+    camera has a positive); the rest go to the gallery. Identities seen by a single camera go to the gallery only (they have
     no valid positive under the protocol and act as distractors).
     """
     groups: dict[int, dict[int, list[ReIDSample]]] = defaultdict(lambda: defaultdict(list))
@@ -61,7 +62,7 @@ def query_gallery_split(samples: list[ReIDSample], queries_per_camera: int = 1) 
             continue
         for c in sorted(cams):
             seg = cams[c]
-            k = min(queries_per_camera, len(seg))
+            k = min(queries_per_camera, len(seg) - 1)  # every segment keeps a gallery view
             mid = len(seg) // 2
             lo = max(0, mid - k // 2)
             qsel = set(range(lo, lo + k))
