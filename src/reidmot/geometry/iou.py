@@ -33,7 +33,8 @@ Degenerate configurations (identical boxes, touching or collinear edges, a corne
 resolved by *simulation of simplicity*: B is moved by a fixed translation of 1e-9 m in a generic
 direction (:data:`_SHIFT`), so that no side value is a coincidental zero. Every decision is then that
 of one valid configuration, and the results differ from the exact ones by less than about 1e-9 m ×
-the perimeter (identical boxes give IoU = 1 - O(1e-9), touching boxes IoU = 0).
+the perimeter (identical boxes give IoU = 1 - O(1e-9), touching boxes IoU = 0). This needs the
+rounding error of the coordinates to stay well below 1e-9 m, i.e. coordinates up to ~1e5 m.
 
 Small matrices (at most :data:`_SMALL_PAIRS` pairs) compare all ``n + m`` boxes with all in one
 table (part of it unused: fewer, larger NumPy calls); larger ones build the A-vs-B and B-vs-A
