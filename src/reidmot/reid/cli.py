@@ -94,6 +94,8 @@ def cmd_train(args) -> int:
 
         torch.set_num_threads(args.threads)
     result = train(cfg, resume=(True if args.resume == "auto" else args.resume) if args.resume else False)
+    if result.get("rank", 0) != 0:  # torchrun: only rank 0 reports
+        return 0
     last = result["history"][-1] if result["history"] else {}
     print(f"{result['split']}")
     print(

@@ -244,6 +244,8 @@ def train(cfg: TrainConfig, resume=False) -> dict:
     out = Path(cfg.out_dir)
     torch.manual_seed(cfg.seed)
 
+    if distributed and not is_main:
+        torch.distributed.barrier()  # rank 0 cuts the KITTI-ReID crops (if any) first
     split = load_reid_split(
         cfg.data,
         cfg.data_format,
@@ -252,6 +254,8 @@ def train(cfg: TrainConfig, resume=False) -> dict:
         eval_sequences=cfg.eval_sequences,
         eval_fraction=cfg.eval_fraction,
     )
+    if distributed and is_main:
+        torch.distributed.barrier()
     if not split.train:
         raise ValueError(f"{cfg.data}: no training images ({split.summary()})")
     num_classes = split.num_train_pids
@@ -387,4 +391,5 @@ def train(cfg: TrainConfig, resume=False) -> dict:
         "metrics_csv": str(csv_path),
         "num_classes": num_classes,
         "split": split.summary(),
+        "rank": rank,
     }
