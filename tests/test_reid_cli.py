@@ -81,3 +81,14 @@ def test_cli_bench(tmp_path, capsys):
             assert float(r[k]) > 0
     assert (tmp_path / "fps_vs_map.png").stat().st_size > 0 and (tmp_path / "map_vs_dim.png").stat().st_size > 0
     assert main(["reid", "bench", "--models", "alexnet"]) == 2
+
+
+def test_cli_train_kitti_to_kitti_from_market(shared_data, tmp_path, capsys):
+    """KITTI->KITTI fine-tuning from the real Market OSNet checkpoint (crops cut from real KITTI frames)."""
+    out = tmp_path / "k2k"
+    assert main(["reid", "train", "--data", str(shared_data / "kitti" / "tracking"), "--format", "kitti",
+                 "--train-seqs", "0016", "--eval-seqs", "0016", "--out", str(out), "--model", "osnet_x0_25",
+                 "--dim", "128", "--init", str(shared_data / "reid" / "weights" / "osnet_x0_25_market1501.pt"),
+                 "--batch-size", "8", "--epochs", "1", "--warmup-epochs", "1", "--threads", "1", "--quiet"]) == 0
+    assert "train 21 images / 8 ids" in capsys.readouterr().out
+    assert (out / "kitti_reid" / "identities.csv").is_file() and (out / "last.pt").is_file()

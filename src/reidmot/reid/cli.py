@@ -135,7 +135,12 @@ def cmd_eval(args) -> int:
         raise ValueError("--format kitti needs --kitti-cache DIR (where the crops are cut to)")
     _, eval_seqs = _kitti_seqs(args, False) if args.data_format == "kitti" else ((), ())
     split = load_reid_split(
-        args.data, args.data_format, cache_dir=args.kitti_cache, eval_sequences=eval_seqs, eval_fraction=args.eval_fraction
+        args.data,
+        args.data_format,
+        cache_dir=args.kitti_cache,
+        eval_sequences=eval_seqs,
+        eval_fraction=args.eval_fraction,
+        progress=not args.quiet,
     )
     emb = build_embedder(
         args.model,

@@ -61,6 +61,7 @@ def load_reid_split(
     eval_fraction: float = 0.0,
     kitti_filter: KittiReIDFilter | None = None,
     num_pseudo_cams: int = 2,
+    progress: bool = True,
 ) -> ReIDSplit:
     """Resolve a dataset path + format to a split (see the module doc)."""
     if fmt not in DATA_FORMATS:
@@ -73,5 +74,7 @@ def load_reid_split(
         raise ValueError("format 'kitti' needs a cache folder for the cut crops (--kitti-cache)")
     cache = Path(cache_dir)
     if not (cache / "identities.csv").is_file():
-        build_kitti_reid(path, cache, train_sequences, eval_sequences, filt=kitti_filter, num_pseudo_cams=num_pseudo_cams)
+        build_kitti_reid(
+            path, cache, train_sequences, eval_sequences, filt=kitti_filter, num_pseudo_cams=num_pseudo_cams, progress=progress
+        )
     return Market1501(cache).split()

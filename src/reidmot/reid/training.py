@@ -253,6 +253,7 @@ def train(cfg: TrainConfig, resume=False) -> dict:
         train_sequences=cfg.train_sequences,
         eval_sequences=cfg.eval_sequences,
         eval_fraction=cfg.eval_fraction,
+        progress=cfg.progress and is_main,
     )
     if distributed and is_main:
         torch.distributed.barrier()
