@@ -237,3 +237,25 @@ def test_missing_embeddings_give_nan_similarity():
     assert np.isnan(s[0, 0]) and s[1, 0] == pytest.approx(1.0)
     m.keep(np.array([False, True]))
     assert len(m) == 1
+
+
+def test_two_step_lazy_similarity_equals_full_matrix():
+    rng = np.random.default_rng(4)
+    cfg = get_preset("paper").replace(association="two_step", emb_threshold=0.5)
+    for _ in range(20):
+        det = np.array([ped(rng.uniform(-5, 5), rng.uniform(8, 14)) for _ in range(6)])
+        trk = np.array([ped(rng.uniform(-5, 5), rng.uniform(8, 14)) for _ in range(5)])
+        sim = rng.uniform(0, 1, (6, 5))
+        sim[rng.random((6, 5)) < 0.2] = np.nan
+        full, _ = associate(cfg, det, trk, sim)
+        lazy, _ = associate(cfg, det, trk, lambda d, t, s=sim: s[np.ix_(d, t)])
+        assert sorted(map(tuple, full.pairs)) == sorted(map(tuple, lazy.pairs))
+
+
+def test_window_memory_subset_similarity_matches_full():
+    m = WindowMemory(size=3)
+    rng = np.random.default_rng(0)
+    m.add(unit(rng.normal(size=(4, 8))), 4)
+    m.update(np.array([0, 2]), unit(rng.normal(size=(2, 8))))
+    q = unit(rng.normal(size=(3, 8)))
+    np.testing.assert_allclose(m.similarity(q, tracks=np.array([2, 0])), m.similarity(q)[[2, 0]], atol=1e-6)

@@ -104,13 +104,15 @@ def associate(
     config: TrackerConfig,
     det_boxes: np.ndarray,
     trk_boxes: np.ndarray,
-    similarity: np.ndarray | None = None,
+    similarity=None,
 ) -> tuple[Matches, np.ndarray]:
     """Run the configured strategy. Returns the matches and the geometric affinity matrix.
 
     ``similarity (n_det, n_trk)`` holds cosine similarities, NaN where either side has no embedding;
     every strategy falls back to geometry for such pairs, so with no embeddings at all each one
-    gives exactly the geometry-only result.
+    gives exactly the geometry-only result. It may also be a callable ``f(det_idx, trk_idx)`` returning
+    the sub-matrix for those rows and columns: ``two_step`` then computes appearance only for the
+    detections and tracks left over by the geometric round (so a large gallery costs little).
     """
     n_det, n_trk = len(det_boxes), len(trk_boxes)
     if n_det == 0 or n_trk == 0:
@@ -119,6 +121,20 @@ def associate(
     geo_ok = aff >= config.geometry_threshold
     if similarity is None:  # no appearance at all: every strategy is the geometry-only one
         return solve(-aff, geo_ok, config.matcher), aff
+    if callable(similarity):
+        if config.association == "two_step":
+            matches = solve(-aff, geo_ok, config.matcher)
+            ud, ut = matches.unmatched_dets, matches.unmatched_trks
+            if len(ud) == 0 or len(ut) == 0:
+                return matches, aff
+            sub = np.asarray(similarity(ud, ut), dtype=np.float64)
+            full = np.full((n_det, n_trk), np.nan)
+            full[np.ix_(ud, ut)] = sub
+            has_sub = np.isfinite(full)
+            if not has_sub.any():
+                return matches, aff
+            return _appearance_recovery(config, matches, det_boxes, trk_boxes, np.where(has_sub, full, 0.0), has_sub), aff
+        similarity = similarity(np.arange(n_det), np.arange(n_trk))
     has_sim = np.zeros_like(geo_ok) if similarity is None else np.isfinite(similarity)
     sim = np.zeros_like(aff) if similarity is None else np.where(has_sim, similarity, 0.0)
 

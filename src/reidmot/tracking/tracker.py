@@ -224,7 +224,12 @@ class Tracker:
         t1 = clock()
         similarity = None
         if uses_memory and n_det and n and detections.embeddings is not None:
-            similarity = self.memory.similarity(detections.embeddings).T  # (n_det, T)
+            emb = detections.embeddings
+            if cfg.association == "two_step":  # only the leftovers of the geometric round need appearance
+                def similarity(d_idx, t_idx, _emb=emb):
+                    return self.memory.similarity(_emb[d_idx], tracks=t_idx).T
+            else:
+                similarity = self.memory.similarity(emb).T  # (n_det, T)
         if n_det and n:
             matches, _ = associate(cfg, det_boxes, tracks[:, _BOX], similarity)
         else:
