@@ -209,7 +209,10 @@ def init_from(model: ReIDModel, path) -> None:
     """Initialise ``model`` from a reidmot checkpoint or a Torchreid OSNet checkpoint (classifier skipped)."""
     from reidmot.reid.osnet import load_torchreid_osnet
 
-    ck = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # e.g. a legacy Torchreid pickle; handled by the OSNet loader below
+        ck = None
     if isinstance(ck, dict) and "model" in ck and "model_config" in ck:
         sd = {k: v for k, v in ck["model"].items() if "classifier" not in k}
         res = model.load_state_dict(sd, strict=False)

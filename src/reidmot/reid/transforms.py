@@ -5,8 +5,9 @@ Every path into a model (the :class:`~reidmot.reid.embedder.Embedder` backends, 
 preprocessing always matches what the weights were trained with:
 
 * input: ``(H, W, 3)`` uint8 **RGB** crops of any size (at least 1×1);
-* resize to the model's ``input_size = (height, width)`` (default 256×128) with bilinear interpolation
-  (OpenCV ``INTER_LINEAR``, aspect ratio not kept — the ReID convention);
+* resize to the model's ``input_size = (height, width)`` (default 256×128) with PIL's bilinear filter (what
+  torchvision's ``Resize`` — and so Torchreid's training pipeline — uses; antialiased when shrinking; aspect
+  ratio not kept, the ReID convention);
 * scale to [0, 1], subtract the ImageNet mean ``(0.485, 0.456, 0.406)``, divide by the std
   ``(0.229, 0.224, 0.225)``; output ``(n, 3, H, W)`` float32, channels RGB.
 
@@ -21,8 +22,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
+from PIL import Image
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
@@ -43,7 +44,7 @@ def resize_crop(crop: np.ndarray, input_size: tuple[int, int]) -> np.ndarray:
     h, w = input_size
     if crop.shape[0] == h and crop.shape[1] == w:
         return crop
-    return cv2.resize(crop, (int(w), int(h)), interpolation=cv2.INTER_LINEAR)
+    return np.asarray(Image.fromarray(crop).resize((int(w), int(h)), Image.BILINEAR))
 
 
 def normalize_batch(batch_uint8: np.ndarray, mean=IMAGENET_MEAN, std=IMAGENET_STD) -> np.ndarray:
