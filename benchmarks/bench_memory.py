@@ -61,9 +61,11 @@ def main():
     ap.add_argument("--frames", type=int, default=400)
     ap.add_argument("--dim", type=int, default=512)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--assoc", default="two_step", choices=("two_step", "wsum", "emb"),
+                    help="two_step computes appearance only for the geometric round's leftovers; wsum/emb need all pairs")
     a = ap.parse_args()
     stream = make_stream(a.people, a.frames, a.dim)
-    base = get_preset("paper").replace(association="two_step", min_hits=1)
+    base = get_preset("paper").replace(association=a.assoc, min_hits=1)
     configs = {
         "window N=1": base.replace(memory="window", window_size=1),
         "window N=10": base.replace(memory="window", window_size=10),
@@ -76,7 +78,7 @@ def main():
     for _ in range(a.repeats):
         for k, cfg in configs.items():
             results[k] = min(results[k], time_config(cfg, stream, 1))
-    print(f"{a.people} people, {a.frames} frames, d={a.dim}, best of {a.repeats} (ms per Tracker.update)")
+    print(f"{a.assoc}: {a.people} people, {a.frames} frames, d={a.dim}, best of {a.repeats} (ms per Tracker.update)")
     for k, v in results.items():
         print(f"  {k:12s} {v:7.3f} ms   ratio to N=1: {v / results['window N=1']:.3f}")
 
