@@ -144,3 +144,26 @@ def test_color_histogram_embedder():
         emb.embed([np.zeros((4, 4, 3), np.float32)])
     with pytest.raises(ValueError, match="H, W, 3"):
         emb.embed([np.zeros((4, 4), np.uint8)])
+
+
+def test_reads_the_simulators_reid_export(tmp_path):
+    """The simulator's Market-style crops (reidmot.data.sim.export_reid_crops) are read by Market1501."""
+    sim = pytest.importorskip("reidmot.data.sim")
+    from reidmot.data.sim.simulate import SimConfig
+
+    res = sim.simulate("crowd", 20, 1, tmp_path / "sim", images=True, lidar=False,
+                       config=SimConfig(image_width=621, image_height=188))
+    counts = sim.export_reid_crops(res, tmp_path / "reid", min_height=20, stride=2)
+    sp = Market1501(tmp_path / "reid").split()
+    assert len(sp.train) == counts["bounding_box_train"] > 0
+    assert len(sp.query) == counts["query"] > 0 and len(sp.gallery) == counts["bounding_box_test"]
+    assert not {s.pid for s in sp.query} & {s.pid for s in Market1501(tmp_path / "reid")._folder("bounding_box_train")}
+    e = ColorHistogramEmbedder()
+    from reidmot.data.kitti_reid import read_image_rgb
+    from reidmot.eval.reid_metrics import evaluate_embeddings
+
+    q = e.embed([read_image_rgb(s.path) for s in sp.query])
+    g = e.embed([read_image_rgb(s.path) for s in sp.gallery])
+    m = evaluate_embeddings(q, g, [s.pid for s in sp.query], [s.pid for s in sp.gallery],
+                            [s.camid for s in sp.query], [s.camid for s in sp.gallery])
+    assert m.num_valid_queries > 0 and 0 < m.mAP <= 1
