@@ -11,29 +11,42 @@ import argparse
 import importlib
 import sys
 
-# module path → registers one or more sub-commands
-_COMMAND_MODULES = (
-    "reidmot.commands.tracking",
-    "reidmot.data.sim.cli",
-    "reidmot.detection.cli",
-    "reidmot.reid.cli",
-    "reidmot.study.cli",
-)
+# module path → registers one or more sub-commands; the names are listed so that a command whose
+# heavy dependency (torch) is missing still shows up and explains how to install it
+_COMMAND_MODULES = {
+    "reidmot.commands.tracking": ("track", "eval", "run", "demo"),
+    "reidmot.data.sim.cli": ("sim",),
+    "reidmot.detection.cli": ("detect",),
+    "reidmot.reid.cli": ("reid",),
+    "reidmot.study.cli": ("study",),
+}
+_OPTIONAL_DEPENDENCIES = ("torch", "torchvision", "onnxruntime", "onnx")
+
+
+def _missing_dependency(name: str, dependency: str):
+    def run(args) -> int:
+        print(f"reidmot {name}: needs '{dependency}', which is not installed: "
+              f"pip install 'reidmot[reid]' (see the README)", file=sys.stderr)
+        return 2
+
+    return run
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="reidmot", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for mod_name in _COMMAND_MODULES:
+    for mod_name, names in _COMMAND_MODULES.items():
         try:
             mod = importlib.import_module(mod_name)
+            mod.register(sub)
         except ModuleNotFoundError as err:
-            # an optional command whose module (or its heavy dependency) is not installed
-            if err.name and (mod_name.startswith(err.name) or err.name in ("torch", "torchvision", "onnxruntime")):
-                continue
-            raise
-        mod.register(sub)
+            if (err.name or "").split(".")[0] not in _OPTIONAL_DEPENDENCIES:
+                raise
+            for name in names:
+                if name not in sub.choices:
+                    p = sub.add_parser(name, help=f"(needs {err.name}: pip install 'reidmot[reid]')")
+                    p.set_defaults(func=_missing_dependency(name, err.name))
     return parser
 
 
