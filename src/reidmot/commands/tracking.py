@@ -67,6 +67,9 @@ def add_track_arguments(p: argparse.ArgumentParser) -> None:
     d.add_argument("--detector", default="file", choices=("file", "pointpillars"),
                    help="file: read --detections; pointpillars: run on the velodyne scans")
     d.add_argument("--checkpoint", help="detector checkpoint (OpenPCDet pointpillar_7728.pth)")
+    d.add_argument("--detector-score-format", default="logit", choices=("logit", "probability"),
+                   help="scores of the detector's output: logit (default; the scale of PointRCNN's scores that the "
+                        "presets' score thresholds use) or probability")
 
 
 def _run_track(args) -> dict:
@@ -83,8 +86,10 @@ def _run_track(args) -> dict:
     if args.detector == "pointpillars":
         from reidmot.detection.detector import PointPillarsDetector
 
-        detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device)
-        settings.extra["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint}
+        detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device,
+                                        score_format=args.detector_score_format)
+        settings.extra["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint,
+                                      "score_format": args.detector_score_format}
     hook_factory = None
     if cfg.uses_appearance and args.reid_model:
         from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory

@@ -28,6 +28,7 @@ import numpy as np
 from reidmot.data.atomic import atomic_write_bytes
 from reidmot.data.detections import Detections3D, SequenceDetections
 from reidmot.data.kitti import Sequence
+from reidmot.data.kitti_reid import normalize_aspect
 from reidmot.geometry.projection import project_boxes_to_image
 
 
@@ -43,6 +44,9 @@ class AppearanceSettings:
         embedding_dim: ``d`` of a freshly built head (``None``: the builder's default).
         device: torch device.
         min_crop_height, min_crop_width: smallest crop embedded, pixels.
+        crop_aspect: width/height the crop is cut at around the projected box's centre (the projected
+            hull of a 3D box is ~1.5× wider than the person; 0.41 is KITTI's mean pedestrian aspect,
+            :data:`reidmot.data.kitti_reid.PEDESTRIAN_ASPECT`); ``None`` keeps the projected box.
         cache_dir: where embeddings are cached (``None``: no cache).
     """
 
@@ -53,6 +57,7 @@ class AppearanceSettings:
     device: str = "cpu"
     min_crop_height: int = 16
     min_crop_width: int = 6
+    crop_aspect: float | None = 0.41
     cache_dir: str | None = None
 
     def describe(self) -> dict:
@@ -106,6 +111,7 @@ def cache_key(settings: AppearanceSettings, seq: Sequence, detections: SequenceD
     h.update(json.dumps({
         "model": settings.model, "weights": _file_digest(settings.weights), "dim": settings.embedding_dim,
         "backend": settings.backend, "min_h": settings.min_crop_height, "min_w": settings.min_crop_width,
+        "aspect": settings.crop_aspect,
         "seq": seq.name, "frames": num_frames,
     }, sort_keys=True).encode())
     for f in range(num_frames):
@@ -164,6 +170,8 @@ def compute_sequence_embeddings(
             continue
         h, w = image.shape[:2]
         boxes2d, valid = project_boxes_to_image(dets.boxes, calib.P2, (w, h))
+        if settings.crop_aspect is not None and valid.any():
+            boxes2d[valid] = normalize_aspect(boxes2d[valid], settings.crop_aspect)
         crops, used = crop_boxes(image, boxes2d, valid, settings.min_crop_height, settings.min_crop_width)
         t1 = time.perf_counter()
         emb = embedder.embed(crops) if crops else None
