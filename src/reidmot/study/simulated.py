@@ -51,6 +51,11 @@ def run_simulated_study(out, scenario: str = "long_occlusion", frames: int = 150
         reid_weights = train_reid_on_simulator(out, scenario, frames, train_seeds, reid_model, embedding_dim, epochs)
     log(f"[2/3] simulating test sequences (seeds {list(test_seeds)})")
     test_root = simulate_sequences(out / "test_sim", scenario, frames, test_seeds, images=True)
+    if reid_model != "color_histogram":
+        from reidmot.data.sim import export_reid_crops
+
+        # every test identity as query/gallery: held-out ReID evaluation (`reidmot reid eval --data …/test_crops`)
+        export_reid_crops(test_root, out / "test_crops", test_fraction=0.99)
     settings = RunSettings(kitti_root=str(test_root), detections=str(test_root / "detections"),
                            split=str(test_root / "evaluate_tracking.seqmap.sim"))
     app = AppearanceSettings(model=reid_model, weights=reid_weights, cache_dir=str(out / "embed-cache"))
