@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 
 from helpers_synth import make_dataset
-from reidmot.cli import main
 from test_appearance_pipeline import paint_images
+
+from reidmot.cli import main
 
 
 def test_study_grid_on_synthetic_layout(tmp_path, capsys):
