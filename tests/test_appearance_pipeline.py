@@ -7,9 +7,9 @@ import warnings
 
 import numpy as np
 import pytest
+from helpers_synth import P2, make_dataset
 from PIL import Image
 
-from helpers_synth import P2, make_dataset
 from reidmot.cli import main
 from reidmot.data.kitti import KittiTracking
 from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory, crop_boxes
