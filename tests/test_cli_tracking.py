@@ -50,7 +50,7 @@ def test_clear_errors(synth, tmp_path, capsys):
     root, det = synth
     assert main(["track", "--kitti-root", str(tmp_path / "nope"), "--detections", str(det),
                  "--out", str(tmp_path / "o"), "--no-progress"]) == 2
-    assert "KITTI root not found" in capsys.readouterr().err
+    assert "KITTI tracking root not found" in capsys.readouterr().err
     assert main(["track", "--kitti-root", str(root), "--detections", str(det), "--split", "0007",
                  "--out", str(tmp_path / "o"), "--no-progress"]) == 2
     assert "sequence 0007 not found" in capsys.readouterr().err

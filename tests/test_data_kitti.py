@@ -195,7 +195,7 @@ def test_seqmap_and_poses(tmp_path):
 
 
 def test_kitti_root_errors(tmp_path):
-    with pytest.raises(FileNotFoundError, match="KITTI root not found"):
+    with pytest.raises(FileNotFoundError, match="KITTI tracking root not found"):
         KittiTracking(tmp_path / "nope")
     (tmp_path / "empty").mkdir()
     with pytest.raises(FileNotFoundError, match="not a KITTI tracking root"):

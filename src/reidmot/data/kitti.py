@@ -273,6 +273,21 @@ def read_velodyne(path) -> np.ndarray:
     return raw.reshape(-1, 4)
 
 
+def resolve_split_root(root, split: str, subdirs: tuple[str, ...], kind: str) -> Path:
+    """``root/split`` if it exists, else ``root`` itself when it holds one of ``subdirs``; a clear error otherwise."""
+    root = Path(root)
+    if not root.exists():
+        raise FileNotFoundError(f"{kind} root not found: {root}")
+    if (root / split).is_dir():
+        return root / split
+    if any((root / d).is_dir() for d in subdirs):
+        return root
+    raise FileNotFoundError(
+        f"{root} is not a {kind} root: expected '{split}/' with " + ", ".join(f"{d}/" for d in subdirs[:-1])
+        + f" or {subdirs[-1]}/"
+    )
+
+
 class KittiTracking:
     """The KITTI tracking benchmark at ``root`` (the folder with ``training``/``testing``).
 
@@ -280,18 +295,8 @@ class KittiTracking:
     """
 
     def __init__(self, root, split: str = "training"):
-        root = Path(root)
-        if not root.exists():
-            raise FileNotFoundError(f"KITTI root not found: {root}")
-        if (root / split).is_dir():
-            self.split_root = root / split
-        elif any((root / d).is_dir() for d in ("label_02", "calib", "image_02", "velodyne")):
-            self.split_root = root
-        else:
-            raise FileNotFoundError(
-                f"{root} is not a KITTI tracking root: expected '{split}/' with label_02/, calib/, image_02/ or velodyne/"
-            )
-        self.root = root
+        self.root = Path(root)
+        self.split_root = resolve_split_root(root, split, ("label_02", "calib", "image_02", "velodyne"), "KITTI tracking")
 
     def sequences(self) -> list[str]:
         names = set()

@@ -20,7 +20,7 @@ import numpy as np
 
 from reidmot.data.calibration import read_calibration
 from reidmot.data.errors import DataFormatError
-from reidmot.data.kitti import KITTI_CLASSES, read_velodyne
+from reidmot.data.kitti import KITTI_CLASSES, read_velodyne, resolve_split_root
 from reidmot.geometry.boxes import boxes_from_kitti_hwlxyzr
 from reidmot.geometry.frames import Calibration
 
@@ -135,19 +135,8 @@ class KittiObject:
     """The KITTI object benchmark at ``root`` (the folder with ``training``/``testing``, or one of them)."""
 
     def __init__(self, root, split: str = "training"):
-        root = Path(root)
-        if not root.exists():
-            raise FileNotFoundError(f"KITTI object root not found: {root}")
-        if (root / split).is_dir():
-            self.split_root = root / split
-        elif any((root / d).is_dir() for d in ("label_2", "calib", "velodyne", "image_2")):
-            self.split_root = root
-        else:
-            raise FileNotFoundError(
-                f"{root} is not a KITTI object root: expected '{split}/' with calib/, label_2/, "
-                f"image_2/ or velodyne/"
-            )
-        self.root = root
+        self.root = Path(root)
+        self.split_root = resolve_split_root(root, split, ("calib", "label_2", "image_2", "velodyne"), "KITTI object")
 
     def frames(self) -> list[int]:
         """Frame indices that have a calibration file (sorted)."""
