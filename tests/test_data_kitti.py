@@ -234,3 +234,22 @@ def test_atomic_writes_have_normal_permissions(tmp_path):
     os.umask(mask)
     assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask
     assert p.read_text() == "hello" and not list(tmp_path.glob(".x.txt.*"))
+
+
+def test_tracking_results_round_trip_and_mean_score_filter(tmp_path):
+    from reidmot.data.results import ResultRow, filter_by_mean_score, read_tracking_results, write_tracking_results
+
+    rows = [ResultRow(f, tid, "Pedestrian", 0.1, np.array([1.0, 2.0, 30.0, 80.0]),
+                      np.array([1.0, 1.6, 12.0, 0.2, 0.8, 0.6, 1.7]), score)
+            for f, tid, score in [(0, 1, 3.0), (1, 1, 1.0), (0, 2, 0.5), (1, 2, 0.7)]]
+    kept = filter_by_mean_score(rows, 1.5)
+    assert {r.track_id for r in kept} == {1}  # mean 2.0 kept, mean 0.6 dropped
+    write_tracking_results(tmp_path / "0000.txt", rows)
+    back = read_tracking_results(tmp_path / "0000.txt")
+    assert [(r.frame, r.track_id) for r in back] == [(0, 1), (0, 2), (1, 1), (1, 2)]
+    np.testing.assert_allclose(back[0].box, rows[0].box, atol=1e-6)
+    np.testing.assert_allclose(back[0].box2d, rows[0].box2d, atol=1e-4)
+    assert back[0].score == pytest.approx(3.0)
+    (tmp_path / "bad.txt").write_text("0 1 Pedestrian 0 0\n")
+    with pytest.raises(DataFormatError, match="bad.txt:1"):
+        read_tracking_results(tmp_path / "bad.txt")
