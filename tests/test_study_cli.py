@@ -34,3 +34,30 @@ def test_study_simulated_with_colour_histogram(tmp_path, capsys):
     rows = json.loads((out / "grid" / "table.json").read_text())
     assert {r["label"] for r in rows} == {"giou (geometry only)", "emb / ema", "wsum / ema", "two_step / ema"}
     assert "long_occlusion" in capsys.readouterr().out
+
+
+def test_study_paper_table_rows_and_cli(tmp_path, capsys):
+    import pytest
+
+    torch = pytest.importorskip("torch")
+    import torchvision
+
+    from reidmot.study.paper_tables import paper_table_rows
+    from reidmot.tracking.config import get_preset
+
+    assert len(paper_table_rows(1)) == 10 and len(paper_table_rows(2)) == 13
+    assert get_preset("paper_2_step").association == "two_step" and get_preset("paper_2_step").memory == "cma"
+    assert get_preset("paper_window_50").window_size == 50 and get_preset("paper_ema").ema_alpha == 0.9
+    torch.manual_seed(0)
+    weights = tmp_path / "resnet18_backbone.pt"
+    torch.save(torchvision.models.resnet18().state_dict(), weights)
+    root, det = make_dataset(tmp_path / "kitti", frames=12, people=2, seed=2, miss=0.0)
+    paint_images(root, frames=12)
+    out = tmp_path / "t1"
+    rc = main(["study", "paper-table", "--table", "1", "--kitti-root", str(root), "--detections", str(det),
+               "--split", "0000", "--weights", f"resnet18={weights}", "--out", str(out)])
+    assert rc == 0
+    rows = json.loads((out / "table.json").read_text())
+    assert [r["label"] for r in rows] == ["-- / giou", "ResNet18 / 2d_emb", "ResNet18 / w_sum", "ResNet18 / 2_step"]
+    text = capsys.readouterr().out
+    assert "skipped (no weights given): MGN(MN3s) / paper_2d_emb" in text

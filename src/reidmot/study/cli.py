@@ -35,6 +35,23 @@ def cmd_simulated(args) -> int:
     return 0
 
 
+def cmd_paper_table(args) -> int:
+    from reidmot.pipeline.run import RunSettings
+    from reidmot.study.grid import format_markdown
+    from reidmot.study.paper_tables import run_paper_table
+
+    weights = {}
+    for item in args.weights or []:
+        if "=" not in item:
+            raise ValueError(f"--weights expects MODEL=PATH (mgn, mobilenet_v2, resnet18), got {item!r}")
+        k, v = item.split("=", 1)
+        weights[k.strip()] = v.strip()
+    settings = RunSettings(kitti_root=args.kitti_root, detections=args.detections, split=args.split)
+    results = run_paper_table(args.table, settings, args.out, weights, device=args.device)
+    print(format_markdown(results, title=f"Table {'I' if args.table == 1 else 'II'}"))
+    return 0
+
+
 def register(sub) -> None:
     p = sub.add_parser("study", help="experiment grids (the paper's Tables I and II and beyond)")
     ss = p.add_subparsers(dest="study_command", metavar="STUDY")
@@ -56,6 +73,16 @@ def register(sub) -> None:
     g.add_argument("--device", default="cpu")
     g.add_argument("--out", required=True)
     g.set_defaults(func=cmd_grid)
+    t = ss.add_parser("paper-table", help="the rows of the paper's Table I (associations) or II (memories)")
+    t.add_argument("--table", type=int, choices=(1, 2), required=True)
+    t.add_argument("--kitti-root", required=True)
+    t.add_argument("--detections", required=True)
+    t.add_argument("--split", default="val")
+    t.add_argument("--weights", action="append", metavar="MODEL=PATH",
+                   help="ReID checkpoint per model: mgn (d=128), mobilenet_v2 (d=2048), resnet18 (d=128); repeatable")
+    t.add_argument("--device", default="cpu")
+    t.add_argument("--out", required=True)
+    t.set_defaults(func=cmd_paper_table)
     s = ss.add_parser("simulated", help="train ReID on simulated crops, then the grid on held-out simulated scenes")
     s.add_argument("--out", required=True)
     s.add_argument("--scenario", default="long_occlusion")

@@ -197,6 +197,35 @@ PRESETS["default"] = PRESETS["paper"].replace(
 )
 
 
+# The tracker side of every row of the paper's Tables I and II (the ReID model and d are run settings:
+# MGN(MobileNetV3-Small) d=128, MobileNetV2 d=2048, ResNet-18 d=128). Both tables share the paper's
+# Implementation Details (GIoU threshold 0, similarity threshold 0.9, min_hits 5, max_age 10).
+# Table I compares associations with the CMA memory; Table II compares memories, with the 2-step
+# cascade (the paper's best association; the text does not name it for Table II) and EMA alpha 0.9.
+_PAPER = PRESETS["paper"]
+PAPER_TABLE_PRESETS: dict[str, TrackerConfig] = {
+    "paper_giou": _PAPER.replace(name="paper_giou", association="giou"),
+    "paper_2d_emb": _PAPER.replace(name="paper_2d_emb", association="emb", memory="cma"),
+    "paper_w_sum": _PAPER.replace(name="paper_w_sum", association="wsum", memory="cma", wsum_weight=0.5),
+    "paper_2_step": _PAPER.replace(name="paper_2_step", association="two_step", memory="cma"),
+    "paper_window_1": _PAPER.replace(name="paper_window_1", association="two_step", memory="window", window_size=1),
+    "paper_window_10": _PAPER.replace(name="paper_window_10", association="two_step", memory="window", window_size=10),
+    "paper_window_50": _PAPER.replace(name="paper_window_50", association="two_step", memory="window", window_size=50),
+    "paper_ema": _PAPER.replace(name="paper_ema", association="two_step", memory="ema", ema_alpha=0.9),
+}
+PRESETS.update(PAPER_TABLE_PRESETS)
+
+#: (table, ReID model, embedding size d, tracker preset) for every row of the paper's Tables I and II
+PAPER_TABLE_ROWS: tuple[tuple[int, str | None, int | None, str], ...] = (
+    (1, None, None, "paper_giou"),
+    *((1, m, d, p) for m, d in (("mgn", 128), ("mobilenet_v2", 2048), ("resnet18", 128))
+      for p in ("paper_2d_emb", "paper_w_sum", "paper_2_step")),
+    (2, None, None, "paper_giou"),
+    *((2, m, d, p) for m, d in (("mgn", 128), ("mobilenet_v2", 2048), ("resnet18", 128))
+      for p in ("paper_window_1", "paper_window_10", "paper_window_50", "paper_ema")),
+)
+
+
 def register_preset(config: TrackerConfig) -> None:
     """Make ``config`` available by its ``name`` (used by later modules for the paper's table rows)."""
     PRESETS[config.name] = config
