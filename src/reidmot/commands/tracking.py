@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from reidmot.tracking.config import PRESETS, TrackerConfig, get_preset
@@ -174,6 +173,3 @@ def register(sub) -> None:
     p.add_argument("--no-video", action="store_true")
     p.set_defaults(func=cmd_demo)
 
-
-def dump_json(obj) -> str:
-    return json.dumps(obj, indent=2)
