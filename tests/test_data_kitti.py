@@ -253,3 +253,14 @@ def test_tracking_results_round_trip_and_mean_score_filter(tmp_path):
     (tmp_path / "bad.txt").write_text("0 1 Pedestrian 0 0\n")
     with pytest.raises(DataFormatError, match="bad.txt:1"):
         read_tracking_results(tmp_path / "bad.txt")
+
+
+def test_atomic_write_csv_quotes_and_unions_columns(tmp_path):
+    import csv
+
+    from reidmot.data.atomic import atomic_write_csv
+
+    p = atomic_write_csv(tmp_path / "t.csv", [{"label": "a, b", "x": 1}, {"label": "c", "y": None}])
+    with open(p, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows == [{"label": "a, b", "x": "1", "y": ""}, {"label": "c", "x": "", "y": ""}]

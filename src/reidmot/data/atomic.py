@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
 import tempfile
@@ -44,3 +46,19 @@ def atomic_write_json(path, obj, **kwargs) -> Path:
     kwargs.setdefault("indent", 2)
     kwargs.setdefault("sort_keys", False)
     return atomic_write_text(path, json.dumps(obj, **kwargs) + "\n")
+
+
+def atomic_write_csv(path, rows, columns=None) -> Path:
+    """Write dict rows as CSV atomically. ``columns`` fixes the header (other keys are dropped); by
+    default it is the union of the rows' keys in first-seen order. ``None`` values are written empty."""
+    rows = list(rows)
+    if columns is None:
+        columns = []
+        for r in rows:
+            columns += [k for k in r if k not in columns]
+    out = io.StringIO()
+    w = csv.DictWriter(out, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if r.get(k) is None else r[k]) for k in columns})
+    return atomic_write_text(path, out.getvalue())

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from reidmot.data.atomic import atomic_write_bytes, atomic_write_text
+from reidmot.data.atomic import atomic_write_bytes, atomic_write_csv
 from reidmot.reid.models import BNNeckHead, ModelConfig, ReIDModel, build_model
 
 BENCH_COLUMNS = ("model", "embedding_dim", "params", "input_h", "input_w", "device", "threads")
@@ -110,15 +110,12 @@ def bench_models(
 
 
 def write_rows_csv(path, rows: list[dict]) -> Path:
+    """The benchmark rows as CSV (the standard columns first, floats with 2 decimals), atomically."""
     cols = list(BENCH_COLUMNS)
     for r in rows:
         cols += [k for k in r if k not in cols]
-    out = io.StringIO()
-    w = csv.DictWriter(out, fieldnames=cols, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: (f"{v:.2f}" if isinstance(v, float) else v) for k, v in r.items()})
-    return atomic_write_text(Path(path), out.getvalue())
+    fmt = [{k: (f"{v:.2f}" if isinstance(v, float) else v) for k, v in r.items()} for r in rows]
+    return atomic_write_csv(Path(path), fmt, cols)
 
 
 def read_map_csv(path) -> dict[tuple[str, int], float]:

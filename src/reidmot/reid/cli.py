@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import argparse
 import csv
-import io
 import sys
 from pathlib import Path
 
-from reidmot.data.atomic import atomic_write_json, atomic_write_text
+from reidmot.data.atomic import atomic_write_csv, atomic_write_json
 
 
 def _add_data_args(p: argparse.ArgumentParser, train: bool) -> None:
@@ -114,12 +113,7 @@ def _append_results_csv(path: Path, row: dict) -> None:
     cols = list(row)
     for r in rows:
         cols += [k for k in r if k not in cols]
-    out = io.StringIO()
-    w = csv.DictWriter(out, fieldnames=cols, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow(r)
-    atomic_write_text(path, out.getvalue())
+    atomic_write_csv(path, rows, cols)
 
 
 def cmd_eval(args) -> int:

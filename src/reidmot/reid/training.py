@@ -22,7 +22,6 @@ is N × batch_size), and only rank 0 evaluates and writes files.
 
 from __future__ import annotations
 
-import csv
 import io
 import os
 import time
@@ -33,7 +32,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from reidmot.data.atomic import atomic_write_bytes, atomic_write_text
+from reidmot.data.atomic import atomic_write_bytes, atomic_write_csv
 from reidmot.reid.datasets import ReIDImageDataset, load_reid_split
 from reidmot.reid.embedder import TorchEmbedder
 from reidmot.reid.evaluation import evaluate_embedder
@@ -197,12 +196,7 @@ def _save(path: Path, obj) -> None:
 
 
 def _write_csv(path: Path, history: list[dict]) -> None:
-    out = io.StringIO()
-    w = csv.DictWriter(out, fieldnames=CSV_COLUMNS, extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    for row in history:
-        w.writerow({k: ("" if row.get(k) is None else row[k]) for k in CSV_COLUMNS})
-    atomic_write_text(path, out.getvalue())
+    atomic_write_csv(path, history, CSV_COLUMNS)
 
 
 def init_from(model: ReIDModel, path) -> None:

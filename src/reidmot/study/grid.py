@@ -11,7 +11,7 @@ import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
-from reidmot.data.atomic import atomic_write_json, atomic_write_text
+from reidmot.data.atomic import atomic_write_csv, atomic_write_json, atomic_write_text
 from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory
 from reidmot.pipeline.run import RunSettings, evaluate_run, track_run
 from reidmot.tracking.config import TrackerConfig
@@ -74,6 +74,4 @@ def write_table(results: list[dict], out_dir) -> None:
     out = Path(out_dir)
     atomic_write_json(out / "table.json", results)
     atomic_write_text(out / "table.md", format_markdown(results))
-    keys = ["label", *TABLE_KEYS, "time_ms"]
-    csv = ",".join(keys) + "\n" + "".join(",".join(str(r[k]) for k in keys) + "\n" for r in results)
-    atomic_write_text(out / "table.csv", csv)
+    atomic_write_csv(out / "table.csv", results, ["label", *TABLE_KEYS, "time_ms"])
