@@ -7,12 +7,12 @@ import warnings
 
 import numpy as np
 import pytest
-from helpers_synth import P2, make_dataset
+from helpers_synth import make_dataset
 from PIL import Image
 
 from reidmot.cli import main
 from reidmot.data.kitti import KittiTracking
-from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory, crop_boxes
+from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory, cut_detection_crops
 from reidmot.pipeline.run import RunSettings, track_run
 from reidmot.reid.embedder import ColorHistogramEmbedder
 from reidmot.tracking.config import get_preset
@@ -93,11 +93,11 @@ def test_appearance_without_images_equals_geometry(tmp_path):
         assert (tmp_path / assoc / "data" / "0000.txt").read_bytes() == (tmp_path / "geo" / "data" / "0000.txt").read_bytes()
 
 
-def test_crop_boxes_skips_tiny_and_invalid():
+def test_crops_skip_tiny_invalid_and_mostly_outside_boxes():
     img = np.zeros((100, 200, 3), dtype=np.uint8)
-    boxes = np.array([[10, 10, 50, 90], [0, 0, 3, 3], [np.nan] * 4])
-    crops, used = crop_boxes(img, boxes, np.array([True, True, False]), min_h=16, min_w=6)
-    assert used.tolist() == [True, False, False] and crops[0].shape[:2] == (81, 41)
+    boxes = np.array([[10, 10, 50, 90], [0, 0, 3, 3], [np.nan] * 4, [195, 10, 260, 90]])
+    crops, used = cut_detection_crops(img, boxes, np.array([True, True, False, True]), min_h=16, min_w=6)
+    assert used.tolist() == [True, False, False, False] and crops[0].shape[:2] == (80, 40)
 
 
 def test_cli_track_with_reid_model(dataset, tmp_path, capsys):
@@ -109,4 +109,3 @@ def test_cli_track_with_reid_model(dataset, tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     assert "embed" in text and "COMBINED" in text
-    assert P2.shape == (3, 4)

@@ -28,7 +28,7 @@ import numpy as np
 from reidmot.data.atomic import atomic_write_bytes
 from reidmot.data.detections import Detections3D, SequenceDetections
 from reidmot.data.kitti import Sequence
-from reidmot.data.kitti_reid import normalize_aspect
+from reidmot.data.kitti_reid import crop_boxes, normalize_aspect
 from reidmot.geometry.projection import project_boxes_to_image
 
 
@@ -64,20 +64,17 @@ class AppearanceSettings:
         return asdict(self)
 
 
-def crop_boxes(image: np.ndarray, boxes2d: np.ndarray, valid: np.ndarray, min_h: int, min_w: int):
-    """Cut ``(H, W, 3)`` crops for valid 2D boxes ``[x1, y1, x2, y2]``; returns (crops, used mask)."""
+def cut_detection_crops(image: np.ndarray, boxes2d: np.ndarray, valid: np.ndarray, min_h: int, min_w: int):
+    """Crops for the valid 2D boxes ``[x1, y1, x2, y2]`` whose part inside the image is at least
+    ``min_h × min_w`` pixels; returns (crops, used mask). Cutting is :func:`reidmot.data.kitti_reid.crop_boxes`."""
     h, w = image.shape[:2]
     used = valid.copy()
-    crops = []
-    for i in np.flatnonzero(valid):
-        x1, y1, x2, y2 = boxes2d[i]
-        c0, r0 = max(int(np.floor(x1)), 0), max(int(np.floor(y1)), 0)
-        c1, r1 = min(int(np.ceil(x2)) + 1, w), min(int(np.ceil(y2)) + 1, h)
-        if r1 - r0 < min_h or c1 - c0 < min_w:
-            used[i] = False
-            continue
-        crops.append(image[r0:r1, c0:c1])
-    return crops, used
+    if used.any():
+        b = boxes2d[used]
+        inside_w = np.minimum(b[:, 2], w) - np.maximum(b[:, 0], 0)
+        inside_h = np.minimum(b[:, 3], h) - np.maximum(b[:, 1], 0)
+        used[used] = (inside_h >= min_h) & (inside_w >= min_w)
+    return crop_boxes(image, boxes2d[used]), used
 
 
 def _read_image(path: Path) -> np.ndarray | None:
@@ -172,7 +169,7 @@ def compute_sequence_embeddings(
         boxes2d, valid = project_boxes_to_image(dets.boxes, calib.P2, (w, h))
         if settings.crop_aspect is not None and valid.any():
             boxes2d[valid] = normalize_aspect(boxes2d[valid], settings.crop_aspect)
-        crops, used = crop_boxes(image, boxes2d, valid, settings.min_crop_height, settings.min_crop_width)
+        crops, used = cut_detection_crops(image, boxes2d, valid, settings.min_crop_height, settings.min_crop_width)
         t1 = time.perf_counter()
         emb = embedder.embed(crops) if crops else None
         t2 = time.perf_counter()
