@@ -65,3 +65,13 @@ def test_clear_errors(synth, tmp_path, capsys):
     assert main(["track", "--kitti-root", str(root), "--detections", str(bad), "--split", "0000",
                  "--out", str(tmp_path / "o"), "--no-progress"]) == 2
     assert "beyond the sequence's last frame" in capsys.readouterr().err
+
+
+def test_short_pose_file_is_an_error(synth, tmp_path, capsys):
+    root, det = synth
+    poses = tmp_path / "poses"
+    poses.mkdir()
+    (poses / "0000.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n" * 10)
+    assert main(["track", "--kitti-root", str(root), "--detections", str(det), "--split", "0000", "--preset", "default",
+                 "--poses", str(poses), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert "10 poses for the 30 frames of sequence 0000" in capsys.readouterr().err

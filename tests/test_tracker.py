@@ -259,3 +259,14 @@ def test_window_memory_subset_similarity_matches_full():
     m.update(np.array([0, 2]), unit(rng.normal(size=(2, 8))))
     q = unit(rng.normal(size=(3, 8)))
     np.testing.assert_allclose(m.similarity(q, tracks=np.array([2, 0])), m.similarity(q)[[2, 0]], atol=1e-6)
+
+
+def test_ego_motion_rejects_frames_that_mix_posed_and_unposed():
+    tr = Tracker(get_preset("paper").replace(ego_motion=True))
+    tr.update(dets(ped(0, 10)), pose=np.eye(4))
+    with pytest.raises(ValueError, match="frame 1 of this tracker has no pose"):
+        tr.update(dets(ped(0, 10)))
+    tr2 = Tracker(get_preset("paper").replace(ego_motion=True))
+    tr2.update(dets(ped(0, 10)))
+    with pytest.raises(ValueError, match="has a pose, but earlier frames had none"):
+        tr2.update(dets(ped(0, 10)), pose=np.eye(4))

@@ -315,21 +315,38 @@ class KittiTracking:
             )
         return seq
 
+    @property
+    def seqmap_search(self) -> list[Path]:
+        """Folders searched for ``evaluate_tracking.seqmap.<name>`` files."""
+        return [self.root, self.split_root, self.root / "splits", self.root.parent / "splits"]
+
     def split(self, split: str) -> list[str]:
         """Sequence names of a split: a built-in name (``val``, ``train``, ``trainval``), a path to a
         seqmap file, or the name of an ``evaluate_tracking.seqmap.<name>`` file found in the root."""
-        return resolve_split(split, search=[self.root, self.split_root, self.root / "splits", self.root.parent / "splits"])
+        return resolve_split(split, search=self.seqmap_search)
+
+    def seqmap(self, split: str) -> Path | None:
+        """The seqmap file a split name or path refers to, or ``None`` (built-in split, sequence list)."""
+        return find_seqmap(split, self.seqmap_search)
+
+
+def find_seqmap(split: str, search=()) -> Path | None:
+    """``split`` itself if it is a file, else the first ``<dir>/evaluate_tracking.seqmap.<split>`` found."""
+    p = Path(split)
+    if p.is_file():
+        return p
+    for d in search:
+        f = Path(d) / f"evaluate_tracking.seqmap.{split}"
+        if f.is_file():
+            return f
+    return None
 
 
 def resolve_split(split: str, search=()) -> list[str]:
     """Resolve a split name or seqmap path to sequence names (see :meth:`KittiTracking.split`)."""
-    p = Path(split)
-    if p.is_file():
-        return list(read_seqmap(p))
-    for d in search:
-        f = Path(d) / f"evaluate_tracking.seqmap.{split}"
-        if f.is_file():
-            return list(read_seqmap(f))
+    seqmap = find_seqmap(split, search)
+    if seqmap is not None:
+        return list(read_seqmap(seqmap))
     if split in BUILTIN_SPLITS:
         return list(BUILTIN_SPLITS[split])
     if all(s.strip().isdigit() for s in split.split(",")):

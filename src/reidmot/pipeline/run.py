@@ -73,12 +73,8 @@ class SequenceOutput:
 def sequence_lengths(kitti: KittiTracking, split: str) -> dict[str, int]:
     """``{seq: number of frames}`` for a split; a seqmap's ``end`` column wins when present."""
     seqs = kitti.split(split)
-    lengths = {}
-    for search in (kitti.root, kitti.split_root, kitti.root / "splits", kitti.root.parent / "splits"):
-        f = Path(split) if Path(split).is_file() else search / f"evaluate_tracking.seqmap.{split}"
-        if f.is_file():
-            lengths = {s: end for s, (_, end) in read_seqmap(f).items()}
-            break
+    seqmap = kitti.seqmap(split)
+    lengths = {s: end for s, (_, end) in read_seqmap(seqmap).items()} if seqmap is not None else {}
     out = {}
     for s in seqs:
         seq = kitti.sequence(s)
@@ -214,7 +210,8 @@ def track_run(
                 raise FileNotFoundError(f"pose file not found: {pose_file}")
             poses = read_poses(pose_file)
             if len(poses) < n:
-                warnings.warn(f"{pose_file}: {len(poses)} poses for {n} frames; later frames use no pose", stacklevel=2)
+                raise ValueError(f"{pose_file}: {len(poses)} poses for the {n} frames of sequence {name} "
+                                 "(ego-motion compensation needs one pose per frame)")
         hook = frame_hook_factory(seq, dets, n) if frame_hook_factory is not None else None
         res = track_sequence(seq, dets, config, n, poses=poses, frame_hook=hook, progress=progress)
         stage_seconds = dict(res.stage_seconds)

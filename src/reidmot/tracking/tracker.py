@@ -99,6 +99,7 @@ class Tracker:
         self.frame_count = 0
         self._next_id = 1
         self._world_from_cam: np.ndarray | None = None
+        self._uses_poses: bool | None = None  # with ego_motion: decided by the first frame, then fixed
         self.memory = build_memory(config.memory, config.window_size, config.ema_alpha, config.ema_convention)
         self.last_matches: Matches | None = None
         #: cumulative wall time of each stage over all update() calls, seconds
@@ -201,6 +202,15 @@ class Tracker:
         n_det = 0 if detections is None else len(detections)
         det_boxes = detections.boxes if n_det else None
         world_from_cam = None
+        if cfg.ego_motion:
+            if self._uses_poses is None:
+                self._uses_poses = pose is not None
+            elif self._uses_poses != (pose is not None):
+                raise ValueError(
+                    f"ego_motion: frame {self.frame_count - 1} of this tracker "
+                    f"{'has no pose, but earlier frames had one' if pose is None else 'has a pose, but earlier frames had none'}"
+                    " (tracks would mix the world frame and the camera frame); give a pose for every frame or none"
+                )
         if cfg.ego_motion and pose is not None:
             world_from_cam = pose_to_4x4(pose)
             if n_det:
