@@ -119,7 +119,12 @@ class SequenceDetections:
     path: str = ""
 
     def __getitem__(self, frame: int) -> Detections3D:
-        return self.frames.get(int(frame), Detections3D.empty())
+        d = self.frames.get(int(frame))
+        if d is None:  # one shared, validated empty set instead of a new one per empty frame
+            d = self.__dict__.get("_empty")
+            if d is None:
+                d = self.__dict__["_empty"] = Detections3D.empty()
+        return d
 
     @property
     def max_frame(self) -> int:
