@@ -43,6 +43,13 @@ def test_run_and_resume(synth, tmp_path, capsys):
     first = (out / "data" / "0000.txt").read_bytes()
     assert main([*args, "--resume"]) == 0
     assert (out / "data" / "0000.txt").read_bytes() == first  # deterministic, resumable
+    mtime = (out / "data" / "0000.txt").stat().st_mtime_ns
+    assert main([*args, "--resume"]) == 0
+    assert (out / "data" / "0000.txt").stat().st_mtime_ns == mtime  # skipped: same config, same inputs
+    det_file = det / "0000.txt"
+    det_file.write_text("\n".join(det_file.read_text().splitlines()[:20]) + "\n")  # the detections changed
+    assert main([*args, "--resume"]) == 0
+    assert (out / "data" / "0000.txt").read_bytes() != first  # re-tracked
     assert "COMBINED" in capsys.readouterr().out
 
 

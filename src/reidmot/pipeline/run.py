@@ -187,7 +187,8 @@ def track_run(
     per_seq = dict(done)
     warned_no_poses = False
     for name, n in seq_iter:
-        if name in done and (out / "data" / f"{name}.txt").is_file():
+        inputs = _input_stamp(settings, name)
+        if name in done and done[name].get("inputs") == inputs and (out / "data" / f"{name}.txt").is_file():
             continue
         seq = kitti.sequence(name)
         if detector is not None:
@@ -222,12 +223,25 @@ def track_run(
         write_tracking_results(out / "data" / f"{name}.txt", res.rows)
         per_seq[name] = {
             "frames": n, "detections": res.num_detections, "tracker_seconds": res.tracker_seconds,
-            "stage_seconds": stage_seconds, "rows": len(res.rows), **({"appearance": extra_info} if extra_info else {}),
+            "stage_seconds": stage_seconds, "rows": len(res.rows), "inputs": inputs,
+            **({"appearance": extra_info} if extra_info else {}),
         }
         atomic_write_json(state_path, {"digest": digest, "sequences": per_seq})
     timing = summarise_timing(per_seq)
     atomic_write_json(out / "timing.json", timing)
     return timing
+
+
+def _input_stamp(settings: RunSettings, name: str) -> list:
+    """Size and modification time of a sequence's detection and pose files: a resumed run re-tracks a
+    sequence whose inputs changed since it was written."""
+    stamp = []
+    for folder in (settings.detections, settings.poses):
+        p = Path(folder) / f"{name}.txt" if folder else None
+        if p is not None and p.is_file():
+            st = p.stat()
+            stamp.append([str(p), st.st_size, st.st_mtime_ns])
+    return stamp
 
 
 def summarise_timing(per_seq: dict) -> dict:
