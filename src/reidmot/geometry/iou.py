@@ -38,8 +38,9 @@ rounding error of the coordinates to stay well below 1e-9 m, i.e. coordinates up
 
 Small matrices (at most :data:`_SMALL_PAIRS` pairs) compare all ``n + m`` boxes with all in one
 table (part of it unused: fewer, larger NumPy calls); larger ones build the A-vs-B and B-vs-A
-tables separately, in row blocks of about :data:`_MAX_PAIRS_PER_BLOCK` pairs, which bounds the
-temporary memory (about 4 KiB per pair).
+side values separately, in row blocks of about :data:`_MAX_PAIRS_PER_BLOCK` pairs, which bounds
+the temporary memory (about 2 KiB per pair), and clip edges only for the pairs that no edge line
+of either rectangle separates (:func:`_block_terms`; in a scene most pairs are far apart).
 
 :func:`polygon_intersection_area` (general convex polygons, used by the LiDAR NMS) resolves
 degenerate contacts exactly instead, by symbolic perturbation: a side value within a tolerance of
@@ -74,6 +75,7 @@ _BIG = 1e300
 _CORNER_F = np.array([1.0, -1.0, -1.0, 1.0])
 _CORNER_L = np.array([1.0, 1.0, -1.0, -1.0])
 _PREV = np.array([3, 0, 1, 2])  # index of the previous corner / edge
+_NEXT = np.array([1, 2, 3, 0])
 #: (x, y) @ _ROT90 = (-y, x), the left normal of an edge; a @ (b @ _HALF_ROT) = cross(a, b) / 2
 _ROT90 = np.array([[0.0, 1.0], [-1.0, 0.0]])
 _HALF_ROT = -0.5 * _ROT90
@@ -263,9 +265,14 @@ def _footprint_maps() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 _M_ROWS, _M_LINES, _M_TURNED = _footprint_maps()
 #: one map for all: rows (24 columns), edge lines (12), cross columns (12), turned edges (8)
 _M_ALL = np.concatenate([_M_ROWS, _M_LINES, _M_TURNED], axis=1)
+#: only the products u_a · u_b that the map uses (15 of 49): their factors and the map's rows
+_USED = np.flatnonzero(np.abs(_M_ALL).sum(axis=1))
+_FACTOR_A, _FACTOR_B = np.divmod(_USED, 7)
+_M_USED = np.ascontiguousarray(_M_ALL[_USED])
 _PHASE = np.array([0.0, np.pi / 2])  # cos(ry - π/2) = sin(ry)
 #: added to the rates: exactly opposite for the two lines of a slab (lines 0, 1 | lines 2, 3)
 _SLAB_EPS = np.array([[1e-200], [1e-200], [-1e-200], [-1e-200]])
+_SLAB_EPS_LAST = _SLAB_EPS[:, 0]  # the same, lines on the last axis
 _ONES4 = np.ones(4)
 _ONES16 = np.ones(16)
 
@@ -287,7 +294,7 @@ class _Footprints:
         u = np.concatenate([boxes[:, 0:3:2], np.cos(boxes[:, 3:4] - _PHASE), np.abs(boxes[:, 4:6]),
                             np.ones((K, 1))], axis=1)
         u[n:, :2] += _SHIFT  # B moved by the tie-breaking translation
-        out = (u[:, :, None] * u[:, None, :]).reshape(K, 49) @ _M_ALL
+        out = (u[:, _FACTOR_A] * u[:, _FACTOR_B]) @ _M_USED
         self.rows = out[:, :24].reshape(K, 8, 3)
         columns = out[:, 24:48].reshape(K, 8, 3).transpose(2, 1, 0)
         self.lines, self.cross = columns[:, :4], columns[:, 4:]
@@ -361,6 +368,72 @@ def _bridges(step_ab: np.ndarray, step_ba: np.ndarray, half_cross_ab: np.ndarray
 _SMALL_PAIRS = 128
 
 
+def _side_tables(f: _Footprints, R: slice, B: slice):
+    """The side values of the A rectangles ``R`` w.r.t. B's edge lines and of B's w.r.t. A's.
+
+    Returns ``ab (|R|, 4, 4, |B|)`` ``[a, corner of A, line of B, b]`` and ``ba (|B|, 4, 4, |R|)``
+    ``[b, corner of B, line of A, a]`` (metres, ``> 0`` inside; see :func:`_clip_table`), their
+    signs laid out ``[a, corner of A, line of B, b]`` and ``[a, line of A, corner of B, b]``, and
+    the sums of the signs over the four corners per line, ``(|R|, 4, |B|)`` each (``4``: all
+    corners inside the line, ``-4``: all outside, so that the line separates the two rectangles).
+    """
+    rows_a, rows_b = f.rows[R, :4], f.rows[B, :4]
+    nr, m = rows_a.shape[0], rows_b.shape[0]
+    ab = (rows_a.reshape(4 * nr, 3) @ f.lines[:, :, B].reshape(3, 4 * m)).reshape(nr, 4, 4, m)
+    ba = (rows_b.reshape(4 * m, 3) @ f.lines[:, :, R].reshape(3, 4 * nr)).reshape(m, 4, 4, nr)
+    sign_ab = np.sign(ab)
+    sign_ba = np.ascontiguousarray(np.sign(ba).transpose(3, 2, 1, 0))
+    line_ab = (_ONES4 @ sign_ab.reshape(nr, 4, 4 * m)).reshape(nr, 4, m)  # sums over the corner axes
+    return ab, ba, sign_ab, sign_ba, line_ab, _ONES4 @ sign_ba
+
+
+def _clip_candidates(ab, ba, half_cross_a, half_cross_b, ia, ib) -> np.ndarray:
+    """Intersection areas of the pairs ``(ia[p], ib[p])`` only, ``(p,)``: Cyrus–Beck as in
+    :func:`_clip_table`, on the gathered side values of both directions.
+
+    The rate of a side value along an edge is the difference of its values at the edge's two
+    corners; a slab's second line takes exactly the opposite rate of its first (the two lines are
+    parallel), so that an edge parallel to a slab gets the same treatment as in :func:`_clip_table`.
+    """
+    side = np.concatenate([ab[ia, :, :, ib], ba[ib, :, :, ia]])  # (2p, corner, line)
+    rate = side[:, _NEXT, :2] - side[:, :, :2] + 1e-200  # along edge i, w.r.t. lines 0, 1 (never exactly 0)
+    t_in = side[:, :, :2] / -rate  # side + t·rate = 0 (line k), and for its partner k + 2 (rate -rate)
+    t_out = side[:, :, 2:] / rate
+    lo = np.minimum(t_in, t_out)  # per slab
+    hi = np.maximum(t_in, t_out)
+    t_lo = np.maximum(np.maximum(lo[..., 0], lo[..., 1]), 0.0)  # (2p, edge)
+    t_hi = np.minimum(np.minimum(hi[..., 0], hi[..., 1]), 1.0)
+    c = np.vecdot(np.maximum(t_hi - t_lo, 0.0), np.concatenate([half_cross_a[ia], half_cross_b[ib]]))
+    p = len(ia)
+    return np.maximum(c[:p] + c[p:], 0.0)
+
+
+def _block_terms(f: _Footprints, R: slice, B: slice, hull: bool):
+    """BEV intersection and hull areas of the A rows ``R`` against all of B (the large-matrix path).
+
+    Both side tables are built for every pair (the hull needs their signs), but the clipping for
+    the intersection runs only on the pairs that no edge line of either rectangle separates: for
+    the others the intersection is empty (exactly what the clipping would give), and in a scene
+    most pairs are far apart.
+    """
+    ab, ba, sign_ab, sign_ba, line_ab, line_ba = _side_tables(f, R, B)
+    nr, m = ab.shape[0], ab.shape[3]
+    together = np.minimum(line_ab, line_ba).min(axis=1) > -4.0  # no separating line
+    ia, ib = np.nonzero(together)
+    inter = np.zeros((nr, m))
+    if len(ia):
+        inter[ia, ib] = _clip_candidates(ab, ba, f.half_cross[R], f.half_cross[B], ia, ib)
+    if not hull:
+        return inter, None
+    # hull edges: B's edges with all of A's corners inside their line, A's with all of B's, bridges
+    own = (_ONES4 @ (np.maximum(line_ab - 3.0, 0.0) * f.half_cross_t[:, B])
+           + (f.half_cross[R, None, :] @ np.maximum(line_ba - 3.0, 0.0))[:, 0])
+    half_cross = (f.rows[R][:, :4] @ f.cross[:, :, B].reshape(3, 4 * m)).reshape(nr, 4, 4, m)
+    # the bridges a_i -> b_k (q = +4) and b_k -> a_i (q = -4), as in _bridges, both steps laid out [a, i, k, b]
+    q = (sign_ab - sign_ab.take(_PREV, axis=2)) - (sign_ba - sign_ba.take(_PREV, axis=1))
+    return inter, own + _ONES16 @ (np.trunc(0.25 * q) * half_cross).reshape(nr, 16, m)
+
+
 def _bev_terms(a: np.ndarray, b: np.ndarray, hull: bool):
     """BEV intersection areas ``(n, m)`` (m²) and, with ``hull``, the areas of the convex hulls."""
     n, m = len(a), len(b)
@@ -378,11 +451,9 @@ def _bev_terms(a: np.ndarray, b: np.ndarray, hull: bool):
     rows_per_block = max(1, _MAX_PAIRS_PER_BLOCK // m)
     for r0 in range(0, n, rows_per_block):
         R = slice(r0, min(r0 + rows_per_block, n))
-        c_ab, own_ab, sign_ab, half_cross = _clip_table(f, R, B, hull)
-        c_ba, own_ba, sign_ba, _ = _clip_table(f, B, R, hull)
-        inter[R] = np.maximum(c_ab + c_ba.T, 0.0)
+        inter[R], h = _block_terms(f, R, B, hull)
         if hull:
-            hull_area[R] = own_ab + own_ba.T + _bridges(_steps(sign_ab), _steps(sign_ba), half_cross)
+            hull_area[R] = h
     return inter, hull_area
 
 
