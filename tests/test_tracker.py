@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from reidmot.data.detections import Detections3D
-from reidmot.tracking.association import associate, greedy_assignment
+from reidmot.tracking.association import associate, greedy_assignment, solve
 from reidmot.tracking.config import PRESETS, TrackerConfig, get_preset
 from reidmot.tracking.memory import CumulativeMeanMemory, EMAMemory, WindowMemory, build_memory
 from reidmot.tracking.tracker import Tracker
@@ -138,6 +138,22 @@ def test_ego_motion_compensation_keeps_static_person():
 def test_greedy_matches_ab3dmot_rule():
     cost = np.array([[0.1, 0.2], [0.15, 0.9]])
     np.testing.assert_array_equal(greedy_assignment(cost), [[0, 0], [1, 1]])
+
+
+@pytest.mark.parametrize("matcher", ["greedy", "hungarian"])
+def test_solve_with_a_cost_bound_equals_the_boolean_rule(matcher):
+    """``solve(cost, max_cost)`` (the greedy pass visits only the kept pairs) gives exactly the
+    matches of ``solve(cost, cost <= max_cost)`` (AB3DMOT: assign on everything, then threshold),
+    ties included (costs on a coarse grid)."""
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        n, m = rng.integers(1, 7, 2)
+        cost = rng.integers(0, 6, (n, m)) / 4.0 - 0.5
+        bound = float(rng.choice([-0.5, 0.0, 0.25, 0.6, 2.0]))
+        fast, rule = solve(cost, bound, matcher), solve(cost, cost <= bound, matcher)
+        np.testing.assert_array_equal(fast.pairs, rule.pairs)
+        np.testing.assert_array_equal(fast.unmatched_dets, rule.unmatched_dets)
+        np.testing.assert_array_equal(fast.unmatched_trks, rule.unmatched_trks)
 
 
 def unit(v):

@@ -364,8 +364,9 @@ def _bridges(step_ab: np.ndarray, step_ba: np.ndarray, half_cross_ab: np.ndarray
 
 
 #: matrices with at most this many pairs compare all boxes with all in one table (a part of it is
-#: unused); larger ones build the A-vs-B and B-vs-A tables, in row blocks of _MAX_PAIRS_PER_BLOCK
-_SMALL_PAIRS = 128
+#: unused); larger ones take the row-blocked path of :func:`_block_terms`. The cross-over was
+#: measured on the tracker's own matrices (KITTI val, ``ab3dmot`` and ``paper`` presets).
+_SMALL_PAIRS = 48
 
 
 def _side_tables(f: _Footprints, R: slice, B: slice):

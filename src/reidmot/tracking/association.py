@@ -42,16 +42,28 @@ def geometry_affinity(det_boxes: np.ndarray, trk_boxes: np.ndarray, metric: str)
     raise ValueError(f"unknown geometry metric {metric!r}")
 
 
-def _greedy_pairs(cost: np.ndarray) -> list[tuple[int, int]]:
+def _greedy_pairs(cost: np.ndarray, max_cost: float | None = None) -> list[tuple[int, int]]:
     """AB3DMOT's greedy pass as a list of ``(det, trk)``: visit pairs by increasing cost (stable,
-    row-major on ties), take a pair if both ends are free; stop once ``min(n_det, n_trk)`` are taken."""
+    row-major on ties), take a pair if both ends are free; stop once ``min(n_det, n_trk)`` are taken.
+
+    With ``max_cost``, only the pairs with ``cost <= max_cost`` are visited (and returned). Those
+    are the pairs the greedy pass would take and the threshold would keep: every other pair comes
+    after all of them in the visiting order, so it can neither take an end from them nor survive
+    the threshold.
+    """
     n_det, n_trk = cost.shape
     det_used = [False] * n_det
     trk_used = [False] * n_trk
     pairs = []
     limit = min(n_det, n_trk)
-    for flat in np.argsort(cost, axis=None, kind="stable").tolist():
-        d, t = divmod(flat, n_trk)
+    if max_cost is None:
+        order = np.argsort(cost, axis=None, kind="stable")
+    else:
+        flat = cost.ravel()
+        order = np.flatnonzero(flat <= max_cost)
+        order = order[np.argsort(flat[order], kind="stable")]
+    for index in order.tolist():
+        d, t = divmod(index, n_trk)
         if not det_used[d] and not trk_used[t]:
             det_used[d] = trk_used[t] = True
             pairs.append((d, t))
@@ -75,19 +87,26 @@ def hungarian_assignment(cost: np.ndarray) -> np.ndarray:
     return np.stack([r, c], axis=1).astype(np.int64)
 
 
-def solve(cost: np.ndarray, accept: np.ndarray, matcher: str) -> Matches:
-    """Assign on ``cost``, then keep the pairs where ``accept`` is true (the small bookkeeping of a
-    frame's handful of pairs is done on Python lists)."""
+def solve(cost: np.ndarray, accept: np.ndarray | float, matcher: str) -> Matches:
+    """Assign on ``cost``, then keep the accepted pairs (the small bookkeeping of a frame's handful
+    of pairs is done on Python lists).
+
+    ``accept`` is a boolean matrix like ``cost``, or a number: the largest cost a kept pair may
+    have (``cost <= accept``; the greedy pass then visits only those pairs, with the same result).
+    """
     n_det, n_trk = cost.shape
     if n_det == 0 or n_trk == 0:
         return Matches.none(n_det, n_trk)
+    max_cost = None if isinstance(accept, np.ndarray) else float(accept)
     if matcher == "greedy":
-        pairs = _greedy_pairs(cost)
+        pairs = _greedy_pairs(cost, max_cost)
+        if max_cost is None:
+            ok = accept.ravel().tolist()
+            pairs = [(d, t) for d, t in pairs if ok[d * n_trk + t]]
     else:
         rows, cols = linear_sum_assignment(cost)
-        pairs = list(zip(rows.tolist(), cols.tolist(), strict=True))
-    ok = accept.ravel().tolist()
-    pairs = [(d, t) for d, t in pairs if ok[d * n_trk + t]]
+        keep = cost[rows, cols] <= max_cost if max_cost is not None else accept[rows, cols]
+        pairs = list(zip(rows[keep].tolist(), cols[keep].tolist(), strict=True))
     det_free = [True] * n_det
     trk_free = [True] * n_trk
     for d, t in pairs:
@@ -118,12 +137,12 @@ def associate(
     if n_det == 0 or n_trk == 0:
         return Matches.none(n_det, n_trk), np.zeros((n_det, n_trk))
     aff = geometry_affinity(det_boxes, trk_boxes, config.geometry_metric)
-    geo_ok = aff >= config.geometry_threshold
+    max_geo_cost = -config.geometry_threshold  # affinity >= threshold <=> cost -affinity <= -threshold
     if similarity is None:  # no appearance at all: every strategy is the geometry-only one
-        return solve(-aff, geo_ok, config.matcher), aff
+        return solve(-aff, max_geo_cost, config.matcher), aff
     if callable(similarity):
         if config.association == "two_step":
-            matches = solve(-aff, geo_ok, config.matcher)
+            matches = solve(-aff, max_geo_cost, config.matcher)
             ud, ut = matches.unmatched_dets, matches.unmatched_trks
             if len(ud) == 0 or len(ut) == 0:
                 return matches, aff
@@ -135,12 +154,13 @@ def associate(
                 return matches, aff
             return _appearance_recovery(config, matches, det_boxes, trk_boxes, np.where(has_sub, full, 0.0), has_sub), aff
         similarity = similarity(np.arange(n_det), np.arange(n_trk))
+    geo_ok = aff >= config.geometry_threshold
     has_sim = np.zeros_like(geo_ok) if similarity is None else np.isfinite(similarity)
     sim = np.zeros_like(aff) if similarity is None else np.where(has_sim, similarity, 0.0)
 
     # 1. geometry only (also the first stage of two_step)
     if config.association in ("giou", "two_step") or not has_sim.any():
-        matches = solve(-aff, geo_ok, config.matcher)
+        matches = solve(-aff, max_geo_cost, config.matcher)
         if config.association == "two_step" and has_sim.any():
             matches = _appearance_recovery(config, matches, det_boxes, trk_boxes, sim, has_sim)
         return matches, aff
@@ -156,7 +176,7 @@ def associate(
     geo_cost = 1.0 - aff
     cost = np.where(has_sim, w * geo_cost + (1.0 - w) * (1.0 - sim), geo_cost)
     limit = 1.0 - config.geometry_threshold if config.wsum_cost_threshold is None else config.wsum_cost_threshold
-    return solve(cost, cost <= limit, config.matcher), aff
+    return solve(cost, limit, config.matcher), aff
 
 
 def _appearance_recovery(config, matches, det_boxes, trk_boxes, sim, has_sim) -> Matches:
