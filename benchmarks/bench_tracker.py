@@ -46,6 +46,16 @@ def load_frames(shared) -> list[list]:
     return sequences
 
 
+def val_frames_or_none():
+    """The KITTI val Pedestrian frames of :func:`load_frames`, or ``None`` (with a message) when the
+    shared data is absent."""
+    shared = shared_data_dir()
+    if shared is None or not (shared / "kitti" / "detections" / "pointrcnn_Pedestrian").is_dir():
+        print("skipped: the shared KITTI data (../shared/data or $REIDMOT_SHARED_DATA) is not available")
+        return None
+    return load_frames(shared)
+
+
 def run_once(sequences, preset: str) -> tuple[float, float]:
     """(wall, cpu) seconds spent in ``Tracker.update`` over all sequences."""
     config = get_preset(preset)
@@ -67,11 +77,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args(argv)
-    shared = shared_data_dir()
-    if shared is None or not (shared / "kitti" / "detections" / "pointrcnn_Pedestrian").is_dir():
-        print("skipped: the shared KITTI data (../shared/data or $REIDMOT_SHARED_DATA) is not available")
+    sequences = val_frames_or_none()
+    if sequences is None:
         return 0
-    sequences = load_frames(shared)
     n_frames = sum(len(s) for s in sequences)
     n_dets = sum(len(d) for s in sequences for d in s if d is not None)
     print(f"KITTI val Pedestrian: {len(sequences)} sequences, {n_frames} frames, {n_dets} detections")

@@ -27,14 +27,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from reidmot.data.shared import shared_data_dir  # noqa: E402
 from reidmot.geometry.iou import box3d_giou  # noqa: E402
 from reidmot.tracking import association  # noqa: E402
-from reidmot.tracking.config import get_preset  # noqa: E402
-from reidmot.tracking.tracker import Tracker  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_tracker import AB3DMOT_FPS, load_frames  # noqa: E402
+from bench_tracker import AB3DMOT_FPS, run_once, val_frames_or_none  # noqa: E402
 
 
 def build_kernel():
@@ -130,16 +127,6 @@ def build_kernel():
     return giou_matrix
 
 
-def cpu_seconds(sequences, preset: str) -> float:
-    config = get_preset(preset)
-    c0 = time.process_time()
-    for frames in sequences:
-        update = Tracker(config).update
-        for dets in frames:
-            update(dets)
-    return time.process_time() - c0
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--presets", default="ab3dmot,paper")
@@ -150,16 +137,14 @@ def main(argv=None) -> int:
     except ImportError:
         print("skipped: numba is not installed (pip install numba; reidmot itself does not use it)")
         return 0
-    shared = shared_data_dir()
-    if shared is None or not (shared / "kitti" / "detections" / "pointrcnn_Pedestrian").is_dir():
-        print("skipped: the shared KITTI data (../shared/data or $REIDMOT_SHARED_DATA) is not available")
+    sequences = val_frames_or_none()
+    if sequences is None:
         return 0
-    sequences = load_frames(shared)
     n_frames = sum(len(s) for s in sequences)
 
     matrices = []  # every GIoU call of the ab3dmot run: check the kernel on all of them
     with mock.patch.object(association, "box3d_giou", lambda a, b: matrices.append((a, b)) or box3d_giou(a, b)):
-        cpu_seconds(sequences, "ab3dmot")
+        run_once(sequences, "ab3dmot")
     diff = max(float(np.abs(kernel(a, b) - box3d_giou(a, b)).max()) for a, b in matrices)
     print(f"{len(matrices)} GIoU matrices of the ab3dmot run: largest |numba - reidmot| = {diff:.1e}")
     t0 = time.process_time()
@@ -175,7 +160,7 @@ def main(argv=None) -> int:
     for preset in args.presets.split(","):
         for name, fn in (("numpy", box3d_giou), ("numba", kernel)):
             with mock.patch.object(association, "box3d_giou", fn):
-                best = min(cpu_seconds(sequences, preset) for _ in range(args.repeats))
+                best = min(run_once(sequences, preset)[1] for _ in range(args.repeats))
             print(f"{preset:<10} {name:<7} {n_frames / best:>9.0f} {n_frames / best / AB3DMOT_FPS[preset]:>9.1f}×")
     return 0
 

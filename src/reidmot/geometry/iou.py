@@ -272,7 +272,6 @@ _M_USED = np.ascontiguousarray(_M_ALL[_USED])
 _PHASE = np.array([0.0, np.pi / 2])  # cos(ry - π/2) = sin(ry)
 #: added to the rates: exactly opposite for the two lines of a slab (lines 0, 1 | lines 2, 3)
 _SLAB_EPS = np.array([[1e-200], [1e-200], [-1e-200], [-1e-200]])
-_SLAB_EPS_LAST = _SLAB_EPS[:, 0]  # the same, lines on the last axis
 _ONES4 = np.ones(4)
 _ONES16 = np.ones(16)
 
