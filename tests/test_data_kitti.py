@@ -192,6 +192,18 @@ def test_seqmap_and_poses(tmp_path):
     assert poses.shape == (2, 4, 4) and poses[1, 2, 3] == 2.0
     with pytest.raises(DataFormatError, match="expected 12 numbers"):
         read_poses(write(tmp_path, "bad.txt", "1 0 0\n"))
+    with pytest.raises(DataFormatError, match=r"nan.txt:2: field 'T\[1\]\[3\]': non-finite"):
+        read_poses(write(tmp_path, "nan.txt", "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 nan 0 0 1 0\n"))
+
+
+def test_oxts_errors_name_the_field(tmp_path):
+    from reidmot.data.kitti import read_oxts
+
+    row = ["49.0", "8.4", "112.0"] + ["0.1"] * 27
+    assert read_oxts(write(tmp_path, "ok.txt", " ".join(row) + "\n")).shape == (1, 30)
+    row[5] = "x"
+    with pytest.raises(DataFormatError, match=r"bad.txt:1: field 'yaw': expected a number, got 'x'"):
+        read_oxts(write(tmp_path, "bad.txt", " ".join(row) + "\n"))
 
 
 def test_kitti_root_errors(tmp_path):
@@ -253,6 +265,11 @@ def test_tracking_results_round_trip_and_mean_score_filter(tmp_path):
     (tmp_path / "bad.txt").write_text("0 1 Pedestrian 0 0\n")
     with pytest.raises(DataFormatError, match="bad.txt:1"):
         read_tracking_results(tmp_path / "bad.txt")
+    line = rows[0].format().split()
+    line[14] = "inf"  # the y of the box
+    (tmp_path / "inf.txt").write_text(" ".join(line) + "\n")
+    with pytest.raises(DataFormatError, match=r"inf.txt:1: field 'y': non-finite"):
+        read_tracking_results(tmp_path / "inf.txt")
 
 
 def test_atomic_write_csv_quotes_and_unions_columns(tmp_path):

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reidmot.data.errors import DataFormatError
+from reidmot.data.errors import DataFormatError, parse_number
 from reidmot.geometry.boxes import boxes_from_kitti_hwlxyzr
 
 AB3DMOT_TYPES = {1: "Pedestrian", 2: "Car", 3: "Cyclist"}
@@ -134,14 +134,6 @@ class SequenceDetections:
         return sum(len(d) for d in self.frames.values())
 
 
-def _float(path, lineno, name, token) -> float:
-    try:
-        v = float(token)
-    except ValueError:
-        raise DataFormatError(path, lineno, name, f"expected a number, got {token!r}") from None
-    return v
-
-
 def _group(path, rows: list[tuple[int, np.ndarray, float, str, np.ndarray, float, int]]):
     by_frame: dict[int, list] = {}
     for row in rows:
@@ -196,7 +188,7 @@ def read_ab3dmot_detections(
             tok = [t.strip() for t in line.split(",")]
             if len(tok) != 15:
                 raise DataFormatError(path, lineno, None, f"expected 15 comma-separated columns, got {len(tok)}")
-            vals = [_float(path, lineno, name, t) for name, t in zip(AB3DMOT_COLUMNS, tok, strict=True)]
+            vals = [parse_number(path, lineno, name, t, finite=False) for name, t in zip(AB3DMOT_COLUMNS, tok, strict=True)]
             frame = vals[0]
             if frame != int(frame) or frame < 0:
                 raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
@@ -245,7 +237,8 @@ def read_kitti_detections(
             if len(tok) != 18:
                 raise DataFormatError(path, lineno, None, f"expected 18 space-separated columns (KITTI + score), got {len(tok)}")
             label = tok[2]
-            vals = {n: (t if n == "type" else _float(path, lineno, n, t)) for n, t in zip(KITTI_SCORE_COLUMNS, tok, strict=True)}
+            vals = {n: (t if n == "type" else parse_number(path, lineno, n, t, finite=False))
+                    for n, t in zip(KITTI_SCORE_COLUMNS, tok, strict=True)}
             frame = vals["frame"]
             if frame != int(frame) or frame < 0:
                 raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")

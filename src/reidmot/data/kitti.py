@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from reidmot.data.calibration import read_calibration
-from reidmot.data.errors import DataFormatError
+from reidmot.data.errors import DataFormatError, parse_number
 from reidmot.geometry.boxes import boxes_from_kitti_hwlxyzr
 from reidmot.geometry.frames import Calibration
 
@@ -84,13 +84,7 @@ def read_labels(path) -> LabelTable:
                         raise DataFormatError(path, lineno, "type", f"unknown class {t!r}")
                     cols[name].append(t)
                     continue
-                try:
-                    v = float(t)
-                except ValueError:
-                    raise DataFormatError(path, lineno, name, f"expected a number, got {t!r}") from None
-                if not np.isfinite(v):
-                    raise DataFormatError(path, lineno, name, f"non-finite value {t!r}")
-                cols[name].append(v)
+                cols[name].append(parse_number(path, lineno, name, t))
             if cols["frame"][-1] < 0 or cols["frame"][-1] != int(cols["frame"][-1]):
                 raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
     n = len(cols["frame"])
@@ -140,10 +134,7 @@ def read_poses(path) -> np.ndarray:
                 continue
             if len(tok) != 12:
                 raise DataFormatError(path, lineno, None, f"expected 12 numbers (a 3x4 matrix), got {len(tok)}")
-            try:
-                rows.append([float(t) for t in tok])
-            except ValueError:
-                raise DataFormatError(path, lineno, None, "expected numbers") from None
+            rows.append([parse_number(path, lineno, f"T[{k // 4}][{k % 4}]", t) for k, t in enumerate(tok)])
     out = np.tile(np.eye(4), (len(rows), 1, 1))
     if rows:
         out[:, :3, :] = np.array(rows).reshape(-1, 3, 4)
@@ -167,7 +158,7 @@ def read_oxts(path) -> np.ndarray:
                 continue
             if len(tok) != 30:
                 raise DataFormatError(path, lineno, None, f"expected 30 oxts fields, got {len(tok)}")
-            rows.append([float(t) for t in tok])
+            rows.append([parse_number(path, lineno, name, t) for name, t in zip(OXTS_FIELDS, tok, strict=True)])
     return np.array(rows).reshape(-1, 30)
 
 

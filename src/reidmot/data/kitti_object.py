@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from reidmot.data.calibration import read_calibration
-from reidmot.data.errors import DataFormatError
+from reidmot.data.errors import DataFormatError, parse_number
 from reidmot.data.kitti import KITTI_CLASSES, read_velodyne, resolve_split_root
 from reidmot.geometry.boxes import boxes_from_kitti_hwlxyzr
 from reidmot.geometry.frames import Calibration
@@ -101,15 +101,8 @@ def read_object_labels(path) -> ObjectLabels:
             ncols = len(tok)
             if tok[0] not in KITTI_CLASSES:
                 raise DataFormatError(path, lineno, "type", f"unknown class {tok[0]!r}")
-            vals = []
-            for name, t in zip((*OBJECT_LABEL_COLUMNS[1:], "score"), tok[1:], strict=False):
-                try:
-                    v = float(t)
-                except ValueError:
-                    raise DataFormatError(path, lineno, name, f"expected a number, got {t!r}") from None
-                if not np.isfinite(v):
-                    raise DataFormatError(path, lineno, name, f"non-finite value {t!r}")
-                vals.append(v)
+            vals = [parse_number(path, lineno, name, t)
+                    for name, t in zip((*OBJECT_LABEL_COLUMNS[1:], "score"), tok[1:], strict=False)]
             if tok[0] != "DontCare":
                 for name, v in zip(("h", "w", "l"), vals[7:10], strict=True):
                     if v <= 0:

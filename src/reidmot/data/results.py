@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from reidmot.data.atomic import atomic_write_text
-from reidmot.data.errors import DataFormatError
+from reidmot.data.errors import DataFormatError, parse_number
+from reidmot.data.kitti import LABEL_COLUMNS
 
 
 @dataclass
@@ -77,10 +78,8 @@ def read_tracking_results(path) -> list[ResultRow]:
                 continue
             if len(tok) not in (17, 18):
                 raise DataFormatError(path, lineno, None, f"expected 17 or 18 columns, got {len(tok)}")
-            try:
-                v = [float(t) if i != 2 else 0.0 for i, t in enumerate(tok)]
-            except ValueError as err:
-                raise DataFormatError(path, lineno, None, str(err)) from None
+            names = (*LABEL_COLUMNS, "score")
+            v = [0.0 if i == 2 else parse_number(path, lineno, names[i], t) for i, t in enumerate(tok)]
             h, w, l, x, y, z, ry = v[10:17]
             out.append(ResultRow(int(v[0]), int(v[1]), tok[2], v[5], np.array(v[6:10]),
                                  np.array([x, y, z, ry, l, w, h]), v[17] if len(tok) == 18 else 1.0))
