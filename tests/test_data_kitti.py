@@ -196,6 +196,16 @@ def test_seqmap_and_poses(tmp_path):
         read_poses(write(tmp_path, "nan.txt", "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 nan 0 0 1 0\n"))
 
 
+def test_token_rows_skip_blank_and_comment_lines_and_check_the_count(tmp_path):
+    from reidmot.data.errors import token_rows
+
+    p = write(tmp_path, "t.txt", "# header\n\n1, 2 ,3\n  \n4,5,6\n7,8\n")
+    rows = token_rows(p, (3,), "3 comma-separated columns", sep=",")
+    assert next(rows) == (3, ["1", "2", "3"]) and next(rows) == (5, ["4", "5", "6"])
+    with pytest.raises(DataFormatError, match=r"t.txt:6: expected 3 comma-separated columns, got 2 columns"):
+        next(rows)
+
+
 def test_oxts_errors_name_the_field(tmp_path):
     from reidmot.data.kitti import read_oxts
 

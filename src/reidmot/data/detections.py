@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reidmot.data.errors import DataFormatError, parse_number
+from reidmot.data.errors import DataFormatError, parse_number, token_rows
 from reidmot.geometry.boxes import boxes_from_kitti_hwlxyzr
 
 AB3DMOT_TYPES = {1: "Pedestrian", 2: "Car", 3: "Cyclist"}
@@ -180,34 +180,27 @@ def read_ab3dmot_detections(
         raise FileNotFoundError(f"detection file not found: {path}")
     keep = None if classes is None else set(classes)
     rows = []
-    with open(path) as fh:
-        for lineno, line in enumerate(fh, 1):
-            line = line.strip()
-            if not line or line.startswith("#"):
-                continue
-            tok = [t.strip() for t in line.split(",")]
-            if len(tok) != 15:
-                raise DataFormatError(path, lineno, None, f"expected 15 comma-separated columns, got {len(tok)}")
-            vals = [parse_number(path, lineno, name, t, finite=False) for name, t in zip(AB3DMOT_COLUMNS, tok, strict=True)]
-            frame = vals[0]
-            if frame != int(frame) or frame < 0:
-                raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
-            if max_frame is not None and frame > max_frame:
-                raise DataFormatError(path, lineno, "frame",
-                                      f"frame {int(frame)} is beyond the sequence's last frame {max_frame}")
-            tid = int(vals[1])
-            if tid not in AB3DMOT_TYPES:
-                raise DataFormatError(path, lineno, "type", f"expected 1, 2 or 3, got {tok[1]!r}")
-            label = AB3DMOT_TYPES[tid]
-            if not np.isfinite(vals[6]):
-                raise DataFormatError(path, lineno, "score", f"non-finite value {tok[6]!r}")
-            raw = np.array(vals[7:14])
-            _check_box(path, lineno, raw)
-            if keep is not None and label not in keep:
-                continue
-            if min_score is not None and vals[6] < min_score:
-                continue
-            rows.append((int(frame), boxes_from_kitti_hwlxyzr(raw)[0], vals[6], label, np.array(vals[2:6]), vals[14], lineno))
+    for lineno, tok in token_rows(path, (15,), "15 comma-separated columns", sep=","):
+        vals = [parse_number(path, lineno, name, t, finite=False) for name, t in zip(AB3DMOT_COLUMNS, tok, strict=True)]
+        frame = vals[0]
+        if frame != int(frame) or frame < 0:
+            raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
+        if max_frame is not None and frame > max_frame:
+            raise DataFormatError(path, lineno, "frame",
+                                  f"frame {int(frame)} is beyond the sequence's last frame {max_frame}")
+        tid = int(vals[1])
+        if tid not in AB3DMOT_TYPES:
+            raise DataFormatError(path, lineno, "type", f"expected 1, 2 or 3, got {tok[1]!r}")
+        label = AB3DMOT_TYPES[tid]
+        if not np.isfinite(vals[6]):
+            raise DataFormatError(path, lineno, "score", f"non-finite value {tok[6]!r}")
+        raw = np.array(vals[7:14])
+        _check_box(path, lineno, raw)
+        if keep is not None and label not in keep:
+            continue
+        if min_score is not None and vals[6] < min_score:
+            continue
+        rows.append((int(frame), boxes_from_kitti_hwlxyzr(raw)[0], vals[6], label, np.array(vals[2:6]), vals[14], lineno))
     return _group(path, rows)
 
 
@@ -229,34 +222,28 @@ def read_kitti_detections(
         raise FileNotFoundError(f"detection file not found: {path}")
     keep = None if classes is None else set(classes)
     rows = []
-    with open(path) as fh:
-        for lineno, line in enumerate(fh, 1):
-            tok = line.split()
-            if not tok or tok[0].startswith("#"):
-                continue
-            if len(tok) != 18:
-                raise DataFormatError(path, lineno, None, f"expected 18 space-separated columns (KITTI + score), got {len(tok)}")
-            label = tok[2]
-            vals = {n: (t if n == "type" else parse_number(path, lineno, n, t, finite=False))
-                    for n, t in zip(KITTI_SCORE_COLUMNS, tok, strict=True)}
-            frame = vals["frame"]
-            if frame != int(frame) or frame < 0:
-                raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
-            if max_frame is not None and frame > max_frame:
-                raise DataFormatError(path, lineno, "frame",
-                                      f"frame {int(frame)} is beyond the sequence's last frame {max_frame}")
-            raw = np.array([vals[k] for k in ("h", "w", "l", "x", "y", "z", "ry")])
-            if not np.isfinite(vals["score"]):
-                raise DataFormatError(path, lineno, "score", f"non-finite value {tok[17]!r}")
-            if label == "DontCare":
-                continue
-            _check_box(path, lineno, raw)
-            if keep is not None and label not in keep:
-                continue
-            if min_score is not None and vals["score"] < min_score:
-                continue
-            rows.append((int(frame), boxes_from_kitti_hwlxyzr(raw)[0], vals["score"], label,
-                         np.array([vals[k] for k in ("x1", "y1", "x2", "y2")]), vals["alpha"], lineno))
+    for lineno, tok in token_rows(path, (18,), "18 space-separated columns (KITTI + score)"):
+        label = tok[2]
+        vals = {n: (t if n == "type" else parse_number(path, lineno, n, t, finite=False))
+                for n, t in zip(KITTI_SCORE_COLUMNS, tok, strict=True)}
+        frame = vals["frame"]
+        if frame != int(frame) or frame < 0:
+            raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
+        if max_frame is not None and frame > max_frame:
+            raise DataFormatError(path, lineno, "frame",
+                                  f"frame {int(frame)} is beyond the sequence's last frame {max_frame}")
+        raw = np.array([vals[k] for k in ("h", "w", "l", "x", "y", "z", "ry")])
+        if not np.isfinite(vals["score"]):
+            raise DataFormatError(path, lineno, "score", f"non-finite value {tok[17]!r}")
+        if label == "DontCare":
+            continue
+        _check_box(path, lineno, raw)
+        if keep is not None and label not in keep:
+            continue
+        if min_score is not None and vals["score"] < min_score:
+            continue
+        rows.append((int(frame), boxes_from_kitti_hwlxyzr(raw)[0], vals["score"], label,
+                     np.array([vals[k] for k in ("x1", "y1", "x2", "y2")]), vals["alpha"], lineno))
     return _group(path, rows)
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from reidmot.data.calibration import read_calibration
-from reidmot.data.errors import DataFormatError, parse_number
+from reidmot.data.errors import DataFormatError, parse_number, token_rows
 from reidmot.geometry.boxes import boxes_from_kitti_hwlxyzr
 from reidmot.geometry.frames import Calibration
 
@@ -71,22 +71,16 @@ def read_labels(path) -> LabelTable:
     if not path.is_file():
         raise FileNotFoundError(f"label file not found: {path}")
     cols: dict[str, list] = {c: [] for c in LABEL_COLUMNS}
-    with open(path) as fh:
-        for lineno, line in enumerate(fh, 1):
-            tok = line.split()
-            if not tok:
+    for lineno, tok in token_rows(path, (17, 18), "17 space-separated columns (an 18th, a score, is ignored)"):
+        for name, t in zip(LABEL_COLUMNS, tok, strict=False):
+            if name == "type":
+                if t not in KITTI_CLASSES:
+                    raise DataFormatError(path, lineno, "type", f"unknown class {t!r}")
+                cols[name].append(t)
                 continue
-            if len(tok) not in (17, 18):
-                raise DataFormatError(path, lineno, None, f"expected 17 space-separated columns, got {len(tok)}")
-            for name, t in zip(LABEL_COLUMNS, tok, strict=False):
-                if name == "type":
-                    if t not in KITTI_CLASSES:
-                        raise DataFormatError(path, lineno, "type", f"unknown class {t!r}")
-                    cols[name].append(t)
-                    continue
-                cols[name].append(parse_number(path, lineno, name, t))
-            if cols["frame"][-1] < 0 or cols["frame"][-1] != int(cols["frame"][-1]):
-                raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
+            cols[name].append(parse_number(path, lineno, name, t))
+        if cols["frame"][-1] < 0 or cols["frame"][-1] != int(cols["frame"][-1]):
+            raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
     n = len(cols["frame"])
     raw = np.array([cols[k] for k in ("h", "w", "l", "x", "y", "z", "ry")], dtype=np.float64).T.reshape(n, 7)
     return LabelTable(
@@ -106,17 +100,11 @@ def read_seqmap(path) -> dict[str, tuple[int, int]]:
     """Read an ``evaluate_tracking.seqmap.*`` file: ``seq empty start end`` (end exclusive)."""
     path = Path(path)
     out = {}
-    with open(path) as fh:
-        for lineno, line in enumerate(fh, 1):
-            tok = line.split()
-            if not tok:
-                continue
-            if len(tok) != 4:
-                raise DataFormatError(path, lineno, None, f"expected 'seq empty start end', got {len(tok)} columns")
-            try:
-                out[tok[0]] = (int(tok[2]), int(tok[3]))
-            except ValueError:
-                raise DataFormatError(path, lineno, "start/end", "expected integers") from None
+    for lineno, tok in token_rows(path, (4,), "'seq empty start end'"):
+        try:
+            out[tok[0]] = (int(tok[2]), int(tok[3]))
+        except ValueError:
+            raise DataFormatError(path, lineno, "start/end", "expected integers") from None
     return out
 
 
@@ -127,14 +115,8 @@ def read_poses(path) -> np.ndarray:
     """
     path = Path(path)
     rows = []
-    with open(path) as fh:
-        for lineno, line in enumerate(fh, 1):
-            tok = line.split()
-            if not tok:
-                continue
-            if len(tok) != 12:
-                raise DataFormatError(path, lineno, None, f"expected 12 numbers (a 3x4 matrix), got {len(tok)}")
-            rows.append([parse_number(path, lineno, f"T[{k // 4}][{k % 4}]", t) for k, t in enumerate(tok)])
+    for lineno, tok in token_rows(path, (12,), "12 numbers (a 3x4 matrix)"):
+        rows.append([parse_number(path, lineno, f"T[{k // 4}][{k % 4}]", t) for k, t in enumerate(tok)])
     out = np.tile(np.eye(4), (len(rows), 1, 1))
     if rows:
         out[:, :3, :] = np.array(rows).reshape(-1, 3, 4)
@@ -151,14 +133,8 @@ def read_oxts(path) -> np.ndarray:
     """Read a KITTI oxts file: ``(n, 30)`` GPS/IMU rows (see ``OXTS_FIELDS``)."""
     path = Path(path)
     rows = []
-    with open(path) as fh:
-        for lineno, line in enumerate(fh, 1):
-            tok = line.split()
-            if not tok:
-                continue
-            if len(tok) != 30:
-                raise DataFormatError(path, lineno, None, f"expected 30 oxts fields, got {len(tok)}")
-            rows.append([parse_number(path, lineno, name, t) for name, t in zip(OXTS_FIELDS, tok, strict=True)])
+    for lineno, tok in token_rows(path, (30,), "30 oxts fields"):
+        rows.append([parse_number(path, lineno, name, t) for name, t in zip(OXTS_FIELDS, tok, strict=True)])
     return np.array(rows).reshape(-1, 30)
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from reidmot.data.calibration import read_calibration
-from reidmot.data.errors import DataFormatError, parse_number
+from reidmot.data.errors import DataFormatError, parse_number, token_rows
 from reidmot.data.kitti import KITTI_CLASSES, read_velodyne, resolve_split_root
 from reidmot.geometry.boxes import boxes_from_kitti_hwlxyzr
 from reidmot.geometry.frames import Calibration
@@ -85,32 +85,24 @@ def read_object_labels(path) -> ObjectLabels:
     types: list[str] = []
     scores: list[float] = []
     ncols = None
-    with open(path) as fh:
-        for lineno, line in enumerate(fh, 1):
-            tok = line.split()
-            if not tok:
-                continue
-            if len(tok) not in (15, 16):
-                raise DataFormatError(
-                    path, lineno, None, f"expected 15 space-separated columns, got {len(tok)}"
-                )
-            if ncols is not None and len(tok) != ncols:
-                raise DataFormatError(
-                    path, lineno, None, f"expected {ncols} columns like the first row, got {len(tok)}"
-                )
-            ncols = len(tok)
-            if tok[0] not in KITTI_CLASSES:
-                raise DataFormatError(path, lineno, "type", f"unknown class {tok[0]!r}")
-            vals = [parse_number(path, lineno, name, t)
-                    for name, t in zip((*OBJECT_LABEL_COLUMNS[1:], "score"), tok[1:], strict=False)]
-            if tok[0] != "DontCare":
-                for name, v in zip(("h", "w", "l"), vals[7:10], strict=True):
-                    if v <= 0:
-                        raise DataFormatError(path, lineno, name, f"box size must be > 0, got {v}")
-            types.append(tok[0])
-            rows.append(vals[:14])
-            if ncols == 16:
-                scores.append(vals[14])
+    for lineno, tok in token_rows(path, (15, 16), "15 space-separated columns (16 with a score)"):
+        if ncols is not None and len(tok) != ncols:
+            raise DataFormatError(
+                path, lineno, None, f"expected {ncols} columns like the first row, got {len(tok)}"
+            )
+        ncols = len(tok)
+        if tok[0] not in KITTI_CLASSES:
+            raise DataFormatError(path, lineno, "type", f"unknown class {tok[0]!r}")
+        vals = [parse_number(path, lineno, name, t)
+                for name, t in zip((*OBJECT_LABEL_COLUMNS[1:], "score"), tok[1:], strict=False)]
+        if tok[0] != "DontCare":
+            for name, v in zip(("h", "w", "l"), vals[7:10], strict=True):
+                if v <= 0:
+                    raise DataFormatError(path, lineno, name, f"box size must be > 0, got {v}")
+        types.append(tok[0])
+        rows.append(vals[:14])
+        if ncols == 16:
+            scores.append(vals[14])
     a = np.array(rows, dtype=np.float64).reshape(-1, 14)
     return ObjectLabels(
         type=np.array(types, dtype=object),

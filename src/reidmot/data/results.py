@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from reidmot.data.atomic import atomic_write_text
-from reidmot.data.errors import DataFormatError, parse_number
+from reidmot.data.errors import parse_number, token_rows
 from reidmot.data.kitti import LABEL_COLUMNS
 
 
@@ -71,16 +71,10 @@ def read_tracking_results(path) -> list[ResultRow]:
     """Read a KITTI tracking result file (17 or 18 columns)."""
     path = Path(path)
     out = []
-    with open(path) as fh:
-        for lineno, line in enumerate(fh, 1):
-            tok = line.split()
-            if not tok:
-                continue
-            if len(tok) not in (17, 18):
-                raise DataFormatError(path, lineno, None, f"expected 17 or 18 columns, got {len(tok)}")
-            names = (*LABEL_COLUMNS, "score")
-            v = [0.0 if i == 2 else parse_number(path, lineno, names[i], t) for i, t in enumerate(tok)]
-            h, w, l, x, y, z, ry = v[10:17]
-            out.append(ResultRow(int(v[0]), int(v[1]), tok[2], v[5], np.array(v[6:10]),
-                                 np.array([x, y, z, ry, l, w, h]), v[17] if len(tok) == 18 else 1.0))
+    names = (*LABEL_COLUMNS, "score")
+    for lineno, tok in token_rows(path, (17, 18), "17 or 18 columns"):
+        v = [0.0 if i == 2 else parse_number(path, lineno, names[i], t) for i, t in enumerate(tok)]
+        h, w, l, x, y, z, ry = v[10:17]
+        out.append(ResultRow(int(v[0]), int(v[1]), tok[2], v[5], np.array(v[6:10]),
+                             np.array([x, y, z, ry, l, w, h]), v[17] if len(tok) == 18 else 1.0))
     return out
