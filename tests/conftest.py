@@ -7,6 +7,21 @@ import pytest
 from reidmot.data.shared import shared_data_dir
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _one_torch_thread():
+    """One intra-op torch thread for the whole run, where torch is installed: much faster than two on a shared
+    2-core machine (no OpenMP spin-waiting between the two test workers). Restored afterwards."""
+    try:
+        import torch
+    except ImportError:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="session")
 def shared_data():
     """The real reference data folder; tests using it are skipped when it is absent."""

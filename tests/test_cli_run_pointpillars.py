@@ -14,7 +14,6 @@ torch = pytest.importorskip("torch")
 def test_run_with_pointpillars_on_simulated_scans(tmp_path, capsys):
     from reidmot.data.sim import simulate
 
-    torch.set_num_threads(1)
     sim = simulate("crossing", 2, 0, tmp_path / "sim", images=False, lidar=True)
     out = tmp_path / "res"
     rc = main(["run", "--kitti-root", str(sim.root), "--split", str(sim.root / "evaluate_tracking.seqmap.sim"),

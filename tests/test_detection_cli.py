@@ -21,15 +21,6 @@ TINY = ["--x-max", "10.24", "--y-half", "5.12", "--layers", "1,1,1", "--filters"
         "--upsample-filters", "8,8,8"]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """One intra-op thread: much faster than two on a shared 2-core machine (restored afterwards)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="module")
 def synth_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("synth_cli")

@@ -17,15 +17,6 @@ from reidmot.geometry.projection import project_boxes_to_image  # noqa: E402
 pytestmark = [pytest.mark.shared, pytest.mark.filterwarnings("ignore:PointPillarsDetector without a checkpoint")]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """One intra-op thread: much faster than two on a shared 2-core machine (restored afterwards)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="module")
 def kitti_object(shared_data):
     root = shared_data / "kitti" / "object"

@@ -17,15 +17,6 @@ from reidmot.detection.pillars import pillarize  # noqa: E402
 from reidmot.detection.pointpillars import PointPillars  # noqa: E402
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """One intra-op thread: much faster than two on a shared 2-core machine (restored afterwards)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def _bn(out, prefix, c):
     for name in ("weight", "bias", "running_mean", "running_var"):
         out[f"{prefix}.{name}"] = (c,)

@@ -32,15 +32,6 @@ from reidmot.detection.train import (  # noqa: E402
 SCANNER = ScannerConfig(num_beams=24, azimuth_step=0.6)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """One intra-op thread: much faster than two on a shared 2-core machine (restored afterwards)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def tiny_config(**kw):
     base = dict(x_range=(0.0, 10.24), y_half=5.12, layer_nums=(1, 1, 1), num_filters=(8, 8, 16),
                 num_upsample_filters=(8, 8, 8), pfn_filters=(8,))

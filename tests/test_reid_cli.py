@@ -13,8 +13,6 @@ pytest.importorskip("onnxruntime")
 from reidmot.cli import main  # noqa: E402
 from reidmot.reid.synthetic import write_synthetic_market  # noqa: E402
 
-torch.set_num_threads(1)  # one thread: no OpenMP spin-waiting on a shared 2-core machine
-
 
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory):

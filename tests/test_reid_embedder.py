@@ -19,8 +19,6 @@ from reidmot.reid.transforms import (  # noqa: E402
     preprocess_crops,
 )
 
-torch.set_num_threads(1)  # one thread: no OpenMP spin-waiting on a shared 2-core machine
-
 
 def _crops(n=5, seed=0):
     rng = np.random.default_rng(seed)

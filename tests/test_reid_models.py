@@ -18,8 +18,6 @@ from reidmot.reid.models import (  # noqa: E402
 )
 from reidmot.reid.osnet import OSNET_CHANNELS, build_osnet, load_torchreid_osnet  # noqa: E402
 
-torch.set_num_threads(1)  # one thread: no OpenMP spin-waiting on a shared 2-core machine
-
 
 @pytest.mark.parametrize("i,name", list(enumerate(MODEL_NAMES)))
 def test_every_model_builds_embeds_and_classifies(i, name):

@@ -15,7 +15,6 @@ from reidmot.data.market1501 import parse_market_name  # noqa: E402
 from reidmot.eval.reid_metrics import evaluate_embeddings  # noqa: E402
 from reidmot.reid import build_embedder  # noqa: E402
 
-torch.set_num_threads(1)  # one thread: no OpenMP spin-waiting on a shared 2-core machine
 FRAMES = (2, 7, 12)
 
 

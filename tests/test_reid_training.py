@@ -19,8 +19,6 @@ from reidmot.reid.samplers import PKBatchSampler  # noqa: E402
 from reidmot.reid.synthetic import write_synthetic_market  # noqa: E402
 from reidmot.reid.training import PRESETS, LRSchedule, TrainConfig, train  # noqa: E402
 
-torch.set_num_threads(1)  # one thread: no OpenMP spin-waiting on a shared 2-core machine
-
 
 def test_batch_hard_triplet_matches_brute_force():
     g = torch.Generator().manual_seed(0)
