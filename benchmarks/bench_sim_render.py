@@ -31,10 +31,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from reidmot.data.sim import SceneRunner, simulate  # noqa: E402
-from reidmot.data.sim.camera import encode_png  # noqa: E402
-from reidmot.data.sim.lidar import encode_velodyne  # noqa: E402
-from reidmot.data.sim.simulate import _IMAGE, _LIDAR, _rng  # noqa: E402
+from reidmot.sim import SceneRunner, simulate  # noqa: E402
+from reidmot.sim.camera import encode_png  # noqa: E402
+from reidmot.sim.lidar import encode_velodyne  # noqa: E402
+from reidmot.sim.simulate import _IMAGE, _LIDAR, _rng  # noqa: E402
 
 
 class Timer:

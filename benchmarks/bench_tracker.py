@@ -27,7 +27,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from reidmot.data.detections import read_detections  # noqa: E402
 from reidmot.data.kitti import KittiTracking  # noqa: E402
 from reidmot.data.shared import shared_data_dir  # noqa: E402
-from reidmot.pipeline.run import sequence_lengths  # noqa: E402
+from reidmot.online.run import sequence_lengths  # noqa: E402
 from reidmot.tracking.config import get_preset  # noqa: E402
 from reidmot.tracking.tracker import Tracker  # noqa: E402
 

@@ -12,8 +12,8 @@ from PIL import Image
 
 from reidmot.cli import main
 from reidmot.data.kitti import KittiTracking
-from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory, cut_detection_crops
-from reidmot.pipeline.run import RunSettings, track_run
+from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory, cut_detection_crops
+from reidmot.online.run import RunSettings, track_run
 from reidmot.reid.embedder import ColorHistogramEmbedder
 from reidmot.tracking.config import get_preset
 

@@ -12,7 +12,7 @@ torch = pytest.importorskip("torch")
 
 
 def test_run_with_pointpillars_on_simulated_scans(tmp_path, capsys):
-    from reidmot.data.sim import simulate
+    from reidmot.sim import simulate
 
     sim = simulate("crossing", 2, 0, tmp_path / "sim", images=False, lidar=True)
     out = tmp_path / "res"

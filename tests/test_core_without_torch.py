@@ -9,8 +9,8 @@ CODE = """
 import sys
 for name in ("torch", "torchvision", "onnxruntime", "onnx"):
     sys.modules[name] = None  # any import of these now fails
-import reidmot.geometry, reidmot.data, reidmot.tracking, reidmot.eval.kitti, reidmot.pipeline
-import reidmot.pipeline.appearance, reidmot.pipeline.demo, reidmot.data.sim, reidmot.viz
+import reidmot.geometry, reidmot.data, reidmot.tracking, reidmot.eval.kitti, reidmot.online
+import reidmot.online.appearance, reidmot.online.demo, reidmot.sim, reidmot.viz
 from reidmot.reid.embedder import ColorHistogramEmbedder
 from reidmot.cli import build_parser, main
 p = build_parser()

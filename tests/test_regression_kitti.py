@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from reidmot.pipeline.run import RunSettings, evaluate_run, track_run
+from reidmot.online.run import RunSettings, evaluate_run, track_run
 from reidmot.tracking.config import get_preset
 
 REFERENCE = {

@@ -147,9 +147,9 @@ def test_color_histogram_embedder():
 
 
 def test_reads_the_simulators_reid_export(tmp_path):
-    """The simulator's Market-style crops (reidmot.data.sim.export_reid_crops) are read by Market1501."""
-    sim = pytest.importorskip("reidmot.data.sim")
-    from reidmot.data.sim.simulate import SimConfig
+    """The simulator's Market-style crops (reidmot.sim.export_reid_crops) are read by Market1501."""
+    sim = pytest.importorskip("reidmot.sim")
+    from reidmot.sim.simulate import SimConfig
 
     res = sim.simulate("crowd", 20, 1, tmp_path / "sim", images=True, lidar=False,
                        config=SimConfig(image_width=621, image_height=188))

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reidmot.data.sim import SceneRunner, SimConfig, occlusion_level
-from reidmot.data.sim.cast import NONE
 from reidmot.geometry.boxes import points_in_boxes
 from reidmot.geometry.projection import project_boxes_to_image
+from reidmot.sim import SceneRunner, SimConfig, occlusion_level
+from reidmot.sim.cast import NONE
 
 LOW = SimConfig(image_width=414, image_height=125, lidar_azimuth_res=0.5)
 
@@ -131,7 +131,7 @@ def test_moving_poses_convention(moving):
 def test_written_occlusion_levels_are_the_rendered_visibility(tmp_path):
     """Labels written by simulate() carry exactly the visibility of the z-buffer that drew the image."""
     from reidmot.data import KittiTracking
-    from reidmot.data.sim import simulate
+    from reidmot.sim import simulate
 
     res = simulate("crowd", 3, 9, tmp_path, config=LOW, lidar=False)
     lab = KittiTracking(tmp_path).sequence("0000").labels()

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from reidmot.data.sim import body as B
-from reidmot.data.sim import materials as M
-from reidmot.data.sim.appearance import look_alike, sample_appearance
+from reidmot.sim import body as B
+from reidmot.sim import materials as M
+from reidmot.sim.appearance import look_alike, sample_appearance
 
 
 def test_vectorized_albedo_matches_reference():

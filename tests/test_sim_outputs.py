@@ -10,7 +10,7 @@ import pytest
 
 from reidmot.data import KittiTracking, read_calibration, read_detections, read_poses, read_seqmap
 from reidmot.data.kitti import read_velodyne
-from reidmot.data.sim import SCENARIOS, SimConfig, simulate
+from reidmot.sim import SCENARIOS, SimConfig, simulate
 
 LOW = SimConfig(image_width=310, image_height=94, lidar_azimuth_res=1.0)
 

@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from reidmot.data.sim import SimConfig, export_reid_crops, simulate
+from reidmot.sim import SimConfig, export_reid_crops, simulate
 
 NAME = re.compile(r"^(\d{4})_c(\d)s(\d+)_(\d{6})_(\d{2})\.jpg$")
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from reidmot.data import KittiTracking
-from reidmot.data.sim import SCENARIOS, SimConfig, simulate
-from reidmot.data.sim.scenarios import build_scene
-from reidmot.data.sim.scene import simulate_kinematics
+from reidmot.sim import SCENARIOS, SimConfig, simulate
+from reidmot.sim.scenarios import build_scene
+from reidmot.sim.scene import simulate_kinematics
 
 LOW = SimConfig(image_width=310, image_height=94, lidar_azimuth_res=1.0)
 

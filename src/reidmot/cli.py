@@ -1,6 +1,6 @@
 """Command line: ``reidmot <command>``. A thin layer over the library.
 
-Commands are registered by the packages that own them (each module exposes ``register(subparsers)``),
+Every command lives in ``reidmot.commands.<module>`` (each module exposes ``register(subparsers)``),
 so this file stays small: ``track``, ``eval``, ``run``, ``demo`` (tracking/eval), ``sim`` (simulator),
 ``detect`` (LiDAR detector), ``reid`` (ReID training/evaluation/export/benchmarks), ``study``.
 """
@@ -15,10 +15,10 @@ import sys
 # heavy dependency (torch) is missing still shows up and explains how to install it
 _COMMAND_MODULES = {
     "reidmot.commands.tracking": ("track", "eval", "run", "demo"),
-    "reidmot.data.sim.cli": ("sim",),
-    "reidmot.detection.cli": ("detect",),
-    "reidmot.reid.cli": ("reid",),
-    "reidmot.study.cli": ("study",),
+    "reidmot.commands.sim": ("sim",),
+    "reidmot.commands.detect": ("detect",),
+    "reidmot.commands.reid": ("reid",),
+    "reidmot.commands.study": ("study",),
 }
 _OPTIONAL_DEPENDENCIES = ("torch", "torchvision", "onnxruntime", "onnx")
 

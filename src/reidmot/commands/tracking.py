@@ -72,7 +72,7 @@ def add_track_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run_track(args) -> dict:
-    from reidmot.pipeline.run import RunSettings, track_run
+    from reidmot.online.run import RunSettings, track_run
 
     cfg = config_from_args(args)
     if args.detector == "file" and not args.detections:
@@ -91,7 +91,7 @@ def _run_track(args) -> dict:
                                       "score_format": args.detector_score_format}
     hook_factory = None
     if cfg.uses_appearance and args.reid_model:
-        from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory
+        from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
 
         app = AppearanceSettings(model=args.reid_model, weights=args.reid_weights, backend=args.reid_backend,
                                  embedding_dim=args.reid_dim, device=args.device,
@@ -114,7 +114,7 @@ def _run_track(args) -> dict:
 
 def _run_eval(results, kitti_root, split, classes) -> dict:
     from reidmot.eval.kitti import format_table
-    from reidmot.pipeline.run import evaluate_run
+    from reidmot.online.run import evaluate_run
 
     metrics = evaluate_run(results, kitti_root, split, classes=classes)
     for cls, table in metrics.items():
@@ -140,7 +140,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from reidmot.pipeline.demo import run_demo
+    from reidmot.online.demo import run_demo
 
     run_demo(Path(args.out), frames=args.frames, seed=args.seed, scenario=args.scenario,
              preset=args.preset, video=not args.no_video)

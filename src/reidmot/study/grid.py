@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from reidmot.data.atomic import atomic_write_csv, atomic_write_json, atomic_write_text
-from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory
-from reidmot.pipeline.run import RunSettings, evaluate_run, track_run
+from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
+from reidmot.online.run import RunSettings, evaluate_run, track_run
 from reidmot.tracking.config import TrackerConfig
 
 TABLE_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")

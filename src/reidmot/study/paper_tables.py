@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory
-from reidmot.pipeline.run import RunSettings, evaluate_run, track_run
+from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
+from reidmot.online.run import RunSettings, evaluate_run, track_run
 from reidmot.study.grid import TABLE_KEYS, write_table
 from reidmot.tracking.config import PAPER_TABLE_ROWS, get_preset
 

@@ -11,14 +11,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from reidmot.pipeline.appearance import AppearanceSettings
-from reidmot.pipeline.run import RunSettings
+from reidmot.online.appearance import AppearanceSettings
+from reidmot.online.run import RunSettings
 from reidmot.study.grid import format_markdown, run_grid, strategy_memory_grid
 from reidmot.tracking.config import get_preset
 
 
 def simulate_sequences(root: Path, scenario: str, frames: int, seeds, images=True, lidar=False) -> Path:
-    from reidmot.data.sim import simulate
+    from reidmot.sim import simulate
 
     for i, seed in enumerate(seeds):
         simulate(scenario, frames, seed, root, seq_name=f"{i:04d}", images=images, lidar=lidar, progress=True)
@@ -28,8 +28,8 @@ def simulate_sequences(root: Path, scenario: str, frames: int, seeds, images=Tru
 def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model: str = "resnet18",
                             embedding_dim: int = 128, epochs: int = 6, input_size=(128, 64)) -> str:
     """Simulate training sequences, export crops, train; returns the best checkpoint path."""
-    from reidmot.data.sim import export_reid_crops
     from reidmot.reid.training import TrainConfig, train
+    from reidmot.sim import export_reid_crops
 
     sim_root = simulate_sequences(out / "train_sim", scenario, frames, seeds, images=True)
     crops = out / "train_crops"
@@ -52,7 +52,7 @@ def run_simulated_study(out, scenario: str = "long_occlusion", frames: int = 150
     log(f"[2/3] simulating test sequences (seeds {list(test_seeds)})")
     test_root = simulate_sequences(out / "test_sim", scenario, frames, test_seeds, images=True)
     if reid_model != "color_histogram":
-        from reidmot.data.sim import export_reid_crops
+        from reidmot.sim import export_reid_crops
 
         # every test identity as query/gallery: held-out ReID evaluation (`reidmot reid eval --data …/test_crops`)
         export_reid_crops(test_root, out / "test_crops", test_fraction=0.99)

@@ -34,7 +34,7 @@ from reidmot.data.kitti import read_labels, read_seqmap
 
 def _sources(src) -> list[tuple[Path, str]]:
     """(out_root, seq_name) pairs from a SimResult, a list of them, or a simulator output root."""
-    from reidmot.data.sim.simulate import SEQMAP_NAME, SimResult
+    from reidmot.sim.simulate import SEQMAP_NAME, SimResult
 
     if isinstance(src, SimResult):
         return [(Path(src.root), src.seq_name)]

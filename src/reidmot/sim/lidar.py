@@ -8,9 +8,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reidmot.data.sim.cast import NONE, Blocks, CastResult, FrameGeometry, cast, cast_static
-from reidmot.data.sim.raycast import dot3, mm3
-from reidmot.data.sim.rig import LIDAR_IN_CAMERA, VELO_TO_CAM_R, LidarModel
+from reidmot.sim.cast import NONE, Blocks, CastResult, FrameGeometry, cast, cast_static
+from reidmot.sim.raycast import dot3, mm3
+from reidmot.sim.rig import LIDAR_IN_CAMERA, VELO_TO_CAM_R, LidarModel
 
 
 @dataclass

@@ -4,6 +4,6 @@ This layer joins ``data``, ``tracking``, ``reid``/``detection`` (optional) and `
 and the study grids call it.
 """
 
-from reidmot.pipeline.run import RunSettings, evaluate_run, track_run, track_sequence
+from reidmot.online.run import RunSettings, evaluate_run, track_run, track_sequence
 
 __all__ = ["RunSettings", "evaluate_run", "track_run", "track_sequence"]

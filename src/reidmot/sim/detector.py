@@ -17,10 +17,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from reidmot.data.detections import Detections3D
-from reidmot.data.sim.scene import Occluder
 from reidmot.geometry.boxes import wrap_angle
 from reidmot.geometry.frames import transform_boxes
 from reidmot.geometry.projection import project_boxes_to_image
+from reidmot.sim.scene import Occluder
 
 
 @dataclass

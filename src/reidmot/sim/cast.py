@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reidmot.data.sim import materials as M
-from reidmot.data.sim import raycast as rc
-from reidmot.data.sim.appearance import Appearance
-from reidmot.data.sim.body import BodyPrims
-from reidmot.data.sim.scene import Occluder
+from reidmot.sim import materials as M
+from reidmot.sim import raycast as rc
+from reidmot.sim.appearance import Appearance
+from reidmot.sim.body import BodyPrims
+from reidmot.sim.scene import Occluder
 
 NONE = -1
 GROUND = -2

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reidmot.data.sim.appearance import Appearance
+from reidmot.sim.appearance import Appearance
 
 DT = 0.1  # seconds per frame (10 Hz)
 CAMERA_HEIGHT = 1.65  # metres above the ground (KITTI's left colour camera)

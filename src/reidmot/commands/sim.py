@@ -9,7 +9,7 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
-    from reidmot.data.sim.scenarios import DEFAULT_SCENARIO, SCENARIOS
+    from reidmot.sim.scenarios import DEFAULT_SCENARIO, SCENARIOS
 
     p = subparsers.add_parser(
         "sim",
@@ -37,7 +37,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from reidmot.data.sim import SimConfig, export_reid_crops, simulate
+    from reidmot.sim import SimConfig, export_reid_crops, simulate
 
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")

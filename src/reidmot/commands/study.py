@@ -4,8 +4,8 @@ from __future__ import annotations
 
 
 def cmd_grid(args) -> int:
-    from reidmot.pipeline.appearance import AppearanceSettings
-    from reidmot.pipeline.run import RunSettings
+    from reidmot.online.appearance import AppearanceSettings
+    from reidmot.online.run import RunSettings
     from reidmot.study.grid import format_markdown, run_grid, strategy_memory_grid
     from reidmot.tracking.config import get_preset
 
@@ -36,7 +36,7 @@ def cmd_simulated(args) -> int:
 
 
 def cmd_paper_table(args) -> int:
-    from reidmot.pipeline.run import RunSettings
+    from reidmot.online.run import RunSettings
     from reidmot.study.grid import format_markdown
     from reidmot.study.paper_tables import run_paper_table
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from reidmot.data.sim import body as B
-from reidmot.data.sim.appearance import Appearance
+from reidmot.sim import body as B
+from reidmot.sim.appearance import Appearance
 
 
 def hash01(ix, iz, salt: int = 0) -> np.ndarray:

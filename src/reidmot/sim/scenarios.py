@@ -1,7 +1,7 @@
 """Named scenario presets: ``crossing``, ``crowd``, ``long_occlusion``, ``robot_moving``.
 
 Each builder takes the number of frames and a seeded ``numpy.random.Generator`` and returns a
-:class:`~reidmot.data.sim.scene.Scene`. People keep appearing for as long as the sequence runs, so
+:class:`~reidmot.sim.scene.Scene`. People keep appearing for as long as the sequence runs, so
 any length gives a populated scene. World frame: x right, y down, z forward (frame-0 camera).
 """
 
@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from reidmot.data.sim.appearance import look_alike, sample_appearance
-from reidmot.data.sim.scene import (
+from reidmot.sim.appearance import look_alike, sample_appearance
+from reidmot.sim.scene import (
     DT,
     Goal,
     Occluder,

@@ -14,7 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from reidmot.data.sim.appearance import Appearance
+from reidmot.sim.appearance import Appearance
 
 # part codes (materials)
 HEAD, NECK, TORSO, HIPS, UPPER_ARM, FOREARM, THIGH, SHIN, FOOT, BAG = range(10)

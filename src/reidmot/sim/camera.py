@@ -8,10 +8,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reidmot.data.sim import raycast as rc
-from reidmot.data.sim.cast import GROUND, NONE, Blocks, CastResult, FrameGeometry, cast, cast_static
-from reidmot.data.sim.raycast import dot3, mm3
-from reidmot.data.sim.rig import CameraModel
+from reidmot.sim import raycast as rc
+from reidmot.sim.cast import GROUND, NONE, Blocks, CastResult, FrameGeometry, cast, cast_static
+from reidmot.sim.raycast import dot3, mm3
+from reidmot.sim.rig import CameraModel
 
 
 @dataclass

@@ -11,8 +11,8 @@ import time
 from pathlib import Path
 
 from reidmot.eval.kitti import format_table
-from reidmot.pipeline.appearance import AppearanceSettings, appearance_hook_factory
-from reidmot.pipeline.run import RunSettings, evaluate_run, track_run
+from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
+from reidmot.online.run import RunSettings, evaluate_run, track_run
 from reidmot.tracking.config import get_preset
 
 DEMO_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
@@ -21,7 +21,7 @@ DEMO_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
 def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_occlusion",
              preset: str = "default", video: bool = True, images: bool = True, lidar: bool = True) -> dict:
     """Run the whole demo under ``out``; returns ``{run name: combined metrics}``."""
-    from reidmot.data.sim import simulate
+    from reidmot.sim import simulate
 
     out = Path(out)
     t0 = time.perf_counter()

@@ -5,9 +5,9 @@ Main entry points: :func:`simulate` (one sequence), :func:`export_reid_crops` (M
 crops of every identity) and :data:`SCENARIOS`. See ``docs/simulator.md``.
 """
 
-from reidmot.data.sim.reid_export import export_reid_crops
-from reidmot.data.sim.scenarios import DEFAULT_SCENARIO, SCENARIOS
-from reidmot.data.sim.simulate import SceneRunner, SimConfig, SimResult, occlusion_level, simulate
+from reidmot.sim.reid_export import export_reid_crops
+from reidmot.sim.scenarios import DEFAULT_SCENARIO, SCENARIOS
+from reidmot.sim.simulate import SceneRunner, SimConfig, SimResult, occlusion_level, simulate
 
 __all__ = [
     "DEFAULT_SCENARIO",

@@ -231,7 +231,7 @@ class EmbedderFactory:
 
 
 def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, embedder=None, log=print):
-    """``f(seq, detections, num_frames) -> AppearanceHook`` for :func:`reidmot.pipeline.run.track_run`.
+    """``f(seq, detections, num_frames) -> AppearanceHook`` for :func:`reidmot.online.run.track_run`.
 
     ``embedder`` overrides the one built from ``settings`` (any object with ``embed(crops)``).
     """

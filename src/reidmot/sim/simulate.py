@@ -29,17 +29,17 @@ from reidmot.data.atomic import atomic_write_bytes, atomic_write_text
 from reidmot.data.calibration import write_calibration
 from reidmot.data.detections import write_ab3dmot_detections
 from reidmot.data.kitti import read_seqmap
-from reidmot.data.sim.body import body_world, box_size
-from reidmot.data.sim.camera import CameraRenderer, encode_png, make_lighting
-from reidmot.data.sim.cast import FrameGeometry
-from reidmot.data.sim.detector import DetectorConfig, detect_frame
-from reidmot.data.sim.lidar import LidarNoise, LidarScanner, encode_velodyne
-from reidmot.data.sim.rig import CameraModel, LidarModel, make_calibration
-from reidmot.data.sim.scenarios import build_scene
-from reidmot.data.sim.scene import CAMERA_HEIGHT, Scene, Trajectories, simulate_kinematics
 from reidmot.geometry.boxes import wrap_angle
 from reidmot.geometry.frames import transform_boxes
 from reidmot.geometry.projection import project_boxes_to_image
+from reidmot.sim.body import body_world, box_size
+from reidmot.sim.camera import CameraRenderer, encode_png, make_lighting
+from reidmot.sim.cast import FrameGeometry
+from reidmot.sim.detector import DetectorConfig, detect_frame
+from reidmot.sim.lidar import LidarNoise, LidarScanner, encode_velodyne
+from reidmot.sim.rig import CameraModel, LidarModel, make_calibration
+from reidmot.sim.scenarios import build_scene
+from reidmot.sim.scene import CAMERA_HEIGHT, Scene, Trajectories, simulate_kinematics
 
 # random streams (SeedSequence spawn keys)
 _SCENE, _LIGHT, _DETECT, _IMAGE, _LIDAR = range(5)
