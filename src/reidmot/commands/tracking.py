@@ -14,15 +14,32 @@ def _parse_value(text: str):
     return yaml.safe_load(text)
 
 
+def split_class_key(key: str) -> tuple[str | None, str]:
+    """``"Car.max_age"`` → ``("Car", "max_age")``; ``"max_age"`` → ``(None, "max_age")`` (per-class settings,
+    issue 15). The value is converted separately, by the same function as for a plain key."""
+    cls, dot, name = key.strip().rpartition(".")
+    if not dot:
+        return None, name
+    if not cls or not name:
+        raise ValueError(f"--set {key}: expected Class.field=value (e.g. Car.max_age=2)")
+    return cls, name
+
+
 def config_from_args(args) -> TrackerConfig:
-    """Preset (or YAML file), then ``--set key=value`` overrides, then the dedicated flags."""
+    """Preset (or YAML file), then ``--set key=value`` overrides, then the dedicated flags.
+    ``--set Class.key=value`` overrides a field for one class only (``TrackerConfig.per_class``)."""
     cfg = TrackerConfig.from_yaml(args.config) if getattr(args, "config", None) else get_preset(args.preset)
     changes = {}
+    class_changes: dict[str, dict] = {}
     for item in getattr(args, "set", None) or []:
         if "=" not in item:
             raise ValueError(f"--set expects key=value, got {item!r}")
         k, v = item.split("=", 1)
-        changes[k.strip()] = _parse_value(v)
+        cls, k = split_class_key(k)
+        if cls is None:
+            changes[k] = _parse_value(v)
+        else:
+            class_changes.setdefault(cls, {})[k] = _parse_value(v)
     for flag, key in (("assoc", "association"), ("memory", "memory"), ("window", "window_size"),
                       ("ema_alpha", "ema_alpha"), ("wsum_weight", "wsum_weight"), ("emb_threshold", "emb_threshold")):
         v = getattr(args, flag, None)
@@ -30,15 +47,32 @@ def config_from_args(args) -> TrackerConfig:
             changes[key] = v
     if getattr(args, "ego_motion", False):
         changes["ego_motion"] = True
-    return cfg.replace(**changes) if changes else cfg
+    cfg = cfg.replace(**changes) if changes else cfg
+    for cls, ch in class_changes.items():
+        cfg = cfg.with_class_override(cls, **ch)
+    return cfg
+
+
+def describe_config(cfg: TrackerConfig, classes=None) -> str:
+    """The printed configuration: every base field, then each tracked class's overrides."""
+    lines = [f"tracker preset: {cfg.name}"]
+    lines += [f"  {k}: {v}" for k, v in cfg.to_dict().items() if k != "per_class"]
+    shown = list(classes) if classes else list(cfg.per_class)
+    for c in shown:
+        diff = {k: v for k, v in cfg.for_class(c).to_dict().items()
+                if k not in ("per_class", "name") and v != getattr(cfg, k)}
+        lines.append(f"  class {c}: " + (", ".join(f"{k}={v}" for k, v in diff.items()) or "(base settings)"))
+    return "\n".join(lines)
 
 
 def add_track_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("data")
     g.add_argument("--kitti-root", required=True, help="KITTI tracking root (with training/) or a split folder")
-    g.add_argument("--detections", help="folder of per-sequence detection files (AB3DMOT or KITTI+score)")
+    g.add_argument("--detections", help="folder of per-sequence detection files (AB3DMOT or KITTI+score); for "
+                   "several classes: a parent of *_<Class> folders (pointrcnn_Car, …) or Class=DIR,Class=DIR")
     g.add_argument("--split", default="val", help="val | train | trainval | seqmap file | 0001,0006 (default: val)")
-    g.add_argument("--classes", default="Pedestrian", help="comma-separated detection classes to keep")
+    g.add_argument("--classes", default="Pedestrian",
+                   help="comma-separated detection classes; several are tracked in one pass, one tracker each")
     g.add_argument("--min-score", type=float, default=None, help="drop detections below this score")
     g.add_argument("--poses", help="folder of per-sequence pose files (for --ego-motion)")
     g.add_argument("--out", required=True, help="results folder (config.yaml, data/<seq>.txt, timing.json…)")
@@ -47,7 +81,8 @@ def add_track_arguments(p: argparse.ArgumentParser) -> None:
     t = p.add_argument_group("tracker")
     t.add_argument("--preset", default="default", choices=sorted(PRESETS), help="named tracker settings")
     t.add_argument("--config", help="YAML file with TrackerConfig fields (instead of --preset)")
-    t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a TrackerConfig field (repeatable)")
+    t.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a TrackerConfig field (repeatable); Class.KEY=VALUE for one class (Car.max_age=2)")
     t.add_argument("--ego-motion", action="store_true", help="compensate ego-motion with --poses")
     a = p.add_argument_group("appearance (ReID)")
     a.add_argument("--assoc", choices=("giou", "emb", "wsum", "two_step"), help="association strategy")
@@ -100,7 +135,7 @@ def _run_track(args) -> dict:
         hook_factory = appearance_hook_factory(app, settings)
     elif cfg.uses_appearance:
         print(f"note: association {cfg.association!r} without --reid-model: no embeddings, geometry decides")
-    print(f"tracker preset: {cfg.name}\n" + "\n".join(f"  {k}: {v}" for k, v in cfg.to_dict().items()))
+    print(describe_config(cfg, settings.classes))
     timing = track_run(settings, cfg, args.out, detector=detector, frame_hook_factory=hook_factory,
                        resume=args.resume, progress=not args.no_progress)
     print(f"tracked {timing['frames']} frames, {timing['detections']} detections: "
@@ -113,12 +148,12 @@ def _run_track(args) -> dict:
 
 
 def _run_eval(results, kitti_root, split, classes) -> dict:
-    from reidmot.eval.kitti import format_table
+    from reidmot.eval.kitti import evaluator_name, format_table
     from reidmot.online.run import evaluate_run
 
     metrics = evaluate_run(results, kitti_root, split, classes=classes)
     for cls, table in metrics.items():
-        print(format_table(table, title=f"{cls} — {results}"))
+        print(format_table(table, title=f"{cls} — {results}\nevaluator: {evaluator_name(cls)}"))
     print(f"metrics: {Path(results) / 'metrics.json'}, {Path(results) / 'metrics.csv'}")
     return metrics
 
@@ -128,14 +163,33 @@ def cmd_track(args) -> int:
     return 0
 
 
+def _eval_classes(text: str | None, tracked) -> tuple[str, ...]:
+    """``--eval-classes`` as given, else the tracked classes (lower case), else pedestrian."""
+    if text:
+        return tuple(c.strip().lower() for c in text.split(",") if c.strip())
+    return tuple(str(c).lower() for c in tracked) if tracked else ("pedestrian",)
+
+
+def _tracked_classes(results) -> tuple[str, ...]:
+    """The classes recorded in a results folder's config.yaml (empty when unknown)."""
+    import yaml
+
+    p = Path(results) / "config.yaml"
+    if not p.is_file():
+        return ()
+    run = (yaml.safe_load(p.read_text()) or {}).get("run") or {}
+    return tuple(run.get("classes") or ())
+
+
 def cmd_eval(args) -> int:
-    _run_eval(args.results, args.kitti_root, args.split, tuple(c.lower() for c in args.eval_classes.split(",")))
+    _run_eval(args.results, args.kitti_root, args.split, _eval_classes(args.eval_classes, _tracked_classes(args.results)))
     return 0
 
 
 def cmd_run(args) -> int:
     _run_track(args)
-    _run_eval(args.out, args.kitti_root, args.split, tuple(c.lower() for c in args.eval_classes.split(",")))
+    tracked = tuple(c.strip() for c in args.classes.split(","))
+    _run_eval(args.out, args.kitti_root, args.split, _eval_classes(args.eval_classes, tracked))
     return 0
 
 
@@ -156,12 +210,13 @@ def register(sub) -> None:
     p.add_argument("--results", required=True, help="results folder (with data/<seq>.txt)")
     p.add_argument("--kitti-root", required=True)
     p.add_argument("--split", default="val")
-    p.add_argument("--eval-classes", default="pedestrian", help="TrackEval classes: pedestrian, car")
+    p.add_argument("--eval-classes", default=None,
+                   help="classes to evaluate: pedestrian, car, cyclist (default: the classes tracked, from config.yaml)")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("run", help="track, then evaluate")
     add_track_arguments(p)
-    p.add_argument("--eval-classes", default="pedestrian")
+    p.add_argument("--eval-classes", default=None, help="classes to evaluate (default: the --classes tracked)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("demo", help="simulate a scene, track it, evaluate it (no download needed)")

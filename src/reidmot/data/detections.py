@@ -279,3 +279,76 @@ def write_ab3dmot_detections(path, detections: SequenceDetections | dict[int, De
                 f"{h:.4f},{w:.4f},{l:.4f},{x:.4f},{y:.4f},{z:.4f},{ry:.4f},{alpha:.4f}"
             )
     atomic_write_text(path, "\n".join(lines) + ("\n" if lines else ""))
+
+
+# --- several classes in one run (issue 15, perclass) ---
+def detection_folders(detections, classes: Iterable[str] | None) -> dict[Path, tuple[str, ...] | None]:
+    """Which folder holds which classes' detection files (``<seq>.txt`` each).
+
+    ``detections`` is one of
+      * a folder with ``<seq>.txt`` files: every class is read from it (today's layout);
+      * a parent folder without ``.txt`` files whose subfolders end in ``_<Class>`` (AB3DMOT's
+        ``pointrcnn_Car``, ``pointrcnn_Pedestrian``, ``pointrcnn_Cyclist``): each class from its subfolder;
+      * a comma-separated list of folders, each ``Class=DIR`` or a folder ending in ``_<Class>``.
+
+    Returns ``{folder: classes to keep from it}`` (``None``: all). Raises ``FileNotFoundError`` /
+    ``ValueError`` naming the missing folder or class before any work starts.
+    """
+    text = str(detections)
+    wanted = None if classes is None else tuple(classes)
+    if "," in text or "=" in text:
+        out: dict[Path, list[str]] = {}
+        for item in (s.strip() for s in text.split(",")):
+            if not item:
+                continue
+            if "=" in item:
+                cls, folder = (s.strip() for s in item.split("=", 1))
+            else:
+                folder = item
+                cls = next((c for c in (wanted or ()) if Path(folder).name.endswith(f"_{c}")), None)
+                if cls is None:
+                    raise ValueError(f"--detections {item}: cannot tell its class (name it Class=DIR or end the "
+                                     f"folder name in _<Class>, one of {', '.join(wanted or ())})")
+            if wanted is not None and cls not in wanted:
+                raise ValueError(f"--detections {item}: class {cls!r} is not among the tracked classes "
+                                 f"{', '.join(wanted)}")
+            p = Path(folder)
+            if not p.is_dir():
+                raise FileNotFoundError(f"detection folder not found: {p} (class {cls})")
+            out.setdefault(p, []).append(cls)
+        missing = [c for c in (wanted or ()) if not any(c in v for v in out.values())]
+        if missing:
+            raise ValueError(f"--detections {text}: no folder for class(es) {', '.join(missing)}")
+        return {p: tuple(v) for p, v in out.items()}
+    p = Path(text)
+    if not p.is_dir():
+        raise FileNotFoundError(f"detection folder not found: {p}")
+    if any(p.glob("*.txt")) or wanted is None:
+        return {p: wanted}
+    out = {}
+    for c in wanted:
+        subs = sorted(q for q in p.iterdir() if q.is_dir() and q.name.endswith(f"_{c}"))
+        if len(subs) != 1:
+            found = "none" if not subs else ", ".join(q.name for q in subs)
+            raise FileNotFoundError(f"{p}: no <seq>.txt files and not exactly one subfolder *_{c} for class {c} "
+                                    f"(found {found})")
+        out[subs[0]] = (c,)
+    return out
+
+
+def merge_sequence_detections(parts: list[SequenceDetections], path: str = "") -> SequenceDetections:
+    """The detections of several files of one sequence (e.g. one per class), frame by frame, in order."""
+    if len(parts) == 1:
+        return parts[0]
+    frames: dict[int, Detections3D] = {}
+    for f in sorted({f for p in parts for f in p.frames}):
+        ds = [p.frames[f] for p in parts if f in p.frames]
+        frames[f] = ds[0] if len(ds) == 1 else Detections3D(
+            boxes=np.concatenate([d.boxes for d in ds]),
+            scores=np.concatenate([d.scores for d in ds]),
+            labels=np.concatenate([d.labels for d in ds]),
+            boxes2d=np.concatenate([d.boxes2d for d in ds]),
+            alphas=np.concatenate([d.alphas for d in ds]),
+            source=f"{path} frame {f}",
+        )
+    return SequenceDetections(frames, path or " + ".join(p.path for p in parts))

@@ -30,11 +30,82 @@ def _link(src: Path, dst: Path) -> None:
         shutil.copyfile(src, dst)
 
 
+# --- classes beyond car and pedestrian (issue 15, perclass) ---
+#: the classes TrackEval's Kitti2DBox (and the official KITTI tracking devkit) evaluates
+OFFICIAL_CLASSES = ("car", "pedestrian")
+#: classes evaluated by reidmot's extension of Kitti2DBox: {class: (ground-truth class, distractor classes)}.
+#: Same rules as the official classes (2D box IoU ≥ 0.5, DontCare regions, unmatched boxes ≤ 25 px high
+#: ignored, ground truth with occlusion > 2 or truncation > 0 ignored); the only choice is the distractor:
+#: the devkit lets a tracker match Van (for car) or Person sitting (for pedestrian) without penalty, and
+#: KITTI has no such class for cyclists, so none is used.
+EXTENDED_CLASSES: dict[str, tuple[str, tuple[str, ...]]] = {"cyclist": ("cyclist", ())}
+#: the official classes' own rules, for cross-checking the extension's route (see ``route_extended``)
+_OFFICIAL_RULES: dict[str, tuple[str, tuple[str, ...]]] = {"car": ("car", ("van",)), "pedestrian": ("pedestrian", ("person",))}
+
+
+def evaluator_name(cls: str, route_extended: bool = False) -> str:
+    """Which evaluator produces the numbers of class ``cls`` (printed and stored with the metrics)."""
+    import trackeval
+
+    version = getattr(trackeval, "__version__", "")
+    tag = f"TrackEval {version}".strip()
+    if cls in OFFICIAL_CLASSES and not route_extended:
+        return f"{tag} Kitti2DBox (official class)"
+    gt, distractors = EXTENDED_CLASSES.get(cls) or _OFFICIAL_RULES[cls]
+    return (f"{tag} Kitti2DBox extended by reidmot (class {cls}: ground truth {gt}, distractors "
+            f"{', '.join(distractors) or 'none'}; same matching and ignore rules)")
+
+
+def _extended_dataset(trackeval, rules: dict[str, tuple[str, tuple[str, ...]]]):
+    """Kitti2DBox that also evaluates the classes in ``rules`` with the pedestrian code path re-targeted:
+    for such a class, ``pedestrian`` is mapped onto its ground-truth class id and ``person`` (the distractor)
+    onto its distractor's id (or an id no row has) while TrackEval's own preprocessing runs."""
+    base = trackeval.datasets.Kitti2DBox
+
+    class Kitti2DBoxExtended(base):
+        def __init__(self, config):
+            cfg = dict(config)
+            requested = [c.lower() for c in cfg["CLASSES_TO_EVAL"]]
+            cfg["CLASSES_TO_EVAL"] = [c for c in requested if c in base_classes] or ["car"]
+            super().__init__(cfg)
+            self.valid_classes = [*base_classes, *rules]
+            self.class_list = requested
+
+        def get_raw_seq_data(self, tracker, seq):
+            # load the distractor classes of the re-routed classes too (the base adds van / person only
+            # when car / pedestrian are evaluated)
+            extra = [d for c in self.class_list if c in rules for d in rules[c][1]]
+            saved = self.class_list
+            self.class_list = [*saved, *(d for d in extra if d not in saved)]
+            try:
+                return super().get_raw_seq_data(tracker, seq)
+            finally:
+                self.class_list = saved
+
+        def get_preprocessed_seq_data(self, raw_data, cls):
+            if cls not in rules:
+                return super().get_preprocessed_seq_data(raw_data, cls)
+            gt, distractors = rules[cls]
+            if len(distractors) > 1:
+                raise ValueError(f"class {cls}: at most one distractor class is supported")
+            ids = self.class_name_to_class_id
+            self.class_name_to_class_id = dict(
+                ids, pedestrian=ids[gt], person=ids[distractors[0]] if distractors else -1)
+            try:
+                return super().get_preprocessed_seq_data(raw_data, "pedestrian")
+            finally:
+                self.class_name_to_class_id = ids
+
+    base_classes = [c for c in OFFICIAL_CLASSES]
+    return Kitti2DBoxExtended
+
+
 def evaluate_kitti(
     results_dir,
     label_dir,
     sequences: dict[str, int],
     classes=("pedestrian",),
+    route_extended: bool = False,
 ) -> dict:
     """Evaluate result files against KITTI ground truth.
 
@@ -43,7 +114,10 @@ def evaluate_kitti(
             sequence file counts as "no tracks".
         label_dir: folder with the ground-truth ``<seq>.txt`` label files (``label_02``).
         sequences: ``{seq: number_of_frames}``.
-        classes: TrackEval classes (``pedestrian`` and/or ``car``).
+        classes: ``pedestrian``, ``car`` (TrackEval's ``Kitti2DBox``) and/or ``cyclist`` (its extension,
+            see :data:`EXTENDED_CLASSES`).
+        route_extended: evaluate car / pedestrian through the extension's route too (with their official
+            distractors): for cross-checking that route against the official one; the numbers must agree.
 
     Returns:
         ``{class: {seq or "COMBINED": {metric: value}}}`` with HOTA, DetA, AssA, LocA, MOTA, MOTP,
@@ -85,13 +159,23 @@ def evaluate_kitti(
             "INPUT_AS_ZIP": False, "PRINT_CONFIG": False, "TRACKER_SUB_FOLDER": "data", "OUTPUT_SUB_FOLDER": "",
         }
         evaluator = trackeval.Evaluator(eval_config)
-        dataset = trackeval.datasets.Kitti2DBox(dataset_config)
+        unknown = [c for c in classes if c not in OFFICIAL_CLASSES and c not in EXTENDED_CLASSES]
+        if unknown:
+            raise ValueError(f"cannot evaluate class(es) {', '.join(unknown)}: choose from "
+                             f"{', '.join((*OFFICIAL_CLASSES, *EXTENDED_CLASSES))}")
+        rules = {c: EXTENDED_CLASSES[c] for c in classes if c in EXTENDED_CLASSES}
+        if route_extended:
+            rules.update({c: _OFFICIAL_RULES[c] for c in classes if c in _OFFICIAL_RULES})
+        if rules:
+            dataset = _extended_dataset(trackeval, rules)(dataset_config)
+        else:
+            dataset = trackeval.datasets.Kitti2DBox(dataset_config)
         metrics = [trackeval.metrics.HOTA({"PRINT_CONFIG": False}),
                    trackeval.metrics.CLEAR({"PRINT_CONFIG": False, "THRESHOLD": 0.5}),
                    trackeval.metrics.Identity({"PRINT_CONFIG": False, "THRESHOLD": 0.5})]
         with contextlib.redirect_stdout(io.StringIO()):
             raw, _ = evaluator.evaluate([dataset], metrics)
-    res = raw["Kitti2DBox"]["run"]
+    res = raw[dataset.get_name()]["run"]
     out: dict = {}
     for cls in classes:
         out[cls] = {}

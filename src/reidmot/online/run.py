@@ -6,7 +6,8 @@ Results folder (one per run)::
     <out>/data/<seq>.txt  KITTI tracking rows (what TrackEval reads)
     <out>/timing.json     per-stage ms/frame and the tracker's frames/s (file I/O excluded)
     <out>/metrics.json    per sequence and combined (after evaluation)
-    <out>/metrics.csv
+    <out>/metrics.csv       (the first class; metrics_<class>.csv for each of several classes)
+    <out>/evaluators.json  {class: the evaluator that produced its numbers}
 
 Everything is written atomically; with ``resume`` a sequence whose result file was written under
 the same configuration is not tracked again.
@@ -26,7 +27,12 @@ import numpy as np
 import yaml
 
 from reidmot.data.atomic import atomic_write_json, atomic_write_text
-from reidmot.data.detections import SequenceDetections, read_detections
+from reidmot.data.detections import (
+    SequenceDetections,
+    detection_folders,
+    merge_sequence_detections,
+    read_detections,
+)
 from reidmot.data.kitti import KittiTracking, Sequence, read_poses, read_seqmap
 from reidmot.data.results import (
     drop_rows_without_box2d,
@@ -35,7 +41,7 @@ from reidmot.data.results import (
     write_tracking_results,
 )
 from reidmot.tracking.config import TrackerConfig
-from reidmot.tracking.tracker import Tracker
+from reidmot.tracking.multiclass import build_tracker, needs_projection, uses_ego_motion
 
 
 @dataclass
@@ -45,9 +51,12 @@ class RunSettings:
     Attributes:
         kitti_root: KITTI tracking root (holding ``training/``) or a split folder.
         detections: folder with one detection file per sequence (AB3DMOT or KITTI+score format),
-            or ``None`` when a detector object is given to :func:`track_run`.
+            a parent of one ``*_<Class>`` folder per class, or ``Class=DIR,…`` (see
+            :func:`reidmot.data.detections.detection_folders`); ``None`` when a detector object is given
+            to :func:`track_run`.
         split: split name (``val``, ``train``…), seqmap path or comma-separated sequence list.
-        classes: detection classes to keep.
+        classes: detection classes to keep; with several, each class is tracked by its own tracker
+            (settings from ``TrackerConfig.per_class``) in the same pass.
         min_score: drop detections below this score when reading (``None``: keep all).
         poses: folder with per-sequence pose files (``<seq>.txt``, 3×4 per line) for ego-motion.
     """
@@ -90,8 +99,10 @@ def track_sequence(
     poses: np.ndarray | None = None,
     frame_hook: Callable | None = None,
     progress: bool = False,
+    classes: tuple[str, ...] | None = None,
 ) -> SequenceOutput:
-    """Run a fresh :class:`Tracker` over frames ``0 … num_frames−1`` of one sequence.
+    """Run a fresh tracker (:func:`~reidmot.tracking.multiclass.build_tracker` for ``classes``) over
+    frames ``0 … num_frames−1`` of one sequence.
 
     ``frame_hook(frame, detections) -> detections`` may attach embeddings (appearance pipeline);
     its time is not counted as tracker time.
@@ -102,10 +113,10 @@ def track_sequence(
             f"has {num_frames} frames (0…{num_frames - 1})"
         )
     P2, image_size = None, None
-    if config.box2d_source != "detection":
+    if needs_projection(config, classes):
         P2 = seq.calibration().P2
         image_size = _image_size(seq)
-    tracker = Tracker(config, P2=P2, image_size=image_size)
+    tracker = build_tracker(config, classes, P2=P2, image_size=image_size)
     rows = []
     t_total = 0.0
     frames = range(num_frames)
@@ -122,9 +133,22 @@ def track_sequence(
         tracks = tracker.update(dets, pose=pose)
         t_total += time.perf_counter() - t0
         rows.extend(rows_from_tracks(f, tracks))
-    rows = filter_by_mean_score(rows, config.post_min_mean_score)
+    rows = _post_filter(rows, config, classes)
     rows = drop_rows_without_box2d(rows)
     return SequenceOutput(rows, num_frames, t_total, dict(tracker.stage_seconds), len(detections))
+
+
+def _post_filter(rows: list, config: TrackerConfig, classes: tuple[str, ...] | None) -> list:
+    """AB3DMOT's offline mean-score filter, with each class's own threshold (``post_min_mean_score``)."""
+    if classes is None or len(classes) == 1:
+        cfg = config if classes is None else config.for_class(classes[0])
+        return filter_by_mean_score(rows, cfg.post_min_mean_score)
+    thresholds = {c: config.for_class(c).post_min_mean_score for c in classes}
+    if all(t is None for t in thresholds.values()):
+        return rows
+    kept = {id(r) for c, t in thresholds.items()
+            for r in filter_by_mean_score([r for r in rows if r.label == c], t)}
+    return [r for r in rows if id(r) in kept]
 
 
 def _image_size(seq: Sequence):
@@ -186,6 +210,13 @@ def track_run(
         seq_iter = tqdm(seq_iter, desc="sequences", unit="seq")
     per_seq = dict(done)
     warned_no_poses = False
+    classes = tuple(settings.classes) if settings.classes else None
+    ego_motion = uses_ego_motion(config, classes)
+    folders = None
+    if detector is None:
+        if settings.detections is None:
+            raise ValueError("no detections folder and no detector given")
+        folders = detection_folders(settings.detections, classes)
     for name, n in seq_iter:
         inputs = _input_stamp(settings, name)
         if name in done and done[name].get("inputs") == inputs and (out / "data" / f"{name}.txt").is_file():
@@ -194,18 +225,17 @@ def track_run(
         if detector is not None:
             dets = detector.detect_sequence(seq, range(n))
         else:
-            if settings.detections is None:
-                raise ValueError("no detections folder and no detector given")
-            det_path = Path(settings.detections) / f"{name}.txt"
-            dets = read_detections(det_path, classes=settings.classes, min_score=settings.min_score, max_frame=n - 1)
+            parts = [read_detections(folder / f"{name}.txt", classes=keep, min_score=settings.min_score,
+                                     max_frame=n - 1) for folder, keep in folders.items()]
+            dets = merge_sequence_detections(parts)
         poses = None
-        if config.ego_motion and settings.poses is None:
+        if ego_motion and settings.poses is None:
             if not warned_no_poses:
                 warnings.warn(f"preset {config.name!r} compensates ego-motion but no poses folder was given "
                               "(--poses DIR): tracking in the camera frame", stacklevel=2)
                 log(f"warning: no --poses: ego-motion compensation of preset {config.name!r} is off")
                 warned_no_poses = True
-        elif config.ego_motion:
+        elif ego_motion:
             pose_file = Path(settings.poses) / f"{name}.txt"
             if not pose_file.is_file():
                 raise FileNotFoundError(f"pose file not found: {pose_file}")
@@ -214,7 +244,7 @@ def track_run(
                 raise ValueError(f"{pose_file}: {len(poses)} poses for the {n} frames of sequence {name} "
                                  "(ego-motion compensation needs one pose per frame)")
         hook = frame_hook_factory(seq, dets, n) if frame_hook_factory is not None else None
-        res = track_sequence(seq, dets, config, n, poses=poses, frame_hook=hook, progress=progress)
+        res = track_sequence(seq, dets, config, n, poses=poses, frame_hook=hook, progress=progress, classes=classes)
         stage_seconds = dict(res.stage_seconds)
         extra_info = {}
         if hook is not None and hasattr(hook, "stage_seconds"):
@@ -236,7 +266,13 @@ def _input_stamp(settings: RunSettings, name: str) -> list:
     """Size and modification time of a sequence's detection and pose files: a resumed run re-tracks a
     sequence whose inputs changed since it was written."""
     stamp = []
-    for folder in (settings.detections, settings.poses):
+    det_folders = []
+    if settings.detections:
+        try:
+            det_folders = list(detection_folders(settings.detections, settings.classes or None))
+        except (FileNotFoundError, ValueError):
+            det_folders = []
+    for folder in (*det_folders, settings.poses):
         p = Path(folder) / f"{name}.txt" if folder else None
         if p is not None and p.is_file():
             st = p.stat()
@@ -280,4 +316,11 @@ def evaluate_run(out_dir, kitti_root, split: str, classes=("pedestrian",)) -> di
     atomic_write_json(out / "metrics.json", metrics)
     first = next(iter(metrics.values()))
     atomic_write_text(out / "metrics.csv", metrics_to_csv(first))
+    # several classes (issue 15): one CSV per class and the evaluator behind each class's numbers
+    from reidmot.eval.kitti import evaluator_name
+
+    if len(metrics) > 1:
+        for cls, table in metrics.items():
+            atomic_write_text(out / f"metrics_{cls}.csv", metrics_to_csv(table))
+    atomic_write_json(out / "evaluators.json", {cls: evaluator_name(cls) for cls in metrics})
     return metrics

@@ -24,6 +24,10 @@ GEOMETRY_METRICS = ("giou_3d", "iou_3d", "dist_3d")
 MATCHERS = ("hungarian", "greedy")
 MEMORIES = ("window", "cma", "ema")
 BOX2D_SOURCES = ("detection", "projection", "detection_or_projection")
+# per-class settings (issue 15, perclass): the ReID branch is *person* ReID; with ``appearance=None`` only these
+# classes feed embeddings into association (a cyclist's crop is a person on a bicycle, wider than the pedestrian
+# crop aspect the embedder is fed; no cyclist crops exist here to check it on, so cyclists are off unless asked).
+PERSON_REID_CLASSES = ("Pedestrian",)
 
 
 @dataclass(frozen=True)
@@ -98,6 +102,13 @@ class TrackerConfig:
     score_source: str = "detection"
     ego_motion: bool = False
     name: str = field(default="custom", compare=False)
+    # --- per-class settings (issue 15, perclass) ---
+    # appearance: whether this class's detections feed their ReID embeddings into association; None = on
+    #   for the classes in PERSON_REID_CLASSES only (the ReID branch is person ReID), True/False force it.
+    # per_class: {class name: {field: value}} overrides of the fields above for one class (e.g.
+    #   {"Car": {"max_age": 2}}); resolved by for_class(). YAML: a ``per_class:`` mapping; CLI: --set Car.max_age=2.
+    appearance: bool | None = None
+    per_class: dict = field(default_factory=dict, hash=False)
 
     def __post_init__(self):
         def choice(name, allowed):
@@ -122,10 +133,11 @@ class TrackerConfig:
             raise ValueError(f"TrackerConfig.wsum_weight must be in [0, 1], got {self.wsum_weight}")
         if not 0.0 <= self.ema_alpha <= 1.0:
             raise ValueError(f"TrackerConfig.ema_alpha must be in [0, 1], got {self.ema_alpha}")
+        self._check_per_class()
 
     @property
     def uses_appearance(self) -> bool:
-        return self.association != "giou"
+        return self.association != "giou" and self.appearance is not False
 
     def replace(self, **changes) -> TrackerConfig:
         """A copy with some fields changed (validated). Unknown names raise ``ValueError``."""
@@ -134,6 +146,51 @@ class TrackerConfig:
         if unknown:
             raise ValueError(f"unknown tracker parameter(s): {', '.join(sorted(unknown))}")
         return dataclasses.replace(self, **changes)
+
+    # --- per-class settings (issue 15, perclass) ---
+    def _check_per_class(self) -> None:
+        if not isinstance(self.per_class, dict):
+            raise ValueError(f"TrackerConfig.per_class must be a mapping {{class: {{field: value}}}}, "
+                             f"got {type(self.per_class).__name__}")
+        allowed = {f.name for f in fields(self)} - {"name", "per_class"}
+        clean = {}
+        for cls, overrides in self.per_class.items():
+            if not isinstance(cls, str) or not cls:
+                raise ValueError(f"TrackerConfig.per_class: class names must be non-empty strings, got {cls!r}")
+            if not isinstance(overrides, dict):
+                raise ValueError(f"TrackerConfig.per_class[{cls}] must be a mapping {{field: value}}, got {overrides!r}")
+            unknown = set(overrides) - allowed
+            if unknown:
+                raise ValueError(f"TrackerConfig.per_class[{cls}]: unknown tracker parameter(s): "
+                                 f"{', '.join(sorted(map(str, unknown)))}")
+            clean[cls] = dict(overrides)
+        object.__setattr__(self, "per_class", clean)
+        for cls in clean:
+            try:
+                self.for_class(cls)
+            except ValueError as e:
+                raise ValueError(f"TrackerConfig.per_class[{cls}]: {e}") from None
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        """The classes that have their own overrides (any other class uses the base fields)."""
+        return tuple(self.per_class)
+
+    def for_class(self, label: str | None) -> TrackerConfig:
+        """The settings of one class: the base fields, that class's overrides, and ``appearance`` resolved
+        (``None`` → on only for :data:`PERSON_REID_CLASSES`). ``label=None`` resolves nothing."""
+        if label is None:
+            return self
+        overrides = dict(self.per_class.get(label, {}))
+        if overrides.get("appearance", self.appearance) is None:
+            overrides["appearance"] = label in PERSON_REID_CLASSES
+        return dataclasses.replace(self, per_class={}, **overrides)
+
+    def with_class_override(self, label: str, **changes) -> TrackerConfig:
+        """A copy with ``changes`` added to the overrides of class ``label`` (validated)."""
+        per_class = {c: dict(v) for c, v in self.per_class.items()}
+        per_class.setdefault(label, {}).update(changes)
+        return dataclasses.replace(self, per_class=per_class)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -183,6 +240,23 @@ PRESETS: dict[str, TrackerConfig] = {
     "paper_filtered": _AB3DMOT.replace(name="paper_filtered", matcher="hungarian", geometry_threshold=0.0,
                                        min_hits=5, max_age=10, post_min_mean_score=AB3DMOT_PEDESTRIAN_SCORE_THRESHOLD),
 }
+# --- per-class settings (issue 15, perclass) ---
+# AB3DMOT's KITTI table for PointRCNN detections (AB3DMOT_libs/model.py, get_param, det_name == 'pointrcnn'):
+# (algm, metric, thres, min_hits, max_age) = Car ('hungar', 'giou_3d', -0.2, 3, 2), Pedestrian ('greedy',
+# 'giou_3d', -0.4, 1, 4), Cyclist ('hungar', 'dist_3d', 2, 3, 4); AB3DMOT negates a distance threshold, so
+# Cyclist accepts a 3D centre distance <= 2 m (affinity -distance >= -2).
+AB3DMOT_KITTI_POINTRCNN: dict[str, dict] = {
+    "Car": dict(matcher="hungarian", geometry_metric="giou_3d", geometry_threshold=-0.2, min_hits=3, max_age=2),
+    "Pedestrian": dict(matcher="greedy", geometry_metric="giou_3d", geometry_threshold=-0.4, min_hits=1, max_age=4),
+    "Cyclist": dict(matcher="hungarian", geometry_metric="dist_3d", geometry_threshold=-2.0, min_hits=3, max_age=4),
+}
+# AB3DMOT's post-processing thresholds on the mean track score (AB3DMOT_libs/utils.py, get_threshold, KITTI
+# pointrcnn), the offline filter of ``ab3dmot_filtered``.
+AB3DMOT_POINTRCNN_SCORE_THRESHOLDS: dict[str, float] = {"Car": 3.240738, "Pedestrian": 2.683133, "Cyclist": 3.645319}
+PRESETS["ab3dmot"] = _AB3DMOT.replace(per_class={c: dict(v) for c, v in AB3DMOT_KITTI_POINTRCNN.items()})
+PRESETS["ab3dmot_filtered"] = PRESETS["ab3dmot_filtered"].replace(per_class={
+    c: dict(v, post_min_mean_score=AB3DMOT_POINTRCNN_SCORE_THRESHOLDS[c]) for c, v in AB3DMOT_KITTI_POINTRCNN.items()})
+
 # reidmot's own default (chosen on the KITTI *train* split and the simulator's long_occlusion scenario,
 # confirmed on KITTI val; see the README): the paper's Hungarian / GIoU3D >= 0 association, plus
 #  * ego-motion compensation from per-frame poses (ORB-SLAM3 / oxts): the dominant gain on KITTI,
