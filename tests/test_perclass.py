@@ -336,3 +336,19 @@ def test_run_several_classes_evaluates_each_and_names_the_evaluator(tmp_path, ca
     assert rc == 0 and set(json.loads((out / "metrics.json").read_text())) == {"car", "pedestrian", "cyclist"}
     with pytest.raises(ValueError, match="cannot evaluate class.*van"):
         evaluate_kitti(out / "data", labels, {"0000": 30}, classes=("van",))
+
+
+def test_offline_mean_score_filter_uses_each_class_threshold():
+    from reidmot.data.results import ResultRow
+    from reidmot.online.run import _post_filter
+
+    def row(tid, label, score):
+        return ResultRow(0, tid, label, 0.0, np.zeros(4), np.array(_box(0, 10, label)), score)
+
+    rows = [row(1, "Car", 3.0), row(1, "Car", 3.4), row(2, "Car", 3.3), row(3, "Pedestrian", 2.7),
+            row(4, "Pedestrian", 2.6), row(5, "Cyclist", 3.7), row(6, "Cyclist", 3.5)]
+    cfg = get_preset("ab3dmot_filtered")  # Car 3.240738, Pedestrian 2.683133, Cyclist 3.645319
+    kept = _post_filter(rows, cfg, ("Car", "Pedestrian", "Cyclist"))
+    assert [(r.track_id, r.score) for r in kept] == [(2, 3.3), (3, 2.7), (5, 3.7)]
+    assert [r.track_id for r in _post_filter(rows[:3], cfg, ("Car",))] == [2]  # one class: its own threshold
+    assert _post_filter(rows, get_preset("ab3dmot"), ("Car", "Pedestrian", "Cyclist")) == rows
