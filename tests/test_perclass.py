@@ -352,3 +352,13 @@ def test_offline_mean_score_filter_uses_each_class_threshold():
     assert [(r.track_id, r.score) for r in kept] == [(2, 3.3), (3, 2.7), (5, 3.7)]
     assert [r.track_id for r in _post_filter(rows[:3], cfg, ("Car",))] == [2]  # one class: its own threshold
     assert _post_filter(rows, get_preset("ab3dmot"), ("Car", "Pedestrian", "Cyclist")) == rows
+
+
+def test_a_class_without_any_detection_is_warned_once(tmp_path, capsys):
+    root, det = _multi_dataset(tmp_path / "kitti")
+    out = tmp_path / "res"
+    with pytest.warns(UserWarning, match="class Car: no detections") as rec:
+        main(["track", "--kitti-root", str(root), "--detections", str(det / "pointrcnn_Pedestrian"), "--split", "0000",
+              "--classes", "Car,Pedestrian", "--preset", "ab3dmot", "--out", str(out), "--no-progress"])
+    assert sum("no detections" in str(w.message) for w in rec) == 1
+    assert "Pedestrian: no detections" not in capsys.readouterr().out

@@ -255,11 +255,35 @@ def track_run(
             "frames": n, "detections": res.num_detections, "tracker_seconds": res.tracker_seconds,
             "stage_seconds": stage_seconds, "rows": len(res.rows), "inputs": inputs,
             **({"appearance": extra_info} if extra_info else {}),
+            **({"detections_per_class": _count_labels(dets, classes)} if classes and len(classes) > 1 else {}),
         }
         atomic_write_json(state_path, {"digest": digest, "sequences": per_seq})
+    _warn_empty_classes(per_seq, classes, settings, log)
     timing = summarise_timing(per_seq)
     atomic_write_json(out / "timing.json", timing)
     return timing
+
+
+def _count_labels(dets: SequenceDetections, classes) -> dict[str, int]:
+    counts = dict.fromkeys(classes, 0)
+    for d in dets.frames.values():
+        for label in d.labels.tolist():
+            counts[label] = counts.get(label, 0) + 1
+    return counts
+
+
+def _warn_empty_classes(per_seq: dict, classes, settings: RunSettings, log) -> None:
+    """Several classes read from one folder: a class without a single detection in the whole run is most
+    likely the wrong folder (e.g. pointrcnn_Pedestrian holds no cars); say so once."""
+    if not classes or len(classes) < 2:
+        return
+    for c in classes:
+        counts = [v["detections_per_class"].get(c, 0) for v in per_seq.values() if "detections_per_class" in v]
+        if counts and sum(counts) == 0:
+            msg = (f"class {c}: no detections in any sequence of --detections {settings.detections} "
+                   "(a folder per class? see reidmot.data.detections.detection_folders)")
+            warnings.warn(msg, stacklevel=3)
+            log(f"warning: {msg}")
 
 
 def _input_stamp(settings: RunSettings, name: str) -> list:
