@@ -286,3 +286,42 @@ def test_ego_motion_rejects_frames_that_mix_posed_and_unposed():
     tr2.update(dets(ped(0, 10)))
     with pytest.raises(ValueError, match="has a pose, but earlier frames had none"):
         tr2.update(dets(ped(0, 10)), pose=np.eye(4))
+
+
+# ----------------------------------------------------------------- min_hits: confirmation (issue 10)
+def _life(cfg, schedule):
+    """Run one person through ``schedule`` (True = detected); per frame the reported (state, hits) or None."""
+    tr = Tracker(cfg)
+    seen = []
+    for f, detected in enumerate(schedule):
+        out = tr.update(dets(ped(0.05 * f, 10.0)) if detected else None)
+        assert len(out) <= 1
+        seen.append((out[0].state, out[0].hits) if out else None)
+    return seen
+
+
+def test_consecutive_min_hits_confirms_once_and_a_miss_does_not_reimpose_it():
+    """The paper's rule: 7 matches, one miss, matches again — the track is reported on every frame
+    from its 5th consecutive match on, coasting through the miss with its 7 hits."""
+    cfg = get_preset("paper").replace(count_consecutive_hits=True, output_initial_frames=False)
+    seen = _life(cfg, [True] * 7 + [False] + [True] * 3)
+    assert seen[:4] == [None] * 4
+    assert seen[4:7] == [("confirmed", 5), ("confirmed", 6), ("confirmed", 7)]
+    assert seen[7] == ("coasting", 7)  # hits reported while coasting, output_coasting honoured
+    assert seen[8:] == [("confirmed", 8), ("confirmed", 9), ("confirmed", 10)]
+    no_coast = _life(cfg.replace(output_coasting=False), [True] * 7 + [False] + [True] * 3)
+    assert no_coast[7] is None and no_coast[8] == ("confirmed", 8)
+
+
+def test_consecutive_min_hits_resets_the_streak_on_a_miss():
+    """3 matches, a miss, 3 matches: never 5 in a row, so never confirmed; AB3DMOT's rule (all
+    matches) confirms at the 5th match overall."""
+    schedule = [True] * 3 + [False] + [True] * 3
+    cfg = get_preset("paper").replace(output_initial_frames=False)
+    assert _life(cfg.replace(count_consecutive_hits=True), schedule) == [None] * 7
+    total = _life(cfg, schedule)
+    assert total[:5] == [None] * 5 and total[5:] == [("confirmed", 5), ("confirmed", 6)]
+    tr = Tracker(cfg.replace(count_consecutive_hits=True))
+    for detected in schedule:
+        tr.update(dets(ped(0, 10.0)) if detected else None)
+    assert tr.streak.tolist() == [3] and tr.hits.tolist() == [6] and tr.confirmed.tolist() == [False]

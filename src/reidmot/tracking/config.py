@@ -50,11 +50,15 @@ class TrackerConfig:
         memory: ``window``, ``cma`` or ``ema``; window_size: ``N`` of the window gallery;
         ema_alpha and ema_convention: see :mod:`reidmot.tracking.memory`.
     Life cycle
-        min_hits: matches needed before a track is reported.
+        min_hits: matches needed to confirm (initialise) a track; only confirmed tracks are reported
+            (apart from AB3DMOT's warm-up, ``output_initial_frames``). Once confirmed, a track stays
+            confirmed: a missed frame does not re-impose ``min_hits``.
         max_age: a track is deleted after this many frames without a match; it is reported while
             coasting for at most ``max_age − 1`` frames (if ``output_coasting``).
-        count_consecutive_hits: ``min_hits`` counts consecutive matches (the paper's wording) instead
-            of all matches (AB3DMOT's code).
+        count_consecutive_hits: ``True``: ``min_hits`` *consecutive* matches confirm a track (the
+            paper's wording, "min_hits consecutive matches to initialise a track"); ``False``
+            (AB3DMOT's code, used by the ``ab3dmot``/``paper`` presets): ``hits ≥ min_hits`` counting
+            all matches, gaps included.
         output_initial_frames: report every track during the first ``min_hits`` frames of a sequence
             (AB3DMOT's warm-up rule ``frame_count ≤ min_hits``).
         output_coasting: report tracks on frames where they were not matched.

@@ -49,7 +49,8 @@ _SCORE, _ALPHA, _SCORE_SUM = 18, 19, 20  # score_sum: sum of the matched detecti
 _HITS, _STREAK, _AGE, _TSU, _ID = 21, 22, 23, 24, 25  # matches, consecutive matches, frames, frames unmatched
 _HITS_STREAK = slice(21, 23)
 _AGE_TSU = slice(23, 25)
-_NUM_COLUMNS = 26
+_CONFIRMED = 26  # 1.0 once the track has met the min_hits rule (never cleared: a miss does not re-impose it)
+_NUM_COLUMNS = 27
 # A frame's detections as a table: box (7), box2d (4), score, alpha, score again (for score_sum),
 # laid out so that columns 7–14 map onto the track columns 14–21.
 _DET_TO_TRACK = slice(7, 14)
@@ -276,6 +277,8 @@ class Tracker:
             self._birth(det_table, detections, new)
 
         # 5. output, then delete
+        if self._n:
+            self._confirm()
         out = self._output()
         n = self._n
         if n and self._table[:n, _TSU].max() >= cfg.max_age:
@@ -321,18 +324,31 @@ class Tracker:
         if self.config.uses_appearance:
             self.memory.keep(mask)
 
-    def _hit_counts(self, tracks: np.ndarray) -> np.ndarray:
-        """The hits that ``min_hits`` is compared with: all matches, or consecutive ones."""
+    def _confirm(self) -> None:
+        """Mark the tracks that meet the ``min_hits`` rule this frame; a confirmed track stays confirmed.
+
+        ``count_consecutive_hits``: ``min_hits`` consecutive matches (the streak of a track matched
+        this frame) confirm a track, the paper's "min_hits consecutive matches to initialise a
+        track". Otherwise AB3DMOT's rule: ``hits`` (all matches, never decreasing) ≥ ``min_hits``.
+        """
+        t = self._table[: self._n]
         if self.config.count_consecutive_hits:
-            return np.where(tracks[:, _TSU] == 0, tracks[:, _STREAK], 0.0)
-        return tracks[:, _HITS]
+            met = (t[:, _TSU] == 0) & (t[:, _STREAK] >= self.config.min_hits)
+        else:
+            met = t[:, _HITS] >= self.config.min_hits
+        t[met, _CONFIRMED] = 1.0
+
+    @property
+    def confirmed(self) -> np.ndarray:
+        """Tracks that have met the ``min_hits`` rule (as of the last update)."""
+        return self._table[: self._n, _CONFIRMED] > 0
 
     def _reportable(self) -> np.ndarray:
         cfg = self.config
         t = self._table[: self._n]
         ok = t[:, _TSU] < cfg.max_age
         if not (cfg.output_initial_frames and self.frame_count <= cfg.min_hits):
-            ok &= self._hit_counts(t) >= cfg.min_hits
+            ok &= t[:, _CONFIRMED] > 0
         if not cfg.output_coasting:
             ok &= t[:, _TSU] == 0
         if cfg.output_min_score is not None:
@@ -364,7 +380,7 @@ class Tracker:
             scores = (t[:, _SCORE_SUM] / np.maximum(t[:, _HITS], 1)).tolist()
         else:
             scores = t[:, _SCORE].tolist()
-        confirmed = (self._hit_counts(t) >= cfg.min_hits).tolist()
+        confirmed = (t[:, _CONFIRMED] > 0).tolist()
         labels = self._labels[sel].tolist()
         out = []
         new = object.__new__
