@@ -129,7 +129,8 @@ def transform_boxes(boxes, T) -> np.ndarray:
     """Apply a rigid camera-frame transform ``T (4, 4)`` to boxes ``[x, y, z, ry, l, w, h]``.
 
     The bottom centre is transformed as a point; the yaw changes by the rotation about the y axis
-    (``ry' = ry - atan2(R[0, 2], R[0, 0])`` for the camera's y-down convention); sizes are kept.
+    (``ry' = ry + atan2(R[0, 2], R[0, 0])``: a rotation by θ about the camera's y axis, ``R = R_y(θ)``, turns the
+    heading ``(cos ry, 0, −sin ry)`` into ``(cos(ry + θ), 0, −sin(ry + θ))``); sizes are kept.
     """
     b = as_boxes(boxes).copy()
     T = pose_to_4x4(T)
