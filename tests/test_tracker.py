@@ -325,3 +325,138 @@ def test_consecutive_min_hits_resets_the_streak_on_a_miss():
     for detected in schedule:
         tr.update(dets(ped(0, 10.0)) if detected else None)
     assert tr.streak.tolist() == [3] and tr.hits.tolist() == [6] and tr.confirmed.tolist() == [False]
+
+
+# ----------------------------------------------------------------- association semantics (issue 10)
+TWO_BY_TWO = np.array([[0.905, 0.895], [1.0, 0.905]])  # assign-then-threshold keeps 1 pair, 2 are valid
+
+
+@pytest.mark.parametrize("assoc", ["emb", "two_step"])
+def test_appearance_threshold_is_applied_before_the_assignment(assoc):
+    cfg = get_preset("paper").replace(association=assoc, emb_threshold=0.9)
+    trk = np.array([ped(0, 10), ped(3, 10)])
+    det = np.array([ped(20, 10), ped(23, 10)])  # no geometric overlap: appearance decides
+    m, _ = associate(cfg, det, trk, TWO_BY_TWO)
+    assert sorted(map(tuple, m.pairs)) == [(0, 0), (1, 1)]
+    assert m.appearance_only.tolist() == [True, True]
+    if assoc == "two_step":  # the lazy similarity (the tracker's path) agrees
+        lazy, _ = associate(cfg, det, trk, lambda d, t: TWO_BY_TWO[np.ix_(d, t)])
+        assert sorted(map(tuple, lazy.pairs)) == [(0, 0), (1, 1)]
+
+
+def test_emb_similarity_threshold_is_honoured():
+    cfg = get_preset("paper").replace(association="emb", emb_threshold=0.9)
+    trk = np.array([ped(0, 10), ped(3, 10)])
+    det = np.array([ped(20, 10), ped(23, 10)])
+    m, _ = associate(cfg, det, trk, np.array([[0.95, 0.2], [0.3, 0.89]]))
+    assert m.pairs.tolist() == [[0, 0]] and m.unmatched_dets.tolist() == [1] and m.unmatched_trks.tolist() == [1]
+    m, _ = associate(cfg.replace(emb_threshold=0.85), det, trk, np.array([[0.95, 0.2], [0.3, 0.89]]))
+    assert sorted(map(tuple, m.pairs)) == [(0, 0), (1, 1)]
+
+
+def test_solve_gated_finds_the_most_feasible_pairs_then_the_least_cost():
+    from itertools import permutations
+
+    from reidmot.tracking.association import solve_gated
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        n, m = (int(v) for v in rng.integers(1, 5, 2))
+        cost = rng.uniform(-1, 1, (n, m))
+        ok = rng.random((n, m)) < 0.5
+        got = solve_gated(cost, ok, "hungarian")
+        best = (0, 0.0)
+        for perm in permutations(range(m), min(n, m)) if n <= m else permutations(range(n), m):
+            pairs = list(zip(range(n), perm, strict=True)) if n <= m else list(zip(perm, range(m), strict=True))
+            kept = [(d, t) for d, t in pairs if ok[d, t]]
+            key = (len(kept), -sum(cost[d, t] for d, t in kept))
+            best = max(best, key)
+        assert len(got.pairs) == best[0]
+        assert -cost[got.pairs[:, 0], got.pairs[:, 1]].sum() == pytest.approx(best[1])
+        assert all(ok[d, t] for d, t in got.pairs)
+
+
+def test_geometry_gating_before_assignment_is_an_option_and_presets_keep_ab3dmots_rule():
+    # GIoU = [[0.151, 0.882], [-0.126, 0.345]], threshold 0.1: the best total over all pairs is
+    # (0, 1) + (1, 0), and (1, 0) is then rejected (AB3DMOT); gated, both feasible pairs are kept.
+    trk = np.array([ped(-0.17, 10), ped(0.47, 10)])
+    det = np.array([ped(0.42, 10), ped(0.86, 10)])
+    cfg = get_preset("paper").replace(geometry_threshold=0.1)
+    assert all(get_preset(p).geometry_gating == "after" for p in ("ab3dmot", "ab3dmot_filtered", "paper", "default"))
+    after, aff = associate(cfg, det, trk)
+    before, _ = associate(cfg.replace(geometry_gating="before"), det, trk)
+    np.testing.assert_allclose(aff, [[0.151, 0.882], [-0.126, 0.345]], atol=1e-3)
+    assert after.pairs.tolist() == [[0, 1]]
+    assert sorted(map(tuple, before.pairs)) == [(0, 0), (1, 1)]
+    greedy = cfg.replace(matcher="greedy")  # greedy: the same either way
+    assert associate(greedy, det, trk)[0].pairs.tolist() == associate(greedy.replace(geometry_gating="before"),
+                                                                       det, trk)[0].pairs.tolist()
+
+
+@pytest.mark.parametrize("base", ["paper", "ab3dmot", "default"])
+def test_wsum_default_gates_never_match_a_detection_10m_away(base):
+    cfg = get_preset(base).replace(association="wsum")
+    trk = np.array([ped(0, 10)])
+    for sim in (1.0, 0.99, 0.9, 0.5):
+        m, _ = associate(cfg, np.array([ped(10, 10)]), trk, np.array([[sim]]))
+        assert len(m.pairs) == 0
+    m, _ = associate(cfg, np.array([ped(0.2, 10)]), trk, np.array([[0.5]]))
+    assert m.pairs.tolist() == [[0, 0]]  # a plausible geometric match is kept
+    # through the tracker: a person seen 5 frames, then a look-alike 10 m away starts a new track
+    tr = Tracker(cfg.replace(min_hits=1, box2d_source="detection"))
+    e = unit([[1.0, 0.0]])
+    for _ in range(5):
+        tr.update(dets(ped(0, 10), emb=e))
+    tr.update(dets(ped(10, 10), emb=e))
+    assert tr.ids.tolist() == [1, 2] and tr.tsu.tolist() == [1, 0]
+
+
+def test_wsum_gates_are_named_parameters():
+    cfg = get_preset("paper").replace(association="wsum")
+    trk = np.array([ped(0, 10)])
+    near = np.array([ped(0.2, 10)])
+    m, _ = associate(cfg.replace(wsum_emb_gate=0.6), near, trk, np.array([[0.5]]))
+    assert len(m.pairs) == 0  # the appearance gate rejects a geometric match that looks different
+    far = np.array([ped(4, 10)])  # GIoU -0.67
+    m, _ = associate(cfg.replace(wsum_geometry_gate=-0.7, wsum_cost_threshold=2.0), far, trk, np.array([[0.99]]))
+    assert m.pairs.tolist() == [[0, 0]] and m.appearance_only.tolist() == [True]
+
+
+def _static_person_recovered_4m_away(cfg, frames=8):
+    tr = Tracker(cfg.replace(min_hits=1, association="two_step", memory="cma"))
+    e = unit([[1, 0, 0, 0]])
+    for _ in range(frames):
+        tr.update(dets(ped(0, 10), emb=e))
+    tr.update(None)
+    out = tr.update(dets(ped(4, 10), emb=e))
+    return tr, out
+
+
+def test_appearance_only_recovery_kalman_update_or_reinit():
+    tr, out = _static_person_recovered_4m_away(get_preset("paper").replace(recovery_update="kalman"))
+    assert [t.track_id for t in out] == [1] and tr.last_matches.appearance_only.tolist() == [True]
+    assert 1.0 < out[0].box[0] < 3.5 and out[0].velocity[0] > 0.1  # pulled part way, spurious velocity
+    tr, out = _static_person_recovered_4m_away(get_preset("paper").replace(recovery_update="reinit"))
+    assert [t.track_id for t in out] == [1]
+    np.testing.assert_allclose(out[0].box, ped(4, 10), atol=1e-12)
+    np.testing.assert_allclose(out[0].velocity, 0.0, atol=1e-12)
+    np.testing.assert_allclose(tr.P[0], tr.kf.model.P0)
+    # the next frames: the re-initialised track stays put, the Kalman-updated one drifts on
+    for _ in range(3):
+        out = tr.update(dets(ped(4, 10), emb=unit([[1, 0, 0, 0]])))
+    assert abs(out[0].box[0] - 4.0) < 0.05
+
+
+def test_recovery_only_for_confirmed_tracks_when_asked():
+    cfg = get_preset("paper").replace(min_hits=3, association="two_step", output_initial_frames=False)
+    e = unit([[1, 0, 0, 0]])
+    for which, recovered in (("all", True), ("confirmed", False)):
+        tr = Tracker(cfg.replace(recovery_tracks=which))
+        tr.update(dets(ped(0, 10), emb=e))  # a 1-hit tentative track
+        tr.update(dets(ped(4, 10), emb=e))
+        assert (tr.ids.tolist() == [1]) is recovered
+    tr = Tracker(cfg.replace(recovery_tracks="confirmed"))
+    for _ in range(3):
+        tr.update(dets(ped(0, 10), emb=e))
+    tr.update(dets(ped(4, 10), emb=e))
+    assert tr.ids.tolist() == [1] and tr.last_matches.stage.tolist() == [1]

@@ -1,8 +1,15 @@
 """Data association: affinity matrices, solvers and the four strategies, read top to bottom.
 
 Conventions: matrices are ``(n_det, n_trk)``; an *affinity* is larger-is-better (GIoU, −distance,
-cosine similarity), a *cost* smaller-is-better. A solver returns candidate pairs; a threshold rule
-then rejects pairs, exactly like AB3DMOT (the threshold is applied after the assignment).
+cosine similarity), a *cost* smaller-is-better. Two ways to apply a threshold (docs/association.md):
+
+* :func:`solve` — assign on every pair, then reject the pairs below the threshold (AB3DMOT's code;
+  the geometric stage of the ``ab3dmot``/``paper`` presets, ``geometry_gating="after"``);
+* :func:`solve_gated` — infeasible pairs are excluded *before* the assignment: the matching has the
+  most feasible pairs, and the least total cost among those (the appearance stages, and geometry
+  with ``geometry_gating="before"``).
+
+For the greedy matcher with a cost bound both give the same pairs.
 """
 
 from __future__ import annotations
@@ -25,10 +32,14 @@ class Matches:
     unmatched_trks: np.ndarray
     #: per pair, which stage produced it: 0 geometry/fused, 1 appearance recovery (two_step)
     stage: np.ndarray | None = None
+    #: per pair, True when it was accepted although its geometric affinity is below the geometry
+    #: threshold (an appearance-only match: recovery_update / recovery_tracks act on these)
+    appearance_only: np.ndarray | None = None
 
     @classmethod
     def none(cls, n_det: int, n_trk: int) -> Matches:
-        return cls(np.zeros((0, 2), dtype=np.int64), np.arange(n_det), np.arange(n_trk), np.zeros(0, dtype=np.int64))
+        return cls(np.zeros((0, 2), dtype=np.int64), np.arange(n_det), np.arange(n_trk), np.zeros(0, dtype=np.int64),
+                   np.zeros(0, dtype=bool))
 
 
 def geometry_affinity(det_boxes: np.ndarray, trk_boxes: np.ndarray, metric: str) -> np.ndarray:
@@ -119,11 +130,68 @@ def solve(cost: np.ndarray, accept: np.ndarray | float, matcher: str) -> Matches
     )
 
 
+def solve_gated(cost: np.ndarray, feasible: np.ndarray, matcher: str) -> Matches:
+    """Threshold before assignment: only ``feasible`` pairs can be chosen.
+
+    Hungarian: among the matchings made of feasible pairs only, one with the most pairs and, among
+    those, the least total cost (infeasible pairs get a cost larger than any sum of feasible ones,
+    so the assignment never trades a feasible pair for a cheaper infeasible one). Greedy: visit the
+    feasible pairs by increasing cost, take a pair if both ends are free.
+    """
+    n_det, n_trk = cost.shape
+    if n_det == 0 or n_trk == 0 or not feasible.any():
+        return Matches.none(n_det, n_trk)
+    rows = np.flatnonzero(feasible.any(axis=1))
+    cols = np.flatnonzero(feasible.any(axis=0))
+    sub_ok = feasible[np.ix_(rows, cols)]
+    sub = cost[np.ix_(rows, cols)]
+    if matcher == "greedy":
+        flat = sub.ravel()
+        order = np.flatnonzero(sub_ok.ravel())
+        order = order[np.argsort(flat[order], kind="stable")]
+        det_used, trk_used, found = set(), set(), []
+        for index in order.tolist():
+            d, t = divmod(index, len(cols))
+            if d not in det_used and t not in trk_used:
+                det_used.add(d)
+                trk_used.add(t)
+                found.append((d, t))
+        r = np.array([d for d, _ in found], dtype=np.int64)
+        c = np.array([t for _, t in found], dtype=np.int64)
+    else:
+        lo, hi = sub[sub_ok].min(), sub[sub_ok].max()
+        big = (hi - lo + 1.0) * (min(sub.shape) + 1)
+        r, c = linear_sum_assignment(np.where(sub_ok, sub - lo, big))
+        keep = sub_ok[r, c]
+        r, c = r[keep], c[keep]
+    pairs = np.stack([rows[r], cols[c]], axis=1).astype(np.int64).reshape(-1, 2)
+    det_free = np.ones(n_det, dtype=bool)
+    trk_free = np.ones(n_trk, dtype=bool)
+    det_free[pairs[:, 0]] = trk_free[pairs[:, 1]] = False
+    return Matches(pairs, np.flatnonzero(det_free), np.flatnonzero(trk_free), np.zeros(len(pairs), dtype=np.int64))
+
+
+def _geometric_stage(config: TrackerConfig, aff: np.ndarray) -> Matches:
+    """Geometry only (``giou``, the first round of ``two_step``), per ``geometry_gating``."""
+    if config.geometry_gating == "before":
+        return solve_gated(-aff, aff >= config.geometry_threshold, config.matcher)
+    return solve(-aff, -config.geometry_threshold, config.matcher)  # affinity >= thr <=> -affinity <= -thr
+
+
+def _flag_appearance_only(matches: Matches, aff: np.ndarray, threshold: float) -> Matches:
+    p = matches.pairs
+    matches.appearance_only = aff[p[:, 0], p[:, 1]] < threshold if len(p) else np.zeros(0, dtype=bool)
+    if matches.stage is None:
+        matches.stage = np.zeros(len(p), dtype=np.int64)
+    return matches
+
+
 def associate(
     config: TrackerConfig,
     det_boxes: np.ndarray,
     trk_boxes: np.ndarray,
     similarity=None,
+    recoverable: np.ndarray | None = None,
 ) -> tuple[Matches, np.ndarray]:
     """Run the configured strategy. Returns the matches and the geometric affinity matrix.
 
@@ -132,56 +200,77 @@ def associate(
     gives exactly the geometry-only result. It may also be a callable ``f(det_idx, trk_idx)`` returning
     the sub-matrix for those rows and columns: ``two_step`` then computes appearance only for the
     detections and tracks left over by the geometric round (so a large gallery costs little).
+
+    ``recoverable (n_trk,)`` (bool) marks the tracks that may take an *appearance-only* match (one
+    whose geometric affinity is below ``geometry_threshold``); ``None``: every track. The tracker
+    passes its confirmed tracks when ``recovery_tracks="confirmed"``. Every returned pair carries
+    ``Matches.appearance_only``.
     """
     n_det, n_trk = len(det_boxes), len(trk_boxes)
     if n_det == 0 or n_trk == 0:
         return Matches.none(n_det, n_trk), np.zeros((n_det, n_trk))
     aff = geometry_affinity(det_boxes, trk_boxes, config.geometry_metric)
-    max_geo_cost = -config.geometry_threshold  # affinity >= threshold <=> cost -affinity <= -threshold
+    thr = config.geometry_threshold
     if similarity is None:  # no appearance at all: every strategy is the geometry-only one
-        return solve(-aff, max_geo_cost, config.matcher), aff
+        return _flag_appearance_only(_geometric_stage(config, aff), aff, thr), aff
     if callable(similarity):
         if config.association == "two_step":
-            matches = solve(-aff, max_geo_cost, config.matcher)
+            matches = _geometric_stage(config, aff)
             ud, ut = matches.unmatched_dets, matches.unmatched_trks
+            if recoverable is not None:
+                ut = ut[recoverable[ut]]
             if len(ud) == 0 or len(ut) == 0:
-                return matches, aff
+                return _flag_appearance_only(matches, aff, thr), aff
             sub = np.asarray(similarity(ud, ut), dtype=np.float64)
             full = np.full((n_det, n_trk), np.nan)
             full[np.ix_(ud, ut)] = sub
             has_sub = np.isfinite(full)
             if not has_sub.any():
-                return matches, aff
-            return _appearance_recovery(config, matches, det_boxes, trk_boxes, np.where(has_sub, full, 0.0), has_sub), aff
+                return _flag_appearance_only(matches, aff, thr), aff
+            matches = _appearance_recovery(config, matches, det_boxes, trk_boxes, np.where(has_sub, full, 0.0),
+                                           has_sub, recoverable)
+            return _flag_appearance_only(matches, aff, thr), aff
         similarity = similarity(np.arange(n_det), np.arange(n_trk))
-    geo_ok = aff >= config.geometry_threshold
-    has_sim = np.zeros_like(geo_ok) if similarity is None else np.isfinite(similarity)
-    sim = np.zeros_like(aff) if similarity is None else np.where(has_sim, similarity, 0.0)
+    geo_ok = aff >= thr
+    has_sim = np.isfinite(similarity)
+    sim = np.where(has_sim, similarity, 0.0)
+    # an appearance-only pair (geometry below its threshold) needs a recoverable track
+    may_recover = np.ones_like(geo_ok) if recoverable is None else geo_ok | recoverable[None, :]
 
     # 1. geometry only (also the first stage of two_step)
     if config.association in ("giou", "two_step") or not has_sim.any():
-        matches = solve(-aff, max_geo_cost, config.matcher)
+        matches = _geometric_stage(config, aff)
         if config.association == "two_step" and has_sim.any():
-            matches = _appearance_recovery(config, matches, det_boxes, trk_boxes, sim, has_sim)
-        return matches, aff
+            matches = _appearance_recovery(config, matches, det_boxes, trk_boxes, sim, has_sim, recoverable)
+        return _flag_appearance_only(matches, aff, thr), aff
 
-    # 2. appearance only: cost 1 − S; pairs without embeddings are judged by geometry
+    # 2. appearance only: cost 1 − S, feasible when S ≥ emb_threshold (before the assignment);
+    #    pairs without embeddings are judged by geometry
     if config.association == "emb":
         cost = np.where(has_sim, 1.0 - sim, 1.0 - aff)
-        accept = np.where(has_sim, sim >= config.emb_threshold, geo_ok)
-        return solve(cost, accept, config.matcher), aff
+        feasible = np.where(has_sim, (sim >= config.emb_threshold) & may_recover, geo_ok)
+        return _flag_appearance_only(solve_gated(cost, feasible, config.matcher), aff, thr), aff
 
-    # 3. weighted sum: C = w (1 − GIoU) + (1 − w)(1 − S); no embedding → C = 1 − GIoU
+    # 3. weighted sum: C = w (1 − GIoU) + (1 − w)(1 − S); no embedding → C = 1 − GIoU. A pair is
+    #    feasible when it passes the geometric gate, the appearance gate and the cost bound.
     w = config.wsum_weight
     geo_cost = 1.0 - aff
     cost = np.where(has_sim, w * geo_cost + (1.0 - w) * (1.0 - sim), geo_cost)
-    limit = 1.0 - config.geometry_threshold if config.wsum_cost_threshold is None else config.wsum_cost_threshold
-    return solve(cost, limit, config.matcher), aff
+    limit = 1.0 - thr if config.wsum_cost_threshold is None else config.wsum_cost_threshold
+    geo_gate = thr if config.wsum_geometry_gate is None else config.wsum_geometry_gate
+    feasible = (cost <= limit) & np.where(has_sim, (aff >= geo_gate) & may_recover, geo_ok)
+    if config.wsum_emb_gate is not None:
+        feasible &= ~has_sim | (sim >= config.wsum_emb_gate)
+    return _flag_appearance_only(solve_gated(cost, feasible, config.matcher), aff, thr), aff
 
 
-def _appearance_recovery(config, matches, det_boxes, trk_boxes, sim, has_sim) -> Matches:
-    """Second round of ``two_step``: Hungarian on appearance among the leftovers, S ≥ emb_threshold."""
+def _appearance_recovery(config, matches, det_boxes, trk_boxes, sim, has_sim, recoverable=None) -> Matches:
+    """Second round of ``two_step``: among the leftovers (only ``recoverable`` tracks, if given),
+    Hungarian on ``1 − S`` over the pairs with ``S ≥ emb_threshold`` (and within
+    ``two_step_max_distance``), infeasible pairs excluded before the assignment."""
     ud, ut = matches.unmatched_dets, matches.unmatched_trks
+    if recoverable is not None:
+        ut = ut[recoverable[ut]]
     if len(ud) == 0 or len(ut) == 0:
         return matches
     s = sim[np.ix_(ud, ut)]
@@ -191,10 +280,13 @@ def _appearance_recovery(config, matches, det_boxes, trk_boxes, sim, has_sim) ->
         ok &= np.hypot(d[..., 0], d[..., 1]) <= config.two_step_max_distance
     if not ok.any():
         return matches
-    second = solve(1.0 - s, ok, "hungarian")
+    second = solve_gated(1.0 - s, ok, "hungarian")
     if len(second.pairs) == 0:
         return matches
     new_pairs = np.stack([ud[second.pairs[:, 0]], ut[second.pairs[:, 1]]], axis=1)
     pairs = np.concatenate([matches.pairs, new_pairs])
     stage = np.concatenate([matches.stage, np.ones(len(new_pairs), dtype=np.int64)])
-    return Matches(pairs, ud[second.unmatched_dets], ut[second.unmatched_trks], stage)
+    taken_trk = np.zeros(len(trk_boxes), dtype=bool)
+    taken_trk[new_pairs[:, 1]] = True
+    unmatched_trks = matches.unmatched_trks[~taken_trk[matches.unmatched_trks]]
+    return Matches(pairs, ud[second.unmatched_dets], unmatched_trks, stage)

@@ -24,6 +24,10 @@ GEOMETRY_METRICS = ("giou_3d", "iou_3d", "dist_3d")
 MATCHERS = ("hungarian", "greedy")
 MEMORIES = ("window", "cma", "ema")
 BOX2D_SOURCES = ("detection", "projection", "detection_or_projection")
+# issue 10 (appear-track)
+GEOMETRY_GATINGS = ("after", "before")
+RECOVERY_UPDATES = ("kalman", "reinit")
+RECOVERY_TRACKS = ("all", "confirmed")
 
 
 @dataclass(frozen=True)
@@ -76,6 +80,25 @@ class TrackerConfig:
     Ego motion
         ego_motion: track in the world frame of the sequence's first frame using per-frame poses
             passed to ``update`` (ORB-SLAM3 / oxts); off when no pose is given.
+    Association semantics (docs/association.md)
+        geometry_gating: how ``geometry_threshold`` acts in the geometric stage (``giou``, the first
+            round of ``two_step``): ``after`` (AB3DMOT's code, all presets: assign on every pair,
+            then drop the pairs below the threshold) or ``before`` (pairs below the threshold are
+            infeasible before the assignment: the most feasible pairs, then the least total cost).
+            The appearance stages (``emb``, ``wsum``, the second round of ``two_step``) always
+            exclude infeasible pairs before the assignment. Greedy matching gives the same result
+            either way.
+        wsum_geometry_gate: ``wsum`` accepts a pair only if its geometric affinity ≥ this (units of
+            ``geometry_metric``); ``None`` (default) uses ``geometry_threshold``, so a ``wsum`` pair
+            must be a plausible geometric match whatever its similarity.
+        wsum_emb_gate: ``wsum`` accepts a pair with an embedding only if its similarity ≥ this;
+            ``None`` (default): no appearance gate (appearance re-ranks geometrically plausible pairs).
+        recovery_update: what an *appearance-only* match (accepted by appearance although its
+            geometric affinity < ``geometry_threshold``: the second round of ``two_step``, ``emb``)
+            does to the track: ``kalman`` (an ordinary Kalman update) or ``reinit`` (the box is
+            set to the detection, the velocity to 0 and the covariance to ``P0``).
+        recovery_tracks: which tracks may take an appearance-only match: ``all`` or ``confirmed``
+            (tracks that have met ``min_hits``).
     """
 
     association: str = "giou"
@@ -101,6 +124,13 @@ class TrackerConfig:
     box2d_source: str = "detection"
     score_source: str = "detection"
     ego_motion: bool = False
+    # --- issue 10 (appear-track): gating before assignment, weighted-sum gates, appearance recovery.
+    # See "Association semantics" in the docstring above and docs/association.md.
+    geometry_gating: str = "after"
+    wsum_geometry_gate: float | None = None
+    wsum_emb_gate: float | None = None
+    recovery_update: str = "kalman"
+    recovery_tracks: str = "all"
     name: str = field(default="custom", compare=False)
 
     def __post_init__(self):
@@ -116,6 +146,9 @@ class TrackerConfig:
         choice("box2d_source", BOX2D_SOURCES)
         choice("score_source", ("detection", "mean"))
         choice("ema_convention", ("new", "old"))
+        choice("geometry_gating", GEOMETRY_GATINGS)
+        choice("recovery_update", RECOVERY_UPDATES)
+        choice("recovery_tracks", RECOVERY_TRACKS)
         if self.min_hits < 0:
             raise ValueError(f"TrackerConfig.min_hits must be >= 0, got {self.min_hits}")
         if self.max_age < 1:

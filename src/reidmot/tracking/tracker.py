@@ -5,8 +5,10 @@ counter). Each call runs the staged life cycle, top to bottom:
 
 1. **predict** every track with the constant-velocity Kalman filter;
 2. **associate** detections with predicted boxes (strategy from the config: geometry, appearance,
-   weighted sum or 2-step cascade);
-3. **update** matched tracks (orientation-corrected Kalman update, appearance memory);
+   weighted sum or 2-step cascade; with ``recovery_tracks="confirmed"`` only confirmed tracks may
+   take an appearance-only match);
+3. **update** matched tracks (orientation-corrected Kalman update, or with ``recovery_update="reinit"``
+   a restart at the detection for an appearance-only match; appearance memory);
 4. **birth**: unmatched detections (above ``birth_min_score``) start new tracks;
 5. **output** the reportable tracks, then **delete** tracks unmatched for ``max_age`` frames.
 
@@ -242,7 +244,8 @@ class Tracker:
             else:
                 similarity = self.memory.similarity(emb).T  # (n_det, T)
         if n_det and n:
-            matches, _ = associate(cfg, det_boxes, tracks[:, _BOX], similarity)
+            recoverable = tracks[:, _CONFIRMED] > 0 if cfg.recovery_tracks == "confirmed" else None
+            matches, _ = associate(cfg, det_boxes, tracks[:, _BOX], similarity, recoverable)
         else:
             matches = Matches.none(n_det, n)
         self.last_matches = matches
@@ -259,6 +262,13 @@ class Tracker:
             rows = tracks[t_idx]
             matched = det_table[d_idx]
             self.kf.update(rows[:, _X], rows[:, _COV], matched[:, _BOX])
+            if cfg.recovery_update == "reinit" and matches.appearance_only is not None and matches.appearance_only.any():
+                # an appearance-only match restarts the motion model at the detection: box, zero
+                # velocity, initial covariance (instead of a Kalman update pulled across the gap)
+                ao = matches.appearance_only
+                rows[ao, _BOX] = matched[ao, _BOX]
+                rows[ao, _VEL] = 0.0
+                rows[ao, _COV] = self.kf.cov0
             rows[:, _DET] = matched[:, 7:13]
             rows[:, _SCORE_SUM] += matched[:, 11]
             rows[:, _HITS_STREAK] += 1.0
