@@ -5,8 +5,10 @@ counter). Each call runs the staged life cycle, top to bottom:
 
 1. **predict** every track with the constant-velocity Kalman filter;
 2. **associate** detections with predicted boxes (strategy from the config: geometry, appearance,
-   weighted sum or 2-step cascade);
-3. **update** matched tracks (orientation-corrected Kalman update, appearance memory);
+   weighted sum or 2-step cascade; with ``recovery_tracks="confirmed"`` only confirmed tracks may
+   take an appearance-only match);
+3. **update** matched tracks (orientation-corrected Kalman update, or with ``recovery_update="reinit"``
+   a restart at the detection for an appearance-only match; appearance memory);
 4. **birth**: unmatched detections (above ``birth_min_score``) start new tracks;
 5. **output** the reportable tracks, then **delete** tracks unmatched for ``max_age`` frames.
 
@@ -49,7 +51,8 @@ _SCORE, _ALPHA, _SCORE_SUM = 18, 19, 20  # score_sum: sum of the matched detecti
 _HITS, _STREAK, _AGE, _TSU, _ID = 21, 22, 23, 24, 25  # matches, consecutive matches, frames, frames unmatched
 _HITS_STREAK = slice(21, 23)
 _AGE_TSU = slice(23, 25)
-_NUM_COLUMNS = 26
+_CONFIRMED = 26  # 1.0 once the track has met the min_hits rule (never cleared: a miss does not re-impose it)
+_NUM_COLUMNS = 27
 # A frame's detections as a table: box (7), box2d (4), score, alpha, score again (for score_sum),
 # laid out so that columns 7–14 map onto the track columns 14–21.
 _DET_TO_TRACK = slice(7, 14)
@@ -241,7 +244,8 @@ class Tracker:
             else:
                 similarity = self.memory.similarity(emb).T  # (n_det, T)
         if n_det and n:
-            matches, _ = associate(cfg, det_boxes, tracks[:, _BOX], similarity)
+            recoverable = tracks[:, _CONFIRMED] > 0 if cfg.recovery_tracks == "confirmed" else None
+            matches, _ = associate(cfg, det_boxes, tracks[:, _BOX], similarity, recoverable)
         else:
             matches = Matches.none(n_det, n)
         self.last_matches = matches
@@ -258,6 +262,13 @@ class Tracker:
             rows = tracks[t_idx]
             matched = det_table[d_idx]
             self.kf.update(rows[:, _X], rows[:, _COV], matched[:, _BOX])
+            if cfg.recovery_update == "reinit" and matches.appearance_only is not None and matches.appearance_only.any():
+                # an appearance-only match restarts the motion model at the detection: box, zero
+                # velocity, initial covariance (instead of a Kalman update pulled across the gap)
+                ao = matches.appearance_only
+                rows[ao, _BOX] = matched[ao, _BOX]
+                rows[ao, _VEL] = 0.0
+                rows[ao, _COV] = self.kf.cov0
             rows[:, _DET] = matched[:, 7:13]
             rows[:, _SCORE_SUM] += matched[:, 11]
             rows[:, _HITS_STREAK] += 1.0
@@ -276,6 +287,8 @@ class Tracker:
             self._birth(det_table, detections, new)
 
         # 5. output, then delete
+        if self._n:
+            self._confirm()
         out = self._output()
         n = self._n
         if n and self._table[:n, _TSU].max() >= cfg.max_age:
@@ -321,18 +334,31 @@ class Tracker:
         if self.config.uses_appearance:
             self.memory.keep(mask)
 
-    def _hit_counts(self, tracks: np.ndarray) -> np.ndarray:
-        """The hits that ``min_hits`` is compared with: all matches, or consecutive ones."""
+    def _confirm(self) -> None:
+        """Mark the tracks that meet the ``min_hits`` rule this frame; a confirmed track stays confirmed.
+
+        ``count_consecutive_hits``: ``min_hits`` consecutive matches (the streak of a track matched
+        this frame) confirm a track, the paper's "min_hits consecutive matches to initialise a
+        track". Otherwise AB3DMOT's rule: ``hits`` (all matches, never decreasing) ≥ ``min_hits``.
+        """
+        t = self._table[: self._n]
         if self.config.count_consecutive_hits:
-            return np.where(tracks[:, _TSU] == 0, tracks[:, _STREAK], 0.0)
-        return tracks[:, _HITS]
+            met = (t[:, _TSU] == 0) & (t[:, _STREAK] >= self.config.min_hits)
+        else:
+            met = t[:, _HITS] >= self.config.min_hits
+        t[met, _CONFIRMED] = 1.0
+
+    @property
+    def confirmed(self) -> np.ndarray:
+        """Tracks that have met the ``min_hits`` rule (as of the last update)."""
+        return self._table[: self._n, _CONFIRMED] > 0
 
     def _reportable(self) -> np.ndarray:
         cfg = self.config
         t = self._table[: self._n]
         ok = t[:, _TSU] < cfg.max_age
         if not (cfg.output_initial_frames and self.frame_count <= cfg.min_hits):
-            ok &= self._hit_counts(t) >= cfg.min_hits
+            ok &= t[:, _CONFIRMED] > 0
         if not cfg.output_coasting:
             ok &= t[:, _TSU] == 0
         if cfg.output_min_score is not None:
@@ -364,7 +390,7 @@ class Tracker:
             scores = (t[:, _SCORE_SUM] / np.maximum(t[:, _HITS], 1)).tolist()
         else:
             scores = t[:, _SCORE].tolist()
-        confirmed = (self._hit_counts(t) >= cfg.min_hits).tolist()
+        confirmed = (t[:, _CONFIRMED] > 0).tolist()
         labels = self._labels[sel].tolist()
         out = []
         new = object.__new__
