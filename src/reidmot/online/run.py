@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import time
 import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -35,7 +34,9 @@ from reidmot.data.results import (
     write_tracking_results,
 )
 from reidmot.tracking.config import TrackerConfig
-from reidmot.tracking.tracker import Tracker
+
+#: seconds between KITTI (and simulated) frames: 10 Hz
+FRAME_PERIOD = 0.1
 
 
 @dataclass
@@ -90,11 +91,14 @@ def track_sequence(
     poses: np.ndarray | None = None,
     frame_hook: Callable | None = None,
     progress: bool = False,
+    frame_observer: Callable | None = None,
 ) -> SequenceOutput:
     """Run a fresh :class:`Tracker` over frames ``0 … num_frames−1`` of one sequence.
 
     ``frame_hook(frame, detections) -> detections`` may attach embeddings (appearance pipeline);
-    its time is not counted as tracker time.
+    its time is not counted as tracker time. Every frame goes through one
+    :class:`~reidmot.online.pipeline.Pipeline` (stamp ``frame × FRAME_PERIOD``);
+    ``frame_observer(FrameResult)`` sees each frame's result (e.g. the rerun logger).
     """
     if detections.max_frame >= num_frames:
         raise ValueError(
@@ -105,9 +109,11 @@ def track_sequence(
     if config.box2d_source != "detection":
         P2 = seq.calibration().P2
         image_size = _image_size(seq)
-    tracker = Tracker(config, P2=P2, image_size=image_size)
+    from reidmot.geometry.frames import Calibration
+    from reidmot.online.pipeline import Pipeline, SensorFrame
+
+    pipeline = Pipeline(config, calib=None if P2 is None else Calibration(P2=P2), image_size=image_size)
     rows = []
-    t_total = 0.0
     frames = range(num_frames)
     if progress:
         from tqdm import tqdm
@@ -118,10 +124,12 @@ def track_sequence(
         if frame_hook is not None:
             dets = frame_hook(f, dets)
         pose = poses[f] if (poses is not None and f < len(poses)) else None
-        t0 = time.perf_counter()
-        tracks = tracker.update(dets, pose=pose)
-        t_total += time.perf_counter() - t0
-        rows.extend(rows_from_tracks(f, tracks))
+        res = pipeline.step(SensorFrame(stamp=f * FRAME_PERIOD, detections=dets, pose=pose, index=f))
+        rows.extend(rows_from_tracks(f, res.tracks))
+        if frame_observer is not None:
+            frame_observer(res)
+    t_total = pipeline.stage_seconds["track"]
+    tracker = pipeline.tracker
     rows = filter_by_mean_score(rows, config.post_min_mean_score)
     rows = drop_rows_without_box2d(rows)
     return SequenceOutput(rows, num_frames, t_total, dict(tracker.stage_seconds), len(detections))

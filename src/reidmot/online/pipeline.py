@@ -1,0 +1,254 @@
+"""The streaming pipeline: one sensor frame in, tracks out.
+
+``Pipeline.step(frame)`` runs, for one :class:`SensorFrame`:
+
+1. **detect**: the LiDAR detector on ``frame.points`` (unless the frame already carries 3D detections);
+2. **project_crop**: every detection projected through the camera matrix, clipped, cut at the pedestrian
+   aspect (:class:`~reidmot.online.appearance.AppearanceSettings`) — only when an embedder is set, the frame
+   has an image *and* that image is recent enough (``max_image_delay``);
+3. **embed**: one batched ``Embedder.embed`` call over the frame's crops;
+4. **track**: ``Tracker.update`` (geometry alone for detections without an embedding).
+
+Each stage's wall time of the last frame is in :attr:`FrameResult.latency` (milliseconds) and summed over
+all frames in :attr:`Pipeline.stage_seconds`. A frame without an image, or whose image is older/newer than
+``max_image_delay`` seconds, is tracked on geometry alone (counted in :attr:`Pipeline.info`; one warning per
+condition). Stamps must strictly increase: a duplicate or out-of-order stamp raises :class:`StampError`
+before anything is changed, so a caller (the ROS node) can drop that frame and carry on.
+
+The tracker steps one frame per call (its Kalman model is in metres per *frame*): feed frames at the rate
+the presets assume (10 Hz for KITTI and the simulator) or set ``frame_period`` to convert velocities.
+Every consumer — the KITTI runner, the simulator demo, bag replay, the ROS 2 node and the benchmark — goes
+through this class; the tracker is built in one place, :func:`make_tracker`.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from reidmot.data.detections import Detections3D
+from reidmot.geometry.frames import Calibration
+from reidmot.tracking.config import TrackerConfig
+
+#: the stages of one frame, in order (keys of ``FrameResult.latency`` and ``Pipeline.stage_seconds``)
+STAGES = ("detect", "project_crop", "embed", "track")
+
+
+class StampError(ValueError):
+    """A frame whose stamp does not follow the previous one (duplicate or out of order)."""
+
+
+def make_tracker(config: TrackerConfig, P2=None, image_size=None):
+    """The one place a tracker is built for the online path (swap in a multi-class factory here)."""
+    from reidmot.tracking.tracker import Tracker
+
+    return Tracker(config, P2=P2, image_size=image_size)
+
+
+@dataclass
+class SensorFrame:
+    """One synchronised sensor frame.
+
+    Attributes:
+        stamp: time of the LiDAR sweep / detections, seconds (strictly increasing over a stream).
+        points: ``(n, 4)`` ``x, y, z, intensity`` in the LiDAR frame (run through the detector), or ``None``.
+        detections: precomputed 3D detections in the rectified camera frame (win over ``points``).
+        image: ``(H, W, 3)`` RGB uint8 camera image, or ``None``.
+        image_stamp: time of ``image`` (``None``: taken to be ``stamp``).
+        pose: optional ``(3, 4)``/``(4, 4)`` camera-to-world (first frame) pose, for ego-motion.
+        index: frame number written in result rows (default: the pipeline's frame counter).
+    """
+
+    stamp: float
+    points: np.ndarray | None = None
+    detections: Detections3D | None = None
+    image: np.ndarray | None = None
+    image_stamp: float | None = None
+    pose: np.ndarray | None = None
+    index: int | None = None
+
+
+@dataclass
+class FrameResult:
+    """What :meth:`Pipeline.step` returns for one frame."""
+
+    index: int
+    stamp: float
+    tracks: list
+    detections: Detections3D
+    latency: dict  # stage -> milliseconds of this frame (STAGES)
+    used_image: bool  # the appearance branch ran on this frame's image
+    image_status: str  # "used", "none" (no image), "stale", "no_embedder", "no_detections", "precomputed"
+
+    @property
+    def total_ms(self) -> float:
+        return float(sum(self.latency.values()))
+
+
+@dataclass
+class Pipeline:
+    """Detector → projection → crops → embedder → tracker, one frame at a time.
+
+    Args:
+        config: tracker settings.
+        calib: camera/LiDAR calibration (``P2`` projects the rectified camera frame; ``R0_rect`` and
+            ``Tr_velo_to_cam`` map LiDAR points for the detector). Needed for the detector, for embedding and
+            for ``box2d_source`` other than ``"detection"``.
+        image_size: ``(width, height)`` pixels, for clipping projected boxes (default: from the first image,
+            else KITTI's 1242×375 when a calibration is given).
+        detector: object with ``detect_scan(points, calib, image_size) -> Detections3D`` (PointPillars).
+        embedder: object with ``embed(list of crops) -> (k, d)`` (``reidmot.reid.build_embedder``).
+        appearance: crop settings (``min_crop_height``, ``min_crop_width``, ``crop_aspect``).
+        max_image_delay: largest ``|image_stamp − stamp|`` (seconds) at which the image is still used.
+    """
+
+    config: TrackerConfig
+    calib: Calibration | None = None
+    image_size: tuple[int, int] | None = None
+    detector: object | None = None
+    embedder: object | None = None
+    appearance: object | None = None
+    max_image_delay: float = 0.05
+    stage_seconds: dict = field(default_factory=lambda: dict.fromkeys(STAGES, 0.0))
+    info: dict = field(default_factory=lambda: {"frames": 0, "frames_geometry_only": 0, "images_stale": 0,
+                                                "images_missing": 0, "crops_embedded": 0, "crops_skipped": 0})
+
+    def __post_init__(self):
+        if self.appearance is None:
+            from reidmot.online.appearance import AppearanceSettings
+
+            self.appearance = AppearanceSettings(model="none")
+        if self.image_size is None and self.calib is not None and self.config.box2d_source != "detection":
+            self.image_size = (1242, 375)
+        self.tracker = None
+        self._last_stamp: float | None = None
+        self._warned: set[str] = set()
+
+    # ------------------------------------------------------------------ helpers
+    def _ensure_tracker(self, image) -> None:
+        if self.tracker is not None:
+            return
+        if self.image_size is None and image is not None:
+            self.image_size = (int(image.shape[1]), int(image.shape[0]))
+        P2 = self.calib.P2 if self.calib is not None else None
+        self.tracker = make_tracker(self.config, P2=P2, image_size=self.image_size)
+
+    def _warn_once(self, key: str, message: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            warnings.warn(message, stacklevel=3)
+
+    def check_stamp(self, stamp: float) -> None:
+        """Raise :class:`StampError` unless ``stamp`` is finite and after the previous frame's."""
+        if not np.isfinite(stamp):
+            raise StampError(f"frame stamp {stamp!r} is not a finite number of seconds")
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            kind = "duplicate" if stamp == self._last_stamp else "out-of-order"
+            raise StampError(f"{kind} frame stamp {stamp:.9f} s: the previous frame was at {self._last_stamp:.9f} s "
+                             "(stamps must strictly increase; frame rejected)")
+
+    @property
+    def frames(self) -> int:
+        return self.info["frames"]
+
+    # ------------------------------------------------------------------ one frame
+    def step(self, frame: SensorFrame) -> FrameResult:
+        """Track one frame; see the module docstring. Raises :class:`StampError` for a bad stamp."""
+        stamp = float(frame.stamp)
+        self.check_stamp(stamp)
+        clock = time.perf_counter
+        lat = dict.fromkeys(STAGES, 0.0)
+        self._ensure_tracker(frame.image)
+        index = self.info["frames"] if frame.index is None else int(frame.index)
+
+        # 1. detect
+        t0 = clock()
+        dets = frame.detections
+        if dets is None:
+            if frame.points is not None and self.detector is not None:
+                if self.calib is None:
+                    raise ValueError("the LiDAR detector needs a calibration (Tr_velo_to_cam, R0_rect, P2)")
+                dets = self.detector.detect_scan(frame.points, self.calib, self.image_size)
+            else:
+                if frame.points is not None:
+                    self._warn_once("no_detector", "frames carry LiDAR points but the pipeline has no detector "
+                                    "and the frames no detections: nothing is tracked")
+                dets = Detections3D.empty()
+        lat["detect"] = clock() - t0
+
+        # 2-3. appearance
+        status = self._appearance_status(frame, dets)
+        if status == "used":
+            dets = self._embed(frame.image, dets, lat)
+        elif status in ("none", "stale") and self.embedder is not None:
+            self.info["frames_geometry_only"] += 1
+
+        # 4. track
+        t0 = clock()
+        tracks = self.tracker.update(dets, pose=frame.pose)
+        lat["track"] = clock() - t0
+
+        for k, v in lat.items():
+            self.stage_seconds[k] += v
+        self.info["frames"] += 1
+        self._last_stamp = stamp
+        return FrameResult(index, stamp, tracks, dets, {k: 1000.0 * v for k, v in lat.items()},
+                           status == "used", status)
+
+    def _appearance_status(self, frame: SensorFrame, dets: Detections3D) -> str:
+        if self.embedder is None:
+            return "no_embedder"
+        if len(dets) == 0:
+            return "no_detections"
+        if dets.embeddings is not None:
+            return "precomputed"
+        if frame.image is None:
+            self.info["images_missing"] += 1
+            self._warn_once("image_missing", "a frame with detections has no camera image: tracked on geometry alone "
+                            "(counted in Pipeline.info['images_missing'])")
+            return "none"
+        img_stamp = frame.stamp if frame.image_stamp is None else frame.image_stamp
+        if abs(float(img_stamp) - float(frame.stamp)) > self.max_image_delay:
+            self.info["images_stale"] += 1
+            self._warn_once("image_stale", f"camera image {abs(img_stamp - frame.stamp) * 1000:.0f} ms away from the "
+                            f"LiDAR frame (max_image_delay {self.max_image_delay * 1000:.0f} ms): tracked on geometry "
+                            "alone (counted in Pipeline.info['images_stale'])")
+            return "stale"
+        if self.calib is None:
+            raise ValueError("embedding crops needs the camera matrix P2 (calibration)")
+        return "used"
+
+    def _embed(self, image: np.ndarray, dets: Detections3D, lat: dict) -> Detections3D:
+        from reidmot.data.kitti_reid import normalize_aspect
+        from reidmot.geometry.projection import project_boxes_to_image
+        from reidmot.online.appearance import cut_detection_crops
+
+        s = self.appearance
+        clock = time.perf_counter
+        t0 = clock()
+        h, w = image.shape[:2]
+        boxes2d, valid = project_boxes_to_image(dets.boxes, self.calib.P2, (w, h))
+        if s.crop_aspect is not None and valid.any():
+            boxes2d[valid] = normalize_aspect(boxes2d[valid], s.crop_aspect)
+        crops, used = cut_detection_crops(image, boxes2d, valid, s.min_crop_height, s.min_crop_width)
+        t1 = clock()
+        emb = self.embedder.embed(crops) if crops else None
+        t2 = clock()
+        lat["project_crop"] = t1 - t0
+        lat["embed"] = t2 - t1
+        self.info["crops_embedded"] += int(used.sum())
+        self.info["crops_skipped"] += int(len(dets) - used.sum())
+        if emb is None:
+            return dets
+        rows = np.full((len(dets), emb.shape[1]), np.nan, dtype=np.float32)
+        rows[used] = emb
+        return Detections3D(dets.boxes, dets.scores, dets.labels, dets.boxes2d, dets.alphas, embeddings=rows,
+                            source=dets.source)
+
+    def latency_summary(self) -> dict:
+        """Mean milliseconds per frame of every stage over the frames seen so far."""
+        n = max(self.info["frames"], 1)
+        return {k: 1000.0 * v / n for k, v in self.stage_seconds.items()}

@@ -1,0 +1,100 @@
+"""The streaming Pipeline: one frame in, tracks out; the same answer as the KITTI runner; bad stamps rejected;
+missing or late images fall back to geometry."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from helpers_synth import make_dataset
+from test_appearance_pipeline import CountingEmbedder, paint_images
+
+from reidmot.data.detections import read_detections
+from reidmot.data.kitti import KittiTracking
+from reidmot.data.results import rows_from_tracks
+from reidmot.online.appearance import AppearanceSettings, _read_image, appearance_hook_factory
+from reidmot.online.pipeline import STAGES, Pipeline, SensorFrame, StampError
+from reidmot.online.run import RunSettings, track_run
+from reidmot.tracking.config import get_preset
+
+
+@pytest.fixture
+def dataset(tmp_path):
+    root, det = make_dataset(tmp_path / "kitti", frames=30, people=3, seed=3, miss=0.0)
+    paint_images(root, skip={5, 6})
+    return root, det
+
+
+def _stream(root, det, n=30):
+    seq = KittiTracking(root).sequence("0000")
+    dets = read_detections(det / "0000.txt")
+    for f in range(n):
+        yield f, dets[f], _read_image(seq.image_path(f))
+
+
+def test_streaming_with_images_equals_the_kitti_runner(dataset, tmp_path):
+    root, det = dataset
+    cfg = get_preset("default").replace(association="two_step", memory="ema", min_hits=1, ego_motion=False)
+    app = AppearanceSettings(model="color_histogram")
+    track_run(RunSettings(kitti_root=str(root), detections=str(det), split="0000"), cfg, tmp_path / "run",
+              frame_hook_factory=appearance_hook_factory(app, embedder=CountingEmbedder()), progress=False)
+    expected = (tmp_path / "run" / "data" / "0000.txt").read_text().splitlines()
+
+    calib = KittiTracking(root).sequence("0000").calibration()
+    emb = CountingEmbedder()
+    pipe = Pipeline(cfg, calib=calib, image_size=(1242, 375), embedder=emb, appearance=app)
+    rows, statuses = [], []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for f, d, img in _stream(root, det):
+            res = pipe.step(SensorFrame(stamp=100.0 + 0.1 * f, detections=d, image=img))
+            assert res.index == f and set(res.latency) == set(STAGES)
+            rows.extend(rows_from_tracks(f, res.tracks))
+            statuses.append(res.image_status)
+    got = [r.format() for r in rows if np.all(np.isfinite(r.box2d))]
+    assert got == expected
+    assert emb.calls == 28  # one batched call per frame that has an image
+    assert statuses[5] == statuses[6] == "none" and statuses.count("used") == 28
+    assert pipe.info["images_missing"] == 2 and pipe.info["frames_geometry_only"] == 2
+    assert sum("no camera image" in str(w.message) for w in caught) == 1  # one warning per condition
+    assert pipe.stage_seconds["embed"] > 0 and pipe.stage_seconds["track"] > 0
+
+
+def test_late_image_falls_back_to_geometry(dataset):
+    root, det = dataset
+    cfg = get_preset("paper").replace(association="two_step", min_hits=1)
+    calib = KittiTracking(root).sequence("0000").calibration()
+    emb = CountingEmbedder()
+    pipe = Pipeline(cfg, calib=calib, embedder=emb, max_image_delay=0.05)
+    frames = list(_stream(root, det, 3))
+    with pytest.warns(UserWarning, match="away from the LiDAR frame"):
+        late = pipe.step(SensorFrame(stamp=0.0, detections=frames[0][1], image=frames[0][2], image_stamp=0.06))
+    assert late.image_status == "stale" and late.detections.embeddings is None and emb.calls == 0
+    ok = pipe.step(SensorFrame(stamp=0.1, detections=frames[1][1], image=frames[1][2], image_stamp=0.14))
+    assert ok.image_status == "used" and ok.detections.embeddings is not None and emb.calls == 1
+    assert pipe.info["images_stale"] == 1
+
+
+def test_duplicate_and_out_of_order_stamps_are_rejected_without_changing_state(dataset):
+    root, det = dataset
+    pipe = Pipeline(get_preset("paper").replace(min_hits=1))
+    frames = list(_stream(root, det, 4))
+    first = pipe.step(SensorFrame(stamp=1.0, detections=frames[0][1]))
+    pipe.step(SensorFrame(stamp=1.1, detections=frames[1][1]))
+    with pytest.raises(StampError, match=r"duplicate frame stamp 1\.100000000 s.*previous frame was at 1\.100000000"):
+        pipe.step(SensorFrame(stamp=1.1, detections=frames[2][1]))
+    with pytest.raises(StampError, match="out-of-order frame stamp 1.050000000"):
+        pipe.step(SensorFrame(stamp=1.05, detections=frames[2][1]))
+    with pytest.raises(StampError, match="not a finite"):
+        pipe.step(SensorFrame(stamp=float("nan"), detections=frames[2][1]))
+    assert pipe.frames == 2 and pipe.tracker.frame_count == 2
+    res = pipe.step(SensorFrame(stamp=1.2, detections=frames[2][1]))
+    assert res.index == 2 and {t.track_id for t in res.tracks} == {t.track_id for t in first.tracks}
+
+
+def test_points_without_detector_warn_and_track_nothing():
+    pipe = Pipeline(get_preset("paper"))
+    with pytest.warns(UserWarning, match="no detector"):
+        res = pipe.step(SensorFrame(stamp=0.0, points=np.zeros((10, 4), np.float32)))
+    assert res.tracks == [] and len(res.detections) == 0
