@@ -19,14 +19,20 @@ _COMMAND_MODULES = {
     "reidmot.commands.detect": ("detect",),
     "reidmot.commands.reid": ("reid",),
     "reidmot.commands.study": ("study",),
+    "reidmot.commands.bag": ("bag",),
+    "reidmot.commands.ros": ("ros2",),
 }
-_OPTIONAL_DEPENDENCIES = ("torch", "torchvision", "onnxruntime", "onnx")
+# top-level module of an optional dependency → the extra that installs it
+_OPTIONAL_DEPENDENCIES = {"torch": "reid", "torchvision": "reid", "onnxruntime": "reid", "onnx": "reid",
+                          "rosbags": "ros", "rclpy": "ros", "rerun": "viz"}
 
 
 def _missing_dependency(name: str, dependency: str):
+    extra = _OPTIONAL_DEPENDENCIES.get(dependency.split(".")[0], "reid")
+
     def run(args) -> int:
         print(f"reidmot {name}: needs '{dependency}', which is not installed: "
-              f"pip install 'reidmot[reid]' (see the README)", file=sys.stderr)
+              f"pip install 'reidmot[{extra}]' (see the README)", file=sys.stderr)
         return 2
 
     return run
@@ -45,7 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             for name in names:
                 if name not in sub.choices:
-                    p = sub.add_parser(name, help=f"(needs {err.name}: pip install 'reidmot[reid]')")
+                    extra = _OPTIONAL_DEPENDENCIES[err.name.split(".")[0]]
+                    p = sub.add_parser(name, help=f"(needs {err.name}: pip install 'reidmot[{extra}]')")
                     p.set_defaults(func=_missing_dependency(name, err.name))
     return parser
 

@@ -33,6 +33,13 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                    help="processes rendering frames in parallel (the output does not depend on it)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--format", choices=("kitti", "rosbag2"), default="kitti",
+                   help="rosbag2: also write the sequence as a bag (LiDAR, image, CameraInfo, detections, odometry; "
+                        "needs reidmot[ros])")
+    p.add_argument("--bag", type=Path, default=None, help="bag folder for --format rosbag2 (default: <out>/bags/<seq>)")
+    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage for --format rosbag2")
+    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+                   help="write a rerun recording of the scene (points, image, ground-truth boxes; needs reidmot[viz])")
     p.set_defaults(func=run)
 
 
@@ -60,4 +67,17 @@ def run(args) -> int:
     if args.reid_crops is not None:
         info = export_reid_crops(res, args.reid_crops)
         print(f"  reid crops  {args.reid_crops} ({info})")
+    if args.format == "rosbag2":
+        try:
+            from reidmot.ros.bag import kitti_to_bag
+        except ModuleNotFoundError as err:
+            raise ValueError(f"--format rosbag2 needs {err.name}: pip install 'reidmot[ros]'") from err
+        bag = kitti_to_bag(res.root, args.seq, args.bag or Path(args.out) / "bags" / args.seq,
+                           detections=res.detections_path, poses=res.poses_path, storage=args.storage,
+                           images=not args.no_images, lidar=not args.no_lidar, num_frames=args.frames)
+        print(f"  rosbag2     {bag} ({args.storage})")
+    if args.rerun is not None:
+        from reidmot.viz.rerun_log import log_kitti_sequence
+
+        print(f"  rerun       {log_kitti_sequence(res.root, args.seq, args.rerun, num_frames=args.frames)}")
     return 0

@@ -1,0 +1,147 @@
+"""``reidmot bag run | from-kitti``: rosbag2 (MCAP / sqlite3) replay through the streaming pipeline, and
+KITTI-layout sequences converted to bags. Needs the ``ros`` extra (``rosbags``; no ROS install)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import rosbags  # noqa: F401  (the optional extra: a missing one is reported by cli.py)
+
+from reidmot.tracking.config import PRESETS
+
+
+def add_tracker_arguments(p: argparse.ArgumentParser) -> None:
+    """Tracker, ReID and detector options shared by ``bag run`` and ``ros2``."""
+    t = p.add_argument_group("tracker")
+    t.add_argument("--preset", default="default", choices=sorted(PRESETS), help="named tracker settings")
+    t.add_argument("--config", help="YAML file with TrackerConfig fields (instead of --preset)")
+    t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a TrackerConfig field (repeatable)")
+    a = p.add_argument_group("appearance (ReID)")
+    a.add_argument("--assoc", choices=("giou", "emb", "wsum", "two_step"), help="association strategy")
+    a.add_argument("--memory", choices=("window", "cma", "ema"), help="appearance memory")
+    a.add_argument("--emb-threshold", type=float)
+    a.add_argument("--reid-model", help="ReID model (osnet_x0_25, color_histogram, a checkpoint or .onnx)")
+    a.add_argument("--reid-weights", help="ReID weights file")
+    a.add_argument("--reid-backend", default="torch", choices=("torch", "onnx"))
+    a.add_argument("--reid-dim", type=int, default=None)
+    a.add_argument("--device", default="cpu")
+    d = p.add_argument_group("detector")
+    d.add_argument("--detector", default="none", choices=("none", "pointpillars"),
+                   help="pointpillars: detect in the LiDAR topic (else the detections topic is used)")
+    d.add_argument("--checkpoint", help="PointPillars checkpoint (OpenPCDet pointpillar_7728.pth)")
+    p.add_argument("--max-image-delay", type=float, default=0.05,
+                   help="largest |image stamp - LiDAR stamp| (seconds) at which the image is used")
+
+
+def build_components(args):
+    """``(config, detector, embedder, appearance settings, info)`` from the shared arguments."""
+    from reidmot.commands.tracking import config_from_args
+    from reidmot.online.appearance import AppearanceSettings
+
+    cfg = config_from_args(args)
+    info = {}
+    detector = embedder = None
+    app = AppearanceSettings(model=args.reid_model or "none", weights=args.reid_weights, backend=args.reid_backend,
+                             embedding_dim=args.reid_dim, device=args.device)
+    if args.reid_model:
+        if not cfg.uses_appearance:
+            print(f"note: --reid-model with association {cfg.association!r}: embeddings are computed but unused")
+        from reidmot.online.appearance import EmbedderFactory
+
+        embedder = EmbedderFactory(app).get()
+        info["reid"] = app.describe()
+    if args.detector == "pointpillars":
+        from reidmot.detection.detector import PointPillarsDetector
+
+        detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, score_format="logit")
+        info["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint}
+    return cfg, detector, embedder, app, info
+
+
+def _read_calib(path):
+    if path is None:
+        return None
+    from reidmot.data.calibration import read_calibration
+
+    return read_calibration(path)
+
+
+def cmd_run(args) -> int:
+    from reidmot.ros.bag import BagTopics, run_bag
+
+    cfg, detector, embedder, app, info = build_components(args)
+    if args.detector == "pointpillars" and not args.lidar_topic:
+        raise ValueError("--detector pointpillars needs --lidar-topic")
+    if args.detector == "none" and not args.detections_topic:
+        raise ValueError("give --detections-topic (precomputed 3D detections), or --lidar-topic with "
+                         "--detector pointpillars")
+    topics = BagTopics(lidar=args.lidar_topic, detections=args.detections_topic if args.detector == "none" else None,
+                       image=args.image_topic, camera_info=args.camera_info_topic, pose=args.pose_topic)
+    observer, rec = None, None
+    if args.rerun:
+        from reidmot.viz.rerun_log import RerunLogger
+
+        rec = RerunLogger(args.rerun, app_id="reidmot bag run")
+        observer = rec.observe
+    run_bag(args.bag, topics, cfg, args.out, seq_name=args.seq, detector=detector, embedder=embedder, appearance=app,
+            max_image_delay=args.max_image_delay, calib=_read_calib(args.calib), observer=observer, run_info=info)
+    if rec is not None:
+        print(f"rerun recording: {rec.close()}")
+    if args.kitti_root:
+        from reidmot.commands.tracking import _run_eval
+
+        _run_eval(args.out, args.kitti_root, args.split or args.seq, ("pedestrian",))
+    return 0
+
+
+def cmd_from_kitti(args) -> int:
+    from reidmot.ros.bag import kitti_to_bag
+
+    path = kitti_to_bag(args.kitti_root, args.seq, args.out, detections=args.detections, poses=args.poses,
+                        storage=args.storage, images=not args.no_images, lidar=not args.no_lidar,
+                        num_frames=args.frames, progress=not args.quiet)
+    print(f"bag: {path}")
+    return 0
+
+
+def register(sub) -> None:
+    from reidmot.ros.bag import DEFAULT_TOPICS
+
+    bag = sub.add_parser("bag", help="rosbag2 replay (MCAP/sqlite3) and conversion (needs reidmot[ros])")
+    bsub = bag.add_subparsers(dest="bag_command", metavar="BAG_COMMAND")
+    bsub.required = True
+
+    p = bsub.add_parser("run", help="replay a bag through the tracking pipeline → results folder + tracks bag",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--bag", required=True, help="rosbag2 folder (or .mcap / .db3 inside one)")
+    p.add_argument("--out", required=True, help="results folder (config.yaml, data/<seq>.txt, timing.json, tracks/)")
+    p.add_argument("--seq", default="0000", help="sequence name of the result file")
+    p.add_argument("--detections-topic", default=None,
+                   help=f"precomputed 3D detections (PointCloud2 table, docs/robot.md; written as "
+                        f"{DEFAULT_TOPICS['detections']})")
+    p.add_argument("--lidar-topic", default=None, help=f"PointCloud2 LiDAR scans (e.g. {DEFAULT_TOPICS['lidar']})")
+    p.add_argument("--image-topic", default=None, help=f"sensor_msgs/Image (e.g. {DEFAULT_TOPICS['image']})")
+    p.add_argument("--camera-info-topic", default=None,
+                   help=f"sensor_msgs/CameraInfo, p = P2, r = R0_rect (e.g. {DEFAULT_TOPICS['camera_info']})")
+    p.add_argument("--pose-topic", default=None, help=f"nav_msgs/Odometry or PoseStamped (e.g. {DEFAULT_TOPICS['pose']})")
+    p.add_argument("--calib", default=None, help="KITTI calibration file (instead of CameraInfo + /tf_static)")
+    p.add_argument("--kitti-root", default=None, help="evaluate against this KITTI-layout root's labels")
+    p.add_argument("--split", default=None, help="split/seqmap for the evaluation (default: --seq)")
+    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
+    add_tracker_arguments(p)
+    p.set_defaults(func=cmd_run)
+
+    p = bsub.add_parser("from-kitti", help="convert a KITTI-layout sequence to a rosbag2",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--kitti-root", required=True, help="KITTI tracking root (with training/) or a split folder")
+    p.add_argument("--seq", required=True, help="sequence name, e.g. 0016")
+    p.add_argument("--out", required=True, help="bag folder to write")
+    p.add_argument("--detections", default=None, help="detection file of the sequence (written as detections)")
+    p.add_argument("--poses", default=None, help="pose file of the sequence (written as odometry)")
+    p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
+    p.add_argument("--frames", type=int, default=None, help="first N frames only")
+    p.add_argument("--no-images", action="store_true")
+    p.add_argument("--no-lidar", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_from_kitti)

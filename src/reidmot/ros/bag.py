@@ -1,0 +1,329 @@
+"""rosbag2 (MCAP or sqlite3) replay and writing with ``rosbags`` — no ROS installation needed.
+
+* :func:`write_bag` / :func:`kitti_to_bag`: a KITTI-layout sequence (real or simulated) → a rosbag2 with
+  LiDAR clouds, camera images, CameraInfo, precomputed detections, odometry and the static LiDAR→camera
+  transform (topics :data:`DEFAULT_TOPICS`; encodings in :mod:`reidmot.ros.messages`).
+* :func:`run_bag`: replay a bag through the :class:`~reidmot.online.pipeline.Pipeline` and write the usual
+  results folder (``config.yaml``, ``data/<seq>.txt``, ``timing.json``) plus ``tracks/``, a rosbag2 (MCAP)
+  with the tracks as ``visualization_msgs/MarkerArray`` and as a track table, which Foxglove and
+  ``ros2 bag play`` open.
+
+The frame number of a result row is the index of the driving message (detections or LiDAR) in the bag.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from reidmot.ros import messages as M
+from reidmot.ros.sync import FrameSync
+
+#: topics written by :func:`write_bag` (and the defaults of ``reidmot bag run``)
+DEFAULT_TOPICS = {
+    "lidar": "/reidmot/points",
+    "detections": "/reidmot/detections",
+    "image": "/camera/image_raw",
+    "camera_info": "/camera/camera_info",
+    "pose": "/reidmot/odom",
+    "tf_static": "/tf_static",
+}
+TRACK_TOPICS = {"markers": "/reidmot/tracks/markers", "tracks": "/reidmot/tracks"}
+#: stamp of frame 0 in written bags (ns); frame f is at +f × period
+BASE_STAMP_NS = 1_700_000_000_000_000_000
+_STORAGE = {"mcap": "MCAP", "sqlite3": "SQLITE3"}
+
+
+def _writer(path: Path, storage: str):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    if storage not in _STORAGE:
+        raise ValueError(f"storage must be one of {sorted(_STORAGE)}, got {storage!r}")
+    return Writer(path, version=9, storage_plugin=getattr(StoragePlugin, _STORAGE[storage]))
+
+
+class BagWriter:
+    """Writes a rosbag2 atomically (into a temporary folder renamed at the end)."""
+
+    def __init__(self, path, storage: str = "mcap"):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self.path.parent)) / "bag"
+        self._w = _writer(self._tmp, storage)
+        self._w.open()
+        self._conns: dict[str, object] = {}
+
+    def write(self, topic: str, typename: str, msg, stamp_ns: int) -> None:
+        conn = self._conns.get(topic)
+        if conn is None:
+            conn = self._conns[topic] = self._w.add_connection(topic, typename, typestore=M.TYPESTORE)
+        self._w.write(conn, int(stamp_ns), M.serialize(msg, typename))
+
+    def close(self) -> Path:
+        self._w.close()
+        if self.path.exists():
+            shutil.rmtree(self.path)
+        self._tmp.rename(self.path)
+        shutil.rmtree(self._tmp.parent, ignore_errors=True)
+        return self.path
+
+
+def kitti_to_bag(kitti_root, seq_name: str, out, detections=None, poses=None, storage: str = "mcap",
+                 images: bool = True, lidar: bool = True, num_frames: int | None = None, period: float = 0.1,
+                 progress: bool = False) -> Path:
+    """Convert one KITTI-layout sequence (``training/{calib,image_02,velodyne}``) to a rosbag2.
+
+    Args:
+        detections: detection file (AB3DMOT or KITTI+score) written as the detections topic, or ``None``.
+        poses: pose file (3×4 per line, camera → first frame) written as odometry, or ``None``.
+    """
+    from reidmot.data.detections import read_detections
+    from reidmot.data.kitti import KittiTracking, read_poses
+    from reidmot.online.appearance import _read_image
+    from reidmot.online.run import _image_size
+
+    seq = KittiTracking(kitti_root).sequence(seq_name)
+    calib = seq.calibration()
+    n = num_frames if num_frames is not None else seq.num_frames()
+    dets = read_detections(detections, max_frame=n - 1) if detections else None
+    pose_arr = read_poses(poses) if poses else None
+    if pose_arr is not None and len(pose_arr) < n:
+        raise ValueError(f"{poses}: {len(pose_arr)} poses for the {n} frames of sequence {seq_name}")
+    size = _image_size(seq)
+    w = BagWriter(out, storage)
+    step = int(round(period * 1e9))
+    frames = range(n)
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, desc=f"bag {seq_name}", unit="frame")
+    for f in frames:
+        s = BASE_STAMP_NS + f * step
+        if f == 0:
+            w.write(DEFAULT_TOPICS["tf_static"], M.TF_MESSAGE, M.tf_static_msg(calib.Tr_velo_to_cam, s), s)
+        w.write(DEFAULT_TOPICS["camera_info"], M.CAMERA_INFO, M.camera_info_msg(calib, size, s), s)
+        if pose_arr is not None:
+            w.write(DEFAULT_TOPICS["pose"], M.ODOMETRY, M.odometry_msg(pose_arr[f], s), s)
+        if images:
+            img = _read_image(seq.image_path(f))
+            if img is not None:
+                w.write(DEFAULT_TOPICS["image"], M.IMAGE, M.image_to_msg(img, s), s)
+        if lidar and seq.velodyne_path(f).is_file():
+            w.write(DEFAULT_TOPICS["lidar"], M.POINTCLOUD2, M.points_to_cloud(seq.read_velodyne(f), s), s)
+        if dets is not None:
+            w.write(DEFAULT_TOPICS["detections"], M.POINTCLOUD2, M.detections_to_cloud(dets[f], s), s)
+    return w.close()
+
+
+# ---------------------------------------------------------------------- reading
+@dataclass
+class BagTopics:
+    """Which topics drive the pipeline. One of ``lidar``/``detections`` is needed; ``None`` = not used."""
+
+    lidar: str | None = None
+    detections: str | None = None
+    image: str | None = None
+    camera_info: str | None = None
+    pose: str | None = None
+    tf_static: str | None = DEFAULT_TOPICS["tf_static"]
+
+    @property
+    def driving(self) -> str:
+        return self.detections or self.lidar
+
+
+_EXPECTED = {"lidar": (M.POINTCLOUD2,), "detections": (M.POINTCLOUD2,), "image": (M.IMAGE,),
+             "camera_info": (M.CAMERA_INFO,), "pose": (M.ODOMETRY, M.POSE_STAMPED,
+                                                     "geometry_msgs/msg/PoseWithCovarianceStamped"),
+             "tf_static": (M.TF_MESSAGE,)}
+
+
+def _listing(available: dict, counts: dict) -> str:
+    return ", ".join(f"{t} [{ty}, {counts.get(t, 0)} msgs]" for t, ty in sorted(available.items())) or "no topics"
+
+
+def check_topics(bag_path, available: dict, counts: dict, topics: BagTopics) -> None:
+    """Raise ``ValueError`` naming the topic and listing the bag's topics for a missing topic or wrong type."""
+    if topics.driving is None:
+        raise ValueError("give --detections-topic or --lidar-topic: nothing drives the pipeline")
+    for role, expected in _EXPECTED.items():
+        topic = getattr(topics, role)
+        if topic is None or (role == "tf_static" and topic not in available):
+            continue
+        if topic not in available:
+            raise ValueError(f"{bag_path}: topic {topic} ({role}) is not in the bag; it has: "
+                             f"{_listing(available, counts)}")
+        if available[topic] not in expected:
+            raise ValueError(f"{bag_path}: topic {topic} ({role}) has type {available[topic]}, expected "
+                             f"{' or '.join(expected)}; the bag has: {_listing(available, counts)}")
+        if counts.get(topic, 0) == 0:
+            raise ValueError(f"{bag_path}: topic {topic} ({role}) has no messages; the bag has: "
+                             f"{_listing(available, counts)}")
+
+
+@dataclass
+class BagFrames:
+    """What :func:`read_bag_frames` found besides the frames."""
+
+    calib: object | None = None
+    image_size: tuple | None = None
+    skipped: list = field(default_factory=list)
+
+
+def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, tr_velo_to_cam=None,
+                    calib=None):
+    """``(BagFrames, generator of SensorFrame)`` for a bag. The calibration comes from ``calib`` if given, else
+    the first CameraInfo (+ ``tr_velo_to_cam``, else the bag's static transform velodyne→camera)."""
+    from rosbags.rosbag2 import Reader
+
+    from reidmot.online.pipeline import SensorFrame
+
+    bag_path = Path(bag_path)
+    if not bag_path.exists():
+        raise FileNotFoundError(f"bag not found: {bag_path}")
+    reader = Reader(bag_path)
+    reader.open()
+    available = {c.topic: c.msgtype for c in reader.connections}
+    counts: dict[str, int] = {}
+    for c in reader.connections:
+        counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
+    try:
+        check_topics(bag_path, available, counts, topics)
+    except ValueError:
+        reader.close()
+        raise
+    info = BagFrames()
+    conns = {c.topic: c for c in reader.connections}
+
+    def first(topic):
+        for conn, _, raw in reader.messages(connections=[conns[topic]]):
+            return M.deserialize(raw, conn.msgtype)
+        return None
+
+    if calib is None and topics.camera_info is not None:
+        tr = tr_velo_to_cam
+        if tr is None and topics.tf_static in conns:
+            tf = first(topics.tf_static)
+            for t in tf.transforms:
+                tr = M.transform_matrix(t)
+        info.calib, info.image_size = M.calibration_from_camera_info(first(topics.camera_info), tr)
+    elif calib is not None:
+        info.calib = calib
+    wanted = [conns[t] for t in (topics.driving, topics.image, topics.pose) if t is not None]
+    slop = int(round(max_image_delay * 1e9))
+
+    def frames():
+        sync = FrameSync(slop_ns=slop)
+        try:
+            for conn, _, raw in reader.messages(connections=wanted):
+                msg = M.deserialize(raw, conn.msgtype)
+                st = M.stamp_ns(msg)
+                if conn.topic == topics.image:
+                    sync.add_image(st, M.msg_to_image(msg))
+                elif conn.topic == topics.pose:
+                    sync.add_pose(st, M.pose_from_msg(msg, conn.msgtype))
+                else:
+                    sync.add(st, msg)
+                for fr in sync.pop(flush=topics.image is None):
+                    yield _sensor_frame(fr, topics, SensorFrame)
+            for fr in sync.pop(flush=True):
+                yield _sensor_frame(fr, topics, SensorFrame)
+        finally:
+            reader.close()
+
+    return info, frames()
+
+
+def _sensor_frame(fr, topics: BagTopics, SensorFrame):
+    kw = {}
+    if topics.detections is not None:
+        kw["detections"] = M.cloud_to_detections(fr.payload, source=f"{topics.detections} @ {fr.stamp} ns")
+    else:
+        kw["points"] = M.cloud_to_points(fr.payload)
+    return SensorFrame(stamp=fr.stamp * 1e-9, image=fr.image,
+                       image_stamp=None if fr.image_stamp is None else fr.image_stamp * 1e-9, pose=fr.pose, **kw)
+
+
+def percentiles(values_ms) -> dict:
+    a = np.asarray(values_ms, dtype=np.float64)
+    if a.size == 0:
+        return {"p50": float("nan"), "p95": float("nan"), "max": float("nan"), "mean": float("nan")}
+    return {"p50": float(np.percentile(a, 50)), "p95": float(np.percentile(a, 95)), "max": float(a.max()),
+            "mean": float(a.mean())}
+
+
+def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", detector=None, embedder=None,
+            appearance=None, max_image_delay: float = 0.05, tr_velo_to_cam=None, calib=None, frame_rate: float = 10.0,
+            observer=None, log=print, run_info: dict | None = None) -> dict:
+    """Replay a bag through the pipeline; write the results folder and ``tracks/``. Returns the timing summary."""
+    import warnings
+
+    import yaml
+
+    from reidmot.data.atomic import atomic_write_json, atomic_write_text
+    from reidmot.data.results import (
+        drop_rows_without_box2d,
+        filter_by_mean_score,
+        rows_from_tracks,
+        write_tracking_results,
+    )
+    from reidmot.online.pipeline import STAGES, Pipeline, StampError
+    from reidmot.ros.markers import MarkerBuilder
+
+    out = Path(out)
+    info, frames = read_bag_frames(bag_path, topics, max_image_delay, tr_velo_to_cam, calib)
+    if info.calib is None and (config.box2d_source != "detection" or embedder is not None or detector is not None):
+        what = ("box2d_source=" + repr(config.box2d_source)) if config.box2d_source != "detection" else (
+            "the ReID branch" if embedder is not None else "the LiDAR detector")
+        raise ValueError(f"{bag_path}: {what} needs the camera calibration: give --camera-info-topic "
+                         "(sensor_msgs/CameraInfo) or --calib FILE")
+    pipe = Pipeline(config, calib=info.calib, image_size=info.image_size, detector=detector, embedder=embedder,
+                    appearance=appearance, max_image_delay=max_image_delay)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "config.yaml", yaml.safe_dump(
+        {"tracker": config.to_dict(), "run": {"bag": str(bag_path), "topics": topics.__dict__, "sequence": seq_name,
+                                               "max_image_delay": max_image_delay, **(run_info or {})}},
+        sort_keys=False))
+    markers = MarkerBuilder(frame_rate=frame_rate)
+    tracks_bag = BagWriter(out / "tracks", "mcap")
+    rows, per_frame = [], {k: [] for k in (*STAGES, "total")}
+    index = 0
+    t0 = time.perf_counter()
+    try:
+        for frame in frames:
+            frame.index = index
+            try:
+                res = pipe.step(frame)
+            except StampError as err:
+                warnings.warn(f"{bag_path}: {topics.driving}: {err}", stacklevel=2)
+                info.skipped.append(frame.stamp)
+                continue
+            index += 1
+            rows.extend(rows_from_tracks(res.index, res.tracks))
+            for k, v in res.latency.items():
+                per_frame[k].append(v)
+            per_frame["total"].append(res.total_ms)
+            s = int(round(res.stamp * 1e9))
+            tracks_bag.write(TRACK_TOPICS["markers"], M.MARKER_ARRAY, markers.build(res.tracks, s), s)
+            tracks_bag.write(TRACK_TOPICS["tracks"], M.POINTCLOUD2,
+                             M.table_to_cloud(M.tracks_to_table(res.tracks), M.TRACK_FIELDS, s), s)
+            if observer is not None:
+                observer(res, frame, pipe)
+    finally:
+        tracks_bag.close()
+    wall = time.perf_counter() - t0
+    rows = filter_by_mean_score(rows, config.post_min_mean_score)
+    rows = drop_rows_without_box2d(rows)
+    write_tracking_results(out / "data" / f"{seq_name}.txt", rows)
+    timing = {"frames": index, "frames_rejected": len(info.skipped), "wall_seconds": wall,
+              "latency_ms": {k: percentiles(v) for k, v in per_frame.items()}, "pipeline": dict(pipe.info),
+              "ms_per_frame": pipe.latency_summary()}
+    atomic_write_json(out / "timing.json", timing)
+    log(f"replayed {index} frames of {bag_path} ({len(info.skipped)} rejected) in {wall:.1f} s; "
+        f"results {out / 'data' / (seq_name + '.txt')}, tracks bag {out / 'tracks'}")
+    return timing

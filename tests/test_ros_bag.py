@@ -1,0 +1,107 @@
+"""rosbag2 replay: a simulated scene written as a bag replays to the same KITTI results as the folder run;
+bad bags are named with what they hold. Skipped without the ``ros`` extra (rosbags)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags")
+
+from reidmot.cli import main  # noqa: E402
+from reidmot.ros import messages as M  # noqa: E402
+from reidmot.ros.bag import DEFAULT_TOPICS, BagTopics, BagWriter, read_bag_frames  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def sim_bag(tmp_path_factory):
+    out = tmp_path_factory.mktemp("simbag")
+    rc = main(["sim", "--scenario", "long_occlusion", "--frames", "30", "--seed", "3", "--out", str(out / "sim"),
+               "--width", "400", "--height", "150", "--azimuth-res", "1.0", "--quiet", "--workers", "1",
+               "--format", "rosbag2", "--storage", "sqlite3"])
+    assert rc == 0
+    return out / "sim"
+
+
+def test_simulated_bag_replays_to_the_folder_results(sim_bag, tmp_path, capsys):
+    root = sim_bag
+    assert main(["track", "--kitti-root", str(root), "--detections", str(root / "detections"), "--poses",
+                 str(root / "poses"), "--split", str(root / "evaluate_tracking.seqmap.sim"), "--preset", "default",
+                 "--out", str(tmp_path / "folder"), "--no-progress"]) == 0
+    folder = (tmp_path / "folder" / "data" / "0000.txt").read_text()
+    # the sqlite3 bag written by `sim --format rosbag2`, and an MCAP one from `bag from-kitti`
+    assert main(["bag", "from-kitti", "--kitti-root", str(root), "--seq", "0000", "--detections",
+                 str(root / "detections" / "0000.txt"), "--poses", str(root / "poses" / "0000.txt"),
+                 "--out", str(tmp_path / "mcap"), "--quiet"]) == 0
+    for bag in (root / "bags" / "0000", tmp_path / "mcap"):
+        out = tmp_path / f"bag_{bag.name}"
+        assert main(["bag", "run", "--bag", str(bag), "--detections-topic", DEFAULT_TOPICS["detections"],
+                     "--image-topic", DEFAULT_TOPICS["image"], "--camera-info-topic", DEFAULT_TOPICS["camera_info"],
+                     "--pose-topic", DEFAULT_TOPICS["pose"], "--preset", "default", "--out", str(out)]) == 0
+        got = (out / "data" / "0000.txt").read_text()
+        assert got == folder and len(got.splitlines()) > 30
+        # the tracks bag: one MarkerArray and one track table per frame, IDs as in the results
+        _, frames = read_bag_frames(out / "tracks", BagTopics(lidar="/reidmot/tracks"))
+        assert sum(1 for _ in frames) == 30
+    from rosbags.rosbag2 import Reader
+
+    with Reader(tmp_path / "bag_mcap" / "tracks") as r:
+        topics = {c.topic: c.msgtype for c in r.connections}
+        assert topics == {"/reidmot/tracks/markers": M.MARKER_ARRAY, "/reidmot/tracks": M.POINTCLOUD2}
+        rows_ids = {int(line.split()[1]) for line in folder.splitlines()}
+        marker_ids, deleted = set(), set()
+        for conn, _, raw in r.messages():
+            msg = M.deserialize(raw, conn.msgtype)
+            if conn.msgtype == M.MARKER_ARRAY:
+                for mk in msg.markers:
+                    (deleted if mk.action == 2 else marker_ids).add(mk.id)
+            else:
+                table = M.cloud_fields(msg)
+                assert set(table) == set(M.TRACK_FIELDS)
+        assert rows_ids <= marker_ids and deleted  # tracks that died were deleted
+
+
+def test_bad_bags_name_the_topic_and_list_the_bag(sim_bag, tmp_path, capsys):
+    bag = str(sim_bag / "bags" / "0000")
+    rc = main(["bag", "run", "--bag", bag, "--detections-topic", "/nope", "--out", str(tmp_path / "a")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "topic /nope (detections) is not in the bag" in err
+    assert "/reidmot/detections [sensor_msgs/msg/PointCloud2, 30 msgs]" in err and "/camera/image_raw" in err
+    rc = main(["bag", "run", "--bag", bag, "--detections-topic", DEFAULT_TOPICS["image"], "--out", str(tmp_path / "b")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "topic /camera/image_raw (detections) has type sensor_msgs/msg/Image, expected " \
+                       "sensor_msgs/msg/PointCloud2" in err
+    # box2d_source=detection_or_projection (preset default) needs P2: no camera info → clear error
+    rc = main(["bag", "run", "--bag", bag, "--detections-topic", DEFAULT_TOPICS["detections"], "--out",
+               str(tmp_path / "c")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "needs the camera calibration: give --camera-info-topic" in err
+    # a topic present but empty
+    w = BagWriter(tmp_path / "empty", "mcap")
+    w.write("/cloud", M.POINTCLOUD2, M.points_to_cloud(np.zeros((3, 4)), 5), 5)
+    w._w.add_connection("/cam_info", M.CAMERA_INFO, typestore=M.TYPESTORE)
+    w.close()
+    rc = main(["bag", "run", "--bag", str(tmp_path / "empty"), "--lidar-topic", "/cloud", "--detector",
+               "pointpillars", "--camera-info-topic", "/cam_info", "--out", str(tmp_path / "d")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "topic /cam_info (camera_info) has no messages" in err, err
+
+
+def test_message_codecs_round_trip():
+    from reidmot.data.detections import Detections3D
+
+    rng = np.random.default_rng(0)
+    d = Detections3D(np.column_stack([rng.normal(size=(5, 4)), rng.uniform(0.3, 2, (5, 3))]), scores=rng.normal(size=5),
+                     labels=["Pedestrian", "Car", "Cyclist", "Pedestrian", "Car"], boxes2d=rng.uniform(0, 100, (5, 4)),
+                     alphas=rng.normal(size=5))
+    back = M.cloud_to_detections(M.deserialize(M.serialize(M.detections_to_cloud(d, 7), M.POINTCLOUD2), M.POINTCLOUD2))
+    for a in ("boxes", "scores", "boxes2d", "alphas"):
+        assert np.array_equal(getattr(back, a), getattr(d, a))  # float64: bit-exact
+    assert list(back.labels) == list(d.labels)
+    img = rng.integers(0, 255, (7, 9, 3), dtype=np.uint8)
+    msg = M.deserialize(M.serialize(M.image_to_msg(img, 3), M.IMAGE), M.IMAGE)
+    assert np.array_equal(M.msg_to_image(msg), img)
+    msg.encoding = "bgr8"
+    assert np.array_equal(M.msg_to_image(msg), img[:, :, ::-1])
+    pts = rng.normal(size=(11, 4)).astype(np.float32)
+    assert np.array_equal(M.cloud_to_points(M.points_to_cloud(pts, 1)), pts)
