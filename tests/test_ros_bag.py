@@ -13,6 +13,12 @@ from reidmot.ros import messages as M  # noqa: E402
 from reidmot.ros.bag import DEFAULT_TOPICS, BagTopics, BagWriter, read_bag_frames  # noqa: E402
 
 
+def _has(module: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(module) is not None
+
+
 @pytest.fixture(scope="module")
 def sim_bag(tmp_path_factory):
     out = tmp_path_factory.mktemp("simbag")
@@ -35,9 +41,16 @@ def test_simulated_bag_replays_to_the_folder_results(sim_bag, tmp_path, capsys):
                  "--out", str(tmp_path / "mcap"), "--quiet"]) == 0
     for bag in (root / "bags" / "0000", tmp_path / "mcap"):
         out = tmp_path / f"bag_{bag.name}"
+        rerun = ["--rerun", str(out / "view.rrd")] if bag.name == "mcap" and _has("rerun") else []
         assert main(["bag", "run", "--bag", str(bag), "--detections-topic", DEFAULT_TOPICS["detections"],
                      "--image-topic", DEFAULT_TOPICS["image"], "--camera-info-topic", DEFAULT_TOPICS["camera_info"],
-                     "--pose-topic", DEFAULT_TOPICS["pose"], "--preset", "default", "--out", str(out)]) == 0
+                     "--pose-topic", DEFAULT_TOPICS["pose"], "--preset", "default", "--out", str(out), *rerun]) == 0
+        if rerun:
+            from reidmot.viz.rerun_log import read_entities
+
+            ent = read_entities(out / "view.rrd")
+            assert {"/world/tracks", "/camera/image", "/camera/image/tracks", "/bev/trails"} <= set(ent)
+            assert ent["/world/tracks"]["frames"] == set(range(30))
         got = (out / "data" / "0000.txt").read_text()
         assert got == folder and len(got.splitlines()) > 30
         # the tracks bag: one MarkerArray and one track table per frame, IDs as in the results

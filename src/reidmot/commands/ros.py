@@ -21,9 +21,7 @@ def cmd_ros2(args) -> int:
     if args.fastdds_profile:
         for var in ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE"):
             os.environ.setdefault(var, str(FASTDDS_PROFILE))
-    ros_args = list(args.ros_args or [])
-    if ros_args and ros_args[0] == "--":
-        ros_args = ros_args[1:]
+    ros_args = ["--ros-args", *args.ros_args] if args.ros_args else []
     return main(args=["reidmot_tracker", *ros_args])
 
 
@@ -33,5 +31,6 @@ def register(sub) -> None:
     p.add_argument("--fastdds-profile", action="store_true",
                    help=f"use {FASTDDS_PROFILE.name} (32 MiB shared-memory segment + UDP on 127.0.0.1) unless "
                         "FASTDDS_DEFAULT_PROFILES_FILE is already set")
-    p.add_argument("ros_args", nargs=argparse.REMAINDER, help="--ros-args -p name:=value ...")
+    p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
+                   help="ROS arguments, last: --ros-args -p name:=value -r old:=new ...")
     p.set_defaults(func=cmd_ros2)

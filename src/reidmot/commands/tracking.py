@@ -44,6 +44,9 @@ def add_track_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--out", required=True, help="results folder (config.yaml, data/<seq>.txt, timing.json…)")
     g.add_argument("--resume", action="store_true", help="skip sequences already written with the same config")
     g.add_argument("--no-progress", action="store_true")
+    g.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+                   help="write a rerun recording (points, image with 2D boxes, 3D boxes with IDs, BEV trails; "
+                        "needs reidmot[viz])")
     t = p.add_argument_group("tracker")
     t.add_argument("--preset", default="default", choices=sorted(PRESETS), help="named tracker settings")
     t.add_argument("--config", help="YAML file with TrackerConfig fields (instead of --preset)")
@@ -101,8 +104,16 @@ def _run_track(args) -> dict:
     elif cfg.uses_appearance:
         print(f"note: association {cfg.association!r} without --reid-model: no embeddings, geometry decides")
     print(f"tracker preset: {cfg.name}\n" + "\n".join(f"  {k}: {v}" for k, v in cfg.to_dict().items()))
+    rec = None
+    if getattr(args, "rerun", None):
+        from reidmot.viz.rerun_log import RerunLogger
+
+        rec = RerunLogger(args.rerun, app_id="reidmot run")
     timing = track_run(settings, cfg, args.out, detector=detector, frame_hook_factory=hook_factory,
-                       resume=args.resume, progress=not args.no_progress)
+                       resume=args.resume, progress=not args.no_progress,
+                       frame_observer_factory=rec.kitti_observer if rec is not None else None)
+    if rec is not None:
+        print(f"rerun recording: {rec.close()}")
     print(f"tracked {timing['frames']} frames, {timing['detections']} detections: "
           f"tracker {timing['tracker_fps']:.0f} frames/s, {timing['detections_per_second']:.0f} detections/s "
           f"(file I/O excluded)")
@@ -143,7 +154,7 @@ def cmd_demo(args) -> int:
     from reidmot.online.demo import run_demo
 
     run_demo(Path(args.out), frames=args.frames, seed=args.seed, scenario=args.scenario,
-             preset=args.preset, video=not args.no_video)
+             preset=args.preset, video=not args.no_video, rerun=args.rerun)
     return 0
 
 
@@ -171,5 +182,7 @@ def register(sub) -> None:
     p.add_argument("--scenario", default="long_occlusion")
     p.add_argument("--preset", default="default", choices=sorted(PRESETS))
     p.add_argument("--no-video", action="store_true")
+    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+                   help="write a rerun recording of the ReID run (needs reidmot[viz])")
     p.set_defaults(func=cmd_demo)
 

@@ -19,8 +19,11 @@ DEMO_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
 
 
 def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_occlusion",
-             preset: str = "default", video: bool = True, images: bool = True, lidar: bool = True) -> dict:
-    """Run the whole demo under ``out``; returns ``{run name: combined metrics}``."""
+             preset: str = "default", video: bool = True, images: bool = True, lidar: bool = True,
+             rerun=None) -> dict:
+    """Run the whole demo under ``out``; returns ``{run name: combined metrics}``. Every frame goes through the
+    streaming :class:`~reidmot.online.pipeline.Pipeline` (via :func:`track_run`); ``rerun`` (a ``.rrd`` path)
+    records the ReID run's frames."""
     from reidmot.sim import simulate
 
     out = Path(out)
@@ -40,11 +43,20 @@ def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_
     }
     results = {}
     print("[2/4] tracking")
+    rec = None
+    if rerun is not None:
+        from reidmot.viz.rerun_log import RerunLogger
+
+        rec = RerunLogger(rerun, app_id="reidmot demo")
     for i, (name, (cfg, hook)) in enumerate(runs.items()):
         run_dir = out / "runs" / f"run{i}"
-        timing = track_run(settings, cfg, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
+        observe = rec.kitti_observer if (rec is not None and i == len(runs) - 1) else None
+        timing = track_run(settings, cfg, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None,
+                           frame_observer_factory=observe)
         print(f"      {name}: tracker {timing['tracker_fps']:.0f} frames/s, {timing['total_ms_per_frame']:.2f} ms/frame in all")
         results[name] = run_dir
+    if rec is not None:
+        print(f"      rerun recording: {rec.close()}")
     print("[3/4] evaluating (TrackEval, KITTI 2D box, pedestrian)")
     table = {}
     for name, run_dir in results.items():

@@ -162,6 +162,7 @@ def track_run(
     resume: bool = False,
     progress: bool = True,
     log: Callable[[str], None] = print,
+    frame_observer_factory: Callable | None = None,
 ) -> dict:
     """Track every sequence of the split and write the results folder. Returns the timing summary.
 
@@ -171,6 +172,8 @@ def track_run(
         frame_hook_factory: optional ``f(seq, detections, num_frames) -> frame_hook`` (see
             :func:`track_sequence`); a hook with a ``stage_seconds`` dict (e.g. the appearance branch's
             projection/cropping and embedding times) has it added to the sequence's timing.
+        frame_observer_factory: optional ``f(seq) -> observer(FrameResult)`` called for every frame
+            (e.g. :meth:`reidmot.viz.rerun_log.RerunLogger.kitti_observer`).
     """
     out = Path(out_dir)
     kitti = KittiTracking(settings.kitti_root)
@@ -222,7 +225,9 @@ def track_run(
                 raise ValueError(f"{pose_file}: {len(poses)} poses for the {n} frames of sequence {name} "
                                  "(ego-motion compensation needs one pose per frame)")
         hook = frame_hook_factory(seq, dets, n) if frame_hook_factory is not None else None
-        res = track_sequence(seq, dets, config, n, poses=poses, frame_hook=hook, progress=progress)
+        observer = frame_observer_factory(seq) if frame_observer_factory is not None else None
+        res = track_sequence(seq, dets, config, n, poses=poses, frame_hook=hook, progress=progress,
+                             frame_observer=observer)
         stage_seconds = dict(res.stage_seconds)
         extra_info = {}
         if hook is not None and hasattr(hook, "stage_seconds"):

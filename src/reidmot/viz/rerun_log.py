@@ -1,0 +1,141 @@
+"""rerun recordings (``--rerun FILE.rrd``; the ``viz`` extra, rerun-sdk).
+
+Entities, all on the ``frame`` timeline (and ``stamp`` in seconds), 3D in the KITTI rectified camera frame
+(x right, y down, z forward):
+
+* ``world/lidar``        Points3D, the LiDAR scan mapped into the camera frame;
+* ``world/detections``   Boxes3D, this frame's 3D detections (grey);
+* ``world/tracks``       Boxes3D, the reported tracks, labelled and coloured (class id) by track ID;
+* ``camera/image``       Image, with ``camera/image/tracks`` (Boxes2D: the tracks projected through ``P2``);
+* ``bev/trails``         LineStrips2D, each track's bird's-eye-view path ``(x, z)`` so far; ``bev/tracks`` Points2D.
+
+Open with ``rerun FILE.rrd``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+
+from reidmot.geometry.projection import project_boxes_to_image
+
+
+def _box_parts(boxes: np.ndarray):
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+    centres = np.column_stack([b[:, 0], b[:, 1] - b[:, 6] / 2, b[:, 2]])
+    half = np.column_stack([b[:, 4], b[:, 6], b[:, 5]]) / 2
+    quats = np.column_stack([np.zeros(len(b)), np.sin(b[:, 3] / 2), np.zeros(len(b)), np.cos(b[:, 3] / 2)])
+    return centres, half, quats
+
+
+class RerunLogger:
+    """Logs pipeline frames to an ``.rrd`` file; :meth:`observe` takes ``(FrameResult, SensorFrame, Pipeline)``."""
+
+    def __init__(self, path, app_id: str = "reidmot", calib=None):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.rec = rr.RecordingStream(app_id)
+        self.rec.save(str(self.path))
+        self.calib = calib
+        self.trails: dict[int, list] = {}
+
+    def observe(self, res, frame=None, pipe=None) -> None:
+        calib = self.calib if self.calib is not None else getattr(pipe, "calib", None)
+        points = None if frame is None else frame.points
+        image = None if frame is None else frame.image
+        self.log_frame(res.index, res.stamp, res.tracks, res.detections, points=points, image=image, calib=calib)
+
+    def log_frame(self, index: int, stamp: float, tracks, detections=None, points=None, image=None, calib=None,
+                  entity: str = "world/tracks") -> None:
+        rec = self.rec
+        rec.set_time("frame", sequence=int(index))
+        rec.set_time("stamp", duration=float(stamp))
+        if points is not None and len(points):
+            xyz = calib.lidar_to_rect(points) if calib is not None else np.asarray(points)[:, :3]
+            rec.log("world/lidar", rr.Points3D(xyz, radii=0.02))
+        if detections is not None:
+            c, h, q = _box_parts(detections.boxes)
+            rec.log("world/detections", rr.Boxes3D(centers=c, half_sizes=h, quaternions=q, colors=[(160, 160, 160)]))
+        ids = np.array([int(t.track_id) for t in tracks], dtype=np.int64)
+        boxes = np.array([t.box for t in tracks], dtype=np.float64).reshape(-1, 7)
+        c, h, q = _box_parts(boxes)
+        labels = [str(i) for i in ids]
+        rec.log(entity, rr.Boxes3D(centers=c, half_sizes=h, quaternions=q, labels=labels, class_ids=ids))
+        if image is not None:
+            rec.log("camera/image", rr.Image(image))
+            if calib is not None:
+                b2, valid = project_boxes_to_image(boxes, calib.P2, (image.shape[1], image.shape[0]))
+                rec.log("camera/image/tracks", rr.Boxes2D(array=b2[valid], array_format=rr.Box2DFormat.XYXY,
+                                                          labels=[lb for lb, v in zip(labels, valid, strict=True) if v],
+                                                          class_ids=ids[valid]))
+        for i, b in zip(ids, boxes, strict=True):
+            self.trails.setdefault(int(i), []).append((b[0], b[2]))
+        live = [int(i) for i in ids]
+        rec.log("bev/trails", rr.LineStrips2D([np.array(self.trails[i]) for i in live], labels=labels,
+                                              class_ids=ids))
+        rec.log("bev/tracks", rr.Points2D(boxes[:, [0, 2]], labels=labels, class_ids=ids, radii=0.2))
+
+    def kitti_observer(self, seq):
+        """An observer for :func:`reidmot.online.run.track_sequence` that adds the sequence's image and scan."""
+        from reidmot.online.appearance import _read_image
+
+        calib = seq.calibration()
+        self.trails = {}
+
+        def observe(res) -> None:
+            f = res.index
+            pts = seq.read_velodyne(f) if seq.velodyne_path(f).is_file() else None
+            self.log_frame(f, res.stamp, res.tracks, res.detections, points=pts, image=_read_image(seq.image_path(f)),
+                           calib=calib)
+
+        return observe
+
+    def close(self) -> Path:
+        self.rec.flush()
+        self.rec.disconnect()
+        return self.path
+
+
+def log_kitti_sequence(root, seq_name: str, path, num_frames: int | None = None) -> Path:
+    """A KITTI-layout sequence (e.g. fresh from the simulator): scans, images and the ground-truth boxes with
+    their track IDs (as ``world/ground_truth``) and BEV trails."""
+    from types import SimpleNamespace
+
+    from reidmot.data.kitti import KittiTracking
+    from reidmot.online.appearance import _read_image
+
+    seq = KittiTracking(root).sequence(seq_name)
+    calib = seq.calibration()
+    labels = seq.labels() if seq.has_labels() else None
+    n = num_frames or seq.num_frames()
+    log = RerunLogger(path, app_id=f"reidmot sim {seq_name}", calib=calib)
+    for f in range(n):
+        tracks = []
+        if labels is not None:
+            rows = labels.in_frame(f)
+            for tid, box in zip(rows.track_id, rows.boxes, strict=True):
+                if tid >= 0:
+                    tracks.append(SimpleNamespace(track_id=int(tid), box=box))
+        pts = seq.read_velodyne(f) if seq.velodyne_path(f).is_file() else None
+        log.log_frame(f, f * 0.1, tracks, points=pts, image=_read_image(seq.image_path(f)), calib=calib,
+                      entity="world/ground_truth")
+    return log.close()
+
+
+def read_entities(path) -> dict[str, dict]:
+    """``{entity path: {"rows": n, "columns": [...], "frames": sorted frame numbers}}`` of a recording (reads it
+    back with rerun's chunk reader), for tests and checks."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, dict] = {}
+    for chunk in RrdReader(str(path)).stream():
+        batch = chunk.to_record_batch()
+        e = out.setdefault(chunk.entity_path, {"rows": 0, "columns": set(), "frames": set(), "batches": []})
+        e["rows"] += chunk.num_rows
+        e["columns"] |= set(batch.schema.names)
+        if "frame" in batch.schema.names:
+            e["frames"] |= set(batch.column("frame").to_pylist())
+        e["batches"].append(batch)
+    return out

@@ -1,0 +1,145 @@
+"""The ROS 2 node for real: start ``reidmot ros2`` in a subprocess, publish simulated frames (detections, images,
+CameraInfo) on the loopback interface only, and read the tracks back. Skipped without rclpy (the ``ros`` extra)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("rosbags")
+
+from reidmot.data.detections import Detections3D  # noqa: E402
+from reidmot.geometry.frames import Calibration  # noqa: E402
+from reidmot.online.pipeline import Pipeline, SensorFrame  # noqa: E402
+from reidmot.ros import messages as M  # noqa: E402
+from reidmot.tracking.config import get_preset  # noqa: E402
+
+P2 = np.array([[721.5377, 0.0, 609.5593, 44.85728], [0.0, 721.5377, 172.854, 0.2163791], [0.0, 0.0, 1.0, 0.002745884]])
+FRAMES = 36
+OCCLUDED = range(12, 23)  # person A unseen for 11 frames: survives with max_age 12, not with the preset's 10
+BASE = 1_700_000_000_000_000_000
+
+
+def scene():
+    rng = np.random.default_rng(7)
+    out = []
+    for f in range(FRAMES):
+        boxes = []
+        if f not in OCCLUDED:
+            boxes.append([-2.0 + 0.05 * f, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75])
+        boxes.append([2.5 - 0.04 * f, 1.6, 14.0, 0.0, 0.8, 0.6, 1.75])
+        b = np.array(boxes)
+        b[:, [0, 2]] += rng.normal(0, 0.02, (len(b), 2))
+        out.append(Detections3D(b, scores=np.full(len(b), 5.0)))
+    return out
+
+
+def offline_tracks(cfg):
+    pipe = Pipeline(cfg, calib=Calibration(P2=P2), image_size=(1242, 375))
+    return [M.tracks_to_table(pipe.step(SensorFrame(stamp=(BASE + f * 100_000_000) * 1e-9, detections=d)).tracks)
+            for f, d in enumerate(scene())]
+
+
+@pytest.fixture
+def ros_env(monkeypatch):
+    env = {"ROS_DOMAIN_ID": str(100 + os.getpid() % 100), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+           "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    monkeypatch.setenv("PYTHONPATH", src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return env
+
+
+def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path):
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+
+    log = open(tmp_path / "node.log", "w")  # noqa: SIM115
+    node_proc = subprocess.Popen(
+        [sys.executable, "-m", "reidmot.cli", "ros2", "--ros-args", "-p", "input_reliability:=reliable",
+         "-p", "image_topic:=/cam/image", "-p", "camera_info_topic:=/cam/info", "-p", "detections_topic:=/dets",
+         "-p", "max_age:=12", "-p", "ego_motion:=false", "-p", "sync_timeout:=5.0"],
+        stdout=log, stderr=subprocess.STDOUT)
+    rclpy.init()
+    node = rclpy.create_node("reidmot_test_publisher")
+    try:
+        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        pub_det = node.create_publisher(PointCloud2, "/dets", qos)
+        pub_img = node.create_publisher(Image, "/cam/image", qos)
+        pub_info = node.create_publisher(CameraInfo, "/cam/info", qos)
+        got: dict[int, np.ndarray] = {}
+        markers: list = []
+
+        def on_tracks(raw):
+            msg = M.deserialize(raw, M.POINTCLOUD2)
+            cols = M.cloud_fields(msg)
+            got[M.stamp_ns(msg)] = np.column_stack([cols[c] for c in M.TRACK_FIELDS]).reshape(-1, len(M.TRACK_FIELDS))
+
+        node.create_subscription(PointCloud2, "/reidmot/tracks", on_tracks, qos, raw=True)
+        from visualization_msgs.msg import MarkerArray
+
+        node.create_subscription(MarkerArray, "/reidmot/tracks/markers",
+                                 lambda raw: markers.append(M.deserialize(raw, M.MARKER_ARRAY)), qos, raw=True)
+
+        def spin_until(cond, timeout):
+            end = time.monotonic() + timeout
+            while not cond() and time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.05)
+                assert node_proc.poll() is None, (tmp_path / "node.log").read_text()
+            return cond()
+
+        assert spin_until(lambda: min(p.get_subscription_count() for p in (pub_det, pub_img, pub_info)) > 0
+                          and node.count_publishers("/reidmot/tracks") > 0, 60), (tmp_path / "node.log").read_text()
+        calib = Calibration(P2=P2)
+        image = np.zeros((375, 1242, 3), dtype=np.uint8)
+        info_sent = False
+        for f, dets in enumerate(scene()):
+            s = BASE + f * 100_000_000
+            pub_info.publish(M.serialize(M.camera_info_msg(calib, (1242, 375), s), M.CAMERA_INFO))
+            if not info_sent:  # the node tracks only once it has the calibration (box2d projection needs P2)
+                spin_until(lambda: False, 0.5)
+                info_sent = True
+            pub_img.publish(M.serialize(M.image_to_msg(image, s), M.IMAGE))
+            pub_det.publish(M.serialize(M.detections_to_cloud(dets, s), M.POINTCLOUD2))
+            assert spin_until(lambda s=s: s in got, 20), f"no tracks for frame {f}: " + (tmp_path / "node.log").read_text()
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        node_proc.terminate()
+        node_proc.wait(timeout=20)
+        log.close()
+
+    tables = [got[BASE + f * 100_000_000] for f in range(FRAMES)]
+    cfg = get_preset("default").replace(max_age=12, ego_motion=False)
+    expected = offline_tracks(cfg)
+    for f, (a, b) in enumerate(zip(tables, expected, strict=True)):
+        assert np.array_equal(a, b), f"frame {f}: node {a[:, :2]} vs offline {b[:, :2]}"
+    # person A (x < 0 before the occlusion) keeps its ID across it
+    before = tables[OCCLUDED.start - 1]
+    after = tables[OCCLUDED.stop + 1]
+    id_a = int(before[before[:, 1] < 0.5, 0][0])
+    id_b = int(before[before[:, 1] > 1.0, 0][0])
+    a_after = after[np.abs(after[:, 1] - (-2.0 + 0.05 * (OCCLUDED.stop + 1))) < 0.5]
+    assert int(a_after[0, 0]) == id_a and id_b in after[:, 0].astype(int) and id_a != id_b
+    assert {int(r[0]) for t in tables for r in t} == {id_a, id_b}
+    # with the preset's max_age (10) the same occlusion breaks A's identity: the parameter reached the tracker
+    short = offline_tracks(get_preset("default").replace(ego_motion=False))
+    assert len({int(r[0]) for t in short for r in t}) == 3
+    # markers: a box, a label and an arrow per track; colours fixed per ID
+    boxes = [m for ma in markers for m in ma.markers if m.ns == "box" and m.action == 0]
+    colours = {}
+    for m in boxes:
+        colours.setdefault(m.id, (m.color.r, m.color.g, m.color.b))
+        assert colours[m.id] == (m.color.r, m.color.g, m.color.b)
+    assert set(colours) == {id_a, id_b} and any(m.ns == "label" and m.text == str(id_a) for ma in markers
+                                                 for m in ma.markers)
