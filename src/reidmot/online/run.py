@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import time
 import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -41,7 +40,10 @@ from reidmot.data.results import (
     write_tracking_results,
 )
 from reidmot.tracking.config import TrackerConfig
-from reidmot.tracking.multiclass import build_tracker, needs_projection, uses_ego_motion
+from reidmot.tracking.multiclass import needs_projection, uses_ego_motion
+
+#: seconds between KITTI (and simulated) frames: 10 Hz
+FRAME_PERIOD = 0.1
 
 
 @dataclass
@@ -100,12 +102,15 @@ def track_sequence(
     frame_hook: Callable | None = None,
     progress: bool = False,
     classes: tuple[str, ...] | None = None,
+    frame_observer: Callable | None = None,
 ) -> SequenceOutput:
     """Run a fresh tracker (:func:`~reidmot.tracking.multiclass.build_tracker` for ``classes``) over
     frames ``0 … num_frames−1`` of one sequence.
 
     ``frame_hook(frame, detections) -> detections`` may attach embeddings (appearance pipeline);
-    its time is not counted as tracker time.
+    its time is not counted as tracker time. Every frame goes through one
+    :class:`~reidmot.online.pipeline.Pipeline` (stamp ``frame × FRAME_PERIOD``);
+    ``frame_observer(FrameResult)`` sees each frame's result (e.g. the rerun logger).
     """
     if detections.max_frame >= num_frames:
         raise ValueError(
@@ -116,9 +121,12 @@ def track_sequence(
     if needs_projection(config, classes):
         P2 = seq.calibration().P2
         image_size = _image_size(seq)
-    tracker = build_tracker(config, classes, P2=P2, image_size=image_size)
+    from reidmot.geometry.frames import Calibration
+    from reidmot.online.pipeline import Pipeline, SensorFrame
+
+    pipeline = Pipeline(config, calib=None if P2 is None else Calibration(P2=P2), image_size=image_size,
+                        classes=classes)
     rows = []
-    t_total = 0.0
     frames = range(num_frames)
     if progress:
         from tqdm import tqdm
@@ -129,10 +137,12 @@ def track_sequence(
         if frame_hook is not None:
             dets = frame_hook(f, dets)
         pose = poses[f] if (poses is not None and f < len(poses)) else None
-        t0 = time.perf_counter()
-        tracks = tracker.update(dets, pose=pose)
-        t_total += time.perf_counter() - t0
-        rows.extend(rows_from_tracks(f, tracks))
+        res = pipeline.step(SensorFrame(stamp=f * FRAME_PERIOD, detections=dets, pose=pose, index=f))
+        rows.extend(rows_from_tracks(f, res.tracks))
+        if frame_observer is not None:
+            frame_observer(res)
+    t_total = pipeline.stage_seconds["track"]
+    tracker = pipeline.tracker
     rows = _post_filter(rows, config, classes)
     rows = drop_rows_without_box2d(rows)
     return SequenceOutput(rows, num_frames, t_total, dict(tracker.stage_seconds), len(detections))
@@ -178,6 +188,7 @@ def track_run(
     resume: bool = False,
     progress: bool = True,
     log: Callable[[str], None] = print,
+    frame_observer_factory: Callable | None = None,
 ) -> dict:
     """Track every sequence of the split and write the results folder. Returns the timing summary.
 
@@ -187,6 +198,8 @@ def track_run(
         frame_hook_factory: optional ``f(seq, detections, num_frames) -> frame_hook`` (see
             :func:`track_sequence`); a hook with a ``stage_seconds`` dict (e.g. the appearance branch's
             projection/cropping and embedding times) has it added to the sequence's timing.
+        frame_observer_factory: optional ``f(seq) -> observer(FrameResult)`` called for every frame
+            (e.g. :meth:`reidmot.viz.rerun_log.RerunLogger.kitti_observer`).
     """
     out = Path(out_dir)
     kitti = KittiTracking(settings.kitti_root)
@@ -244,7 +257,9 @@ def track_run(
                 raise ValueError(f"{pose_file}: {len(poses)} poses for the {n} frames of sequence {name} "
                                  "(ego-motion compensation needs one pose per frame)")
         hook = frame_hook_factory(seq, dets, n) if frame_hook_factory is not None else None
-        res = track_sequence(seq, dets, config, n, poses=poses, frame_hook=hook, progress=progress, classes=classes)
+        observer = frame_observer_factory(seq) if frame_observer_factory is not None else None
+        res = track_sequence(seq, dets, config, n, poses=poses, frame_hook=hook, progress=progress,
+                             frame_observer=observer, classes=classes)
         stage_seconds = dict(res.stage_seconds)
         extra_info = {}
         if hook is not None and hasattr(hook, "stage_seconds"):
