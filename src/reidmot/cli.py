@@ -1,8 +1,10 @@
 """Command line: ``reidmot <command>``. A thin layer over the library.
 
 Every command lives in ``reidmot.commands.<module>`` (each module exposes ``register(subparsers)``),
-so this file stays small: ``track``, ``eval``, ``run``, ``demo`` (tracking/eval), ``sim`` (simulator),
+so this file stays small: ``track``, ``eval``, ``run``, ``tune``, ``demo`` (tracking/eval), ``sim`` (simulator),
 ``detect`` (LiDAR detector), ``reid`` (ReID training/evaluation/export/benchmarks), ``study``.
+Building the parser imports no torch (``reidmot --help`` stays fast); a command imports what it needs when it runs.
+Errors are one line on stderr with exit code 2; Ctrl-C is one line with exit code 130.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import sys
 # module path → registers one or more sub-commands; the names are listed so that a command whose
 # heavy dependency (torch) is missing still shows up and explains how to install it
 _COMMAND_MODULES = {
-    "reidmot.commands.tracking": ("track", "eval", "run", "demo"),
+    "reidmot.commands.tracking": ("track", "eval", "run", "tune", "demo"),
     "reidmot.commands.sim": ("sim",),
     "reidmot.commands.detect": ("detect",),
     "reidmot.commands.reid": ("reid",),
@@ -25,15 +27,28 @@ _OPTIONAL_DEPENDENCIES = ("torch", "torchvision", "onnxruntime", "onnx")
 
 def _missing_dependency(name: str, dependency: str):
     def run(args) -> int:
-        print(f"reidmot {name}: needs '{dependency}', which is not installed: "
-              f"pip install 'reidmot[reid]' (see the README)", file=sys.stderr)
+        from reidmot.commands.common import INSTALL_HINT
+
+        print(f"reidmot {name}: needs '{dependency}', which is not installed: {INSTALL_HINT}", file=sys.stderr)
         return 2
 
     return run
 
 
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("reidmot")
+    except Exception:  # not installed (PYTHONPATH checkout)
+        from reidmot import __version__
+
+        return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="reidmot", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"reidmot {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for mod_name, names in _COMMAND_MODULES.items():
@@ -50,13 +65,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(err: BaseException) -> str:
+    text = " ".join(str(err).split("\n")).strip()
+    if isinstance(err, KeyError) or not text:
+        text = f"{type(err).__name__}: {text}" if text else type(err).__name__
+    return text
+
+
 def main(argv=None) -> int:
+    from reidmot.log import setup_cli_logging
+
+    setup_cli_logging()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         rc = args.func(args)
-    except (FileNotFoundError, ValueError) as err:
-        print(f"reidmot {args.command}: error: {err}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print(f"reidmot {args.command}: interrupted; rerun with --resume to continue", file=sys.stderr)
+        return 130
+    except (OSError, ValueError) as err:  # FileNotFoundError, DataFormatError, UsageError, config errors…
+        print(f"reidmot {args.command}: error: {_one_line(err)}", file=sys.stderr)
         return 2
     return int(rc or 0)
 

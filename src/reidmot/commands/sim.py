@@ -18,9 +18,9 @@ def register(subparsers) -> None:
         "(training/{label_02,calib,image_02,velodyne}, poses/, detections/, evaluate_tracking.seqmap.sim).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--scenario", choices=SCENARIOS, default=DEFAULT_SCENARIO)
+    p.add_argument("--scenario", choices=SCENARIOS, default=DEFAULT_SCENARIO, help="which simulated scene")
     p.add_argument("--frames", type=int, default=150, help="number of frames (10 per second)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed (the scene and the sensor noise)")
     p.add_argument("--out", type=Path, required=True, help="output root (other sequences there are kept)")
     p.add_argument("--seq", default="0000", help="sequence name")
     p.add_argument("--no-images", action="store_true", help="do not render camera images")
@@ -39,8 +39,12 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from reidmot.sim import SimConfig, export_reid_crops, simulate
 
-    if args.frames < 1:
-        raise ValueError(f"--frames must be >= 1, got {args.frames}")
+    for flag, value, low in (("--frames", args.frames, 1), ("--width", args.width, 16), ("--height", args.height, 16),
+                             ("--workers", args.workers, 1)):
+        if value < low:
+            raise ValueError(f"{flag} must be >= {low}, got {value}")
+    if not 0.0 < args.azimuth_res <= 10.0:
+        raise ValueError(f"--azimuth-res must be in (0, 10] degrees, got {args.azimuth_res}")
     cfg = SimConfig(image_width=args.width, image_height=args.height, lidar_azimuth_res=args.azimuth_res)
     t0 = time.perf_counter()
     res = simulate(args.scenario, args.frames, args.seed, args.out, seq_name=args.seq, images=not args.no_images,

@@ -3,26 +3,25 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-from reidmot.tracking.config import PRESETS, TrackerConfig, get_preset
+from reidmot.tracking.config import PRESETS, TrackerConfig, get_preset, parse_overrides
 
 
-def _parse_value(text: str):
-    import yaml
-
-    return yaml.safe_load(text)
+def load_config(path) -> TrackerConfig:
+    """``--config FILE``: always a file (a missing one is an error, never parsed as YAML text)."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"--config {p}: file not found")
+    return TrackerConfig.from_yaml(p)
 
 
 def config_from_args(args) -> TrackerConfig:
-    """Preset (or YAML file), then ``--set key=value`` overrides, then the dedicated flags."""
-    cfg = TrackerConfig.from_yaml(args.config) if getattr(args, "config", None) else get_preset(args.preset)
-    changes = {}
-    for item in getattr(args, "set", None) or []:
-        if "=" not in item:
-            raise ValueError(f"--set expects key=value, got {item!r}")
-        k, v = item.split("=", 1)
-        changes[k.strip()] = _parse_value(v)
+    """Preset (or YAML file), then ``--set key=value`` overrides (coerced by each field's declared type), then
+    the dedicated flags."""
+    cfg = load_config(args.config) if getattr(args, "config", None) else get_preset(args.preset)
+    changes = parse_overrides(getattr(args, "set", None) or [])
     for flag, key in (("assoc", "association"), ("memory", "memory"), ("window", "window_size"),
                       ("ema_alpha", "ema_alpha"), ("wsum_weight", "wsum_weight"), ("emb_threshold", "emb_threshold")):
         v = getattr(args, flag, None)
@@ -33,35 +32,51 @@ def config_from_args(args) -> TrackerConfig:
     return cfg.replace(**changes) if changes else cfg
 
 
+def show_progress(args) -> bool:
+    """Progress bars only on a terminal (no carriage returns or escape codes in a log file or a pipe)."""
+    return not getattr(args, "no_progress", False) and sys.stderr.isatty()
+
+
 def add_track_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("data")
     g.add_argument("--kitti-root", required=True, help="KITTI tracking root (with training/) or a split folder")
     g.add_argument("--detections", help="folder of per-sequence detection files (AB3DMOT or KITTI+score)")
     g.add_argument("--split", default="val", help="val | train | trainval | seqmap file | 0001,0006 (default: val)")
     g.add_argument("--classes", default="Pedestrian", help="comma-separated detection classes to keep")
-    g.add_argument("--min-score", type=float, default=None, help="drop detections below this score")
+    g.add_argument("--min-score", type=float, default=None,
+                   help="drop detections below this score (in the unit of the detection files)")
+    g.add_argument("--score-scale", default="auto", choices=("auto", "logit", "probability"),
+                   help="scale of the detection scores: logit (PointRCNN), probability (in [0, 1]) or auto (default: "
+                        "logit when any score lies outside [0, 1], else an error asking which). Score thresholds are "
+                        "logits; probabilities are converted with ln(p / (1 - p))")
     g.add_argument("--poses", help="folder of per-sequence pose files (for --ego-motion)")
     g.add_argument("--out", required=True, help="results folder (config.yaml, data/<seq>.txt, timing.json…)")
-    g.add_argument("--resume", action="store_true", help="skip sequences already written with the same config")
-    g.add_argument("--no-progress", action="store_true")
+    g.add_argument("--resume", action="store_true",
+                   help="skip sequences already written with the same config and unchanged inputs (also continues an "
+                        "interrupted run)")
+    g.add_argument("--no-progress", action="store_true", help="no progress bars (they are off anyway when stderr is "
+                                                              "not a terminal)")
     t = p.add_argument_group("tracker")
     t.add_argument("--preset", default="default", choices=sorted(PRESETS), help="named tracker settings")
-    t.add_argument("--config", help="YAML file with TrackerConfig fields (instead of --preset)")
-    t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a TrackerConfig field (repeatable)")
+    t.add_argument("--config", help="YAML file with TrackerConfig fields (instead of --preset; e.g. from reidmot tune)")
+    t.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a TrackerConfig field, checked against its type (repeatable; null for None)")
     t.add_argument("--ego-motion", action="store_true", help="compensate ego-motion with --poses")
     a = p.add_argument_group("appearance (ReID)")
     a.add_argument("--assoc", choices=("giou", "emb", "wsum", "two_step"), help="association strategy")
     a.add_argument("--memory", choices=("window", "cma", "ema"), help="appearance memory")
     a.add_argument("--window", type=int, help="window gallery size N")
-    a.add_argument("--ema-alpha", type=float)
-    a.add_argument("--wsum-weight", type=float)
-    a.add_argument("--emb-threshold", type=float)
-    a.add_argument("--reid-model", help="ReID model name (e.g. osnet_x0_25, mobilenet_v2, colorhist)")
+    a.add_argument("--ema-alpha", type=float, help="EMA memory: weight alpha of the new detection's embedding (paper 0.9)")
+    a.add_argument("--wsum-weight", type=float, help="wsum: weight w of the geometric cost (paper 0.5)")
+    a.add_argument("--emb-threshold", type=float, help="accept an appearance match when the cosine similarity >= this")
+    a.add_argument("--reid-model",
+                   help="ReID model: a zoo name (osnet_x0_25, resnet18, mobilenet_v2, mgn…; needs the reid extra), "
+                        "color_histogram (no torch), a checkpoint .pt or an .onnx file")
     a.add_argument("--reid-weights", help="ReID weights file")
-    a.add_argument("--reid-backend", default="torch", choices=("torch", "onnx"))
+    a.add_argument("--reid-backend", default="torch", choices=("torch", "onnx"), help="inference backend")
     a.add_argument("--reid-dim", type=int, default=None, help="embedding size d of the ReID head")
     a.add_argument("--embed-cache", help="folder for cached embeddings (default: <out>/../.embed-cache)")
-    a.add_argument("--device", default="cpu")
+    a.add_argument("--device", default="cpu", help="torch device for the ReID network and the detector (cpu, cuda)")
     d = p.add_argument_group("detector")
     d.add_argument("--detector", default="file", choices=("file", "pointpillars"),
                    help="file: read --detections; pointpillars: run on the velodyne scans")
@@ -71,18 +86,57 @@ def add_track_arguments(p: argparse.ArgumentParser) -> None:
                         "presets' score thresholds use) or probability")
 
 
-def _run_track(args) -> dict:
+def _refuse_tuned_split(args) -> None:
+    """A preset written by ``reidmot tune`` is never run on the sequences it was tuned on."""
+    if not getattr(args, "config", None):
+        return
+    from reidmot.data.kitti import KittiTracking
+    from reidmot.online.tune import tuned_sequences
+
+    tuned = set(tuned_sequences(args.config))
+    if tuned:
+        overlap = sorted(tuned & set(KittiTracking(args.kitti_root).split(args.split)))
+        if overlap:
+            raise ValueError(f"--config {args.config} was tuned on sequence(s) {', '.join(overlap)} of --split "
+                             f"{args.split!r}: evaluate it on other sequences (e.g. --split val)")
+
+
+def parse_eval_classes(text: str) -> tuple[str, ...]:
+    from reidmot.online.run import EVAL_CLASSES
+
+    classes = tuple(c.strip().lower() for c in text.split(",") if c.strip())
+    bad = [c for c in classes if c not in EVAL_CLASSES]
+    if bad or not classes:
+        raise ValueError(f"--eval-classes {text!r}: expected a comma-separated list of {', '.join(EVAL_CLASSES)}")
+    return classes
+
+
+def _print_config(cfg: TrackerConfig, checked) -> None:
+    print(f"tracker preset: {cfg.name} (detection scores read as {checked.score_scale})\n"
+          + "\n".join(f"  {k}: {v}" for k, v in cfg.to_dict().items()))
+
+
+def _run_track(args, before_commit=None) -> dict:
+    from reidmot.commands.common import check_device
     from reidmot.online.run import RunSettings, track_run
 
     cfg = config_from_args(args)
     if args.detector == "file" and not args.detections:
         raise ValueError("--detections is required with --detector file")
+    _refuse_tuned_split(args)
     settings = RunSettings(
         kitti_root=args.kitti_root, detections=args.detections, split=args.split,
         classes=tuple(c.strip() for c in args.classes.split(",")), min_score=args.min_score, poses=args.poses,
+        score_scale=args.detector_score_format if args.detector == "pointpillars" else args.score_scale,
     )
     detector = None
+    uses_torch = args.detector == "pointpillars" or (cfg.uses_appearance and args.reid_model
+                                                     and args.reid_model not in ("color_histogram", "colorhist"))
+    if uses_torch:
+        check_device(args.device)
     if args.detector == "pointpillars":
+        from reidmot.commands.common import need_torch
+        need_torch("run --detector pointpillars")
         from reidmot.detection.detector import PointPillarsDetector
 
         detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device,
@@ -91,6 +145,9 @@ def _run_track(args) -> dict:
                                       "score_format": args.detector_score_format}
     hook_factory = None
     if cfg.uses_appearance and args.reid_model:
+        if uses_torch:
+            from reidmot.commands.common import need_torch
+            need_torch(f"--reid-model {args.reid_model}")
         from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
 
         app = AppearanceSettings(model=args.reid_model, weights=args.reid_weights, backend=args.reid_backend,
@@ -100,26 +157,38 @@ def _run_track(args) -> dict:
         hook_factory = appearance_hook_factory(app, settings)
     elif cfg.uses_appearance:
         print(f"note: association {cfg.association!r} without --reid-model: no embeddings, geometry decides")
-    print(f"tracker preset: {cfg.name}\n" + "\n".join(f"  {k}: {v}" for k, v in cfg.to_dict().items()))
+    def commit(stage):  # the summary first, then (run) the evaluation, then the folder is swapped in
+        import json
+
+        _print_timing(json.loads((Path(stage) / "timing.json").read_text()))
+        if before_commit is not None:
+            before_commit(stage)
+
     timing = track_run(settings, cfg, args.out, detector=detector, frame_hook_factory=hook_factory,
-                       resume=args.resume, progress=not args.no_progress)
-    print(f"tracked {timing['frames']} frames, {timing['detections']} detections: "
-          f"tracker {timing['tracker_fps']:.0f} frames/s, {timing['detections_per_second']:.0f} detections/s "
-          f"(file I/O excluded)")
-    stages = ", ".join(f"{k} {v:.3f}" for k, v in timing["ms_per_frame"].items())
-    print(f"ms/frame: {stages}")
+                       resume=args.resume, progress=show_progress(args), before_commit=commit,
+                       on_checked=lambda checked: _print_config(cfg, checked))
     print(f"results: {args.out}/data/")
     return timing
 
 
-def _run_eval(results, kitti_root, split, classes) -> dict:
+def _print_timing(timing: dict) -> None:
+    print(f"tracked {timing['frames']} frames, {timing['detections']} detections: "
+          f"tracker {timing['tracker_fps']:.0f} frames/s, {timing['detections_per_second']:.0f} detections/s "
+          f"(file I/O excluded)")
+    print("ms/frame: " + ", ".join(f"{k} {v:.3f}" for k, v in timing["ms_per_frame"].items()))
+
+
+def _run_eval(results, kitti_root, split, classes, allow_missing=False, force_split=False, title=None) -> dict:
     from reidmot.eval.kitti import format_table
     from reidmot.online.run import evaluate_run
 
-    metrics = evaluate_run(results, kitti_root, split, classes=classes)
+    lines = []
+    metrics = evaluate_run(results, kitti_root, split, classes=classes, allow_missing=allow_missing,
+                           force_split=force_split, log=lines.append)
     for cls, table in metrics.items():
-        print(format_table(table, title=f"{cls} — {results}"))
-    print(f"metrics: {Path(results) / 'metrics.json'}, {Path(results) / 'metrics.csv'}")
+        print(format_table(table, title=f"{cls} — {title or results}"))
+    for line in lines:
+        print(line.replace(str(results), str(title)) if title else line)
     return metrics
 
 
@@ -129,13 +198,18 @@ def cmd_track(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    _run_eval(args.results, args.kitti_root, args.split, tuple(c.lower() for c in args.eval_classes.split(",")))
+    _run_eval(args.results, args.kitti_root, args.split, parse_eval_classes(args.eval_classes),
+              allow_missing=args.allow_missing, force_split=args.force_split)
     return 0
 
 
 def cmd_run(args) -> int:
-    _run_track(args)
-    _run_eval(args.out, args.kitti_root, args.split, tuple(c.lower() for c in args.eval_classes.split(",")))
+    classes = parse_eval_classes(args.eval_classes)
+
+    def evaluate(stage):  # inside the staging folder: results and metrics are swapped in together
+        _run_eval(stage, args.kitti_root, None, classes, title=args.out)
+
+    _run_track(args, before_commit=evaluate)
     return 0
 
 
@@ -147,6 +221,27 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_tune(args) -> int:
+    from reidmot.online.tune import TUNABLE, tune_thresholds
+
+    cfg = config_from_args(args)
+    from reidmot.online.run import RunSettings
+
+    settings = RunSettings(kitti_root=args.kitti_root, detections=args.detections, split=args.split,
+                           classes=tuple(c.strip() for c in args.classes.split(",")), poses=args.poses,
+                           score_scale=args.score_scale)
+    if args.field not in TUNABLE:
+        raise ValueError(f"--field {args.field!r}: expected one of {', '.join(TUNABLE)}")
+    result = tune_thresholds(settings, cfg, args.out, field=args.field, metric=args.metric,
+                             values=[float(v) for v in args.values.split(",")] if args.values else None,
+                             evaluated_split=args.not_split, progress=show_progress(args))
+    print(result["table"])
+    print(f"best {args.field} = {result['best']} ({args.metric} {result['best_metric']:.2f} on split "
+          f"{args.split!r}); preset: {result['preset_path']}")
+    print(f"use it: reidmot run --config {result['preset_path']} --split val …")
+    return 0
+
+
 def register(sub) -> None:
     p = sub.add_parser("track", help="track a KITTI-layout dataset → results folder")
     add_track_arguments(p)
@@ -154,22 +249,41 @@ def register(sub) -> None:
 
     p = sub.add_parser("eval", help="evaluate a results folder with TrackEval (HOTA, CLEAR, Identity)")
     p.add_argument("--results", required=True, help="results folder (with data/<seq>.txt)")
-    p.add_argument("--kitti-root", required=True)
-    p.add_argument("--split", default="val")
+    p.add_argument("--kitti-root", required=True, help="KITTI tracking root with the ground truth (label_02)")
+    p.add_argument("--split", default=None,
+                   help="default: the split recorded in the folder's config.yaml; another one needs --force-split")
+    p.add_argument("--force-split", action="store_true",
+                   help="evaluate another split than the recorded one (writes metrics-<split>.json, never metrics.json)")
+    p.add_argument("--allow-missing", action="store_true",
+                   help="score missing result files as sequences without tracks (default: an error listing them)")
     p.add_argument("--eval-classes", default="pedestrian", help="TrackEval classes: pedestrian, car")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("run", help="track, then evaluate")
     add_track_arguments(p)
-    p.add_argument("--eval-classes", default="pedestrian")
+    p.add_argument("--eval-classes", default="pedestrian", help="TrackEval classes: pedestrian, car")
     p.set_defaults(func=cmd_run)
 
+    from reidmot.sim.scenarios import SCENARIOS
+
     p = sub.add_parser("demo", help="simulate a scene, track it, evaluate it (no download needed)")
-    p.add_argument("--out", default="results/demo")
-    p.add_argument("--frames", type=int, default=120)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--scenario", default="long_occlusion")
-    p.add_argument("--preset", default="default", choices=sorted(PRESETS))
-    p.add_argument("--no-video", action="store_true")
+    p.add_argument("--out", default="results/demo", help="output folder (default: results/demo)")
+    p.add_argument("--frames", type=int, default=120, help="frames to simulate (default: 120)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the scene (default: 0)")
+    p.add_argument("--scenario", default="long_occlusion", choices=SCENARIOS,
+                   help="simulated scenario (default: long_occlusion)")
+    p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="tracker preset (default: default)")
+    p.add_argument("--no-video", action="store_true", help="skip the annotated GIFs")
     p.set_defaults(func=cmd_demo)
 
+    p = sub.add_parser("tune", help="choose score thresholds on a split with ground truth → a preset YAML")
+    add_track_arguments(p)
+    p.set_defaults(split="train")
+    p.add_argument("--field", default="output_min_score",
+                   help="threshold to tune: output_min_score (default), birth_min_score or post_min_mean_score")
+    p.add_argument("--values", help="comma-separated candidates (in logits; default: quantiles of the detection scores)")
+    p.add_argument("--metric", default="HOTA", help="metric to maximise (default: HOTA)")
+    p.add_argument("--not-split", default="val",
+                   help="the split the preset will be evaluated on: tuning on any of its sequences is refused "
+                        "(default: val)")
+    p.set_defaults(func=cmd_tune)

@@ -25,6 +25,17 @@ from reidmot.geometry.boxes import boxes_from_kitti_hwlxyzr
 
 AB3DMOT_TYPES = {1: "Pedestrian", 2: "Car", 3: "Cyclist"}
 AB3DMOT_TYPE_IDS = {v: k for k, v in AB3DMOT_TYPES.items()}
+#: how the ``scores`` of detections are expressed; every score threshold of the tracker is a logit
+SCORE_SCALES = ("logit", "probability", "none")
+_PROB_EPS = 1e-6  # probabilities are clipped to [eps, 1 - eps] before the logit (p = 1 -> 13.8)
+
+
+def logit(p):
+    """``ln(p / (1 − p))`` (probabilities clipped to ``[1e-6, 1 − 1e-6]``): a probability as a logit."""
+    q = np.clip(np.asarray(p, dtype=np.float64), _PROB_EPS, 1.0 - _PROB_EPS)
+    return np.log(q) - np.log1p(-q)
+
+
 AB3DMOT_COLUMNS = ("frame", "type", "x1", "y1", "x2", "y2", "score", "h", "w", "l", "x", "y", "z", "ry", "alpha")
 
 
@@ -34,7 +45,11 @@ class Detections3D:
 
     Attributes:
         boxes: ``(n, 7)`` ``[x, y, z, ry, l, w, h]``, camera frame, bottom centre, metres/radians.
-        scores: ``(n,)`` detector confidences (any real scale; PointRCNN's are logits).
+        scores: ``(n,)`` detector confidences, held as **logits** (PointRCNN's scale, the unit of every score
+            threshold): with ``score_scale="probability"`` the given scores must lie in [0, 1] and are converted
+            with :func:`logit`; with ``scores=None`` there are no scores (``score_scale`` becomes ``"none"``,
+            the scores read 1.0, and a tracker with a score threshold refuses them).
+        score_scale: ``logit`` (default), ``probability`` (converted on construction) or ``none``.
         labels: ``(n,)`` class names (``"Pedestrian"``…).
         boxes2d: optional ``(n, 4)`` ``[x1, y1, x2, y2]`` image boxes in pixels (NaN where unknown).
         alphas: optional ``(n,)`` observation angles (radians).
@@ -50,6 +65,7 @@ class Detections3D:
     alphas: np.ndarray | None = None
     embeddings: np.ndarray | None = None
     source: str = field(default="", repr=False)
+    score_scale: str = "logit"
 
     def __post_init__(self):
         b = np.asarray(self.boxes, dtype=np.float64)
@@ -67,7 +83,22 @@ class Detections3D:
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(f"{self._where()}box {i} has a non-positive size (l, w, h) = {b[i, 4:7].tolist()}")
         self.boxes = b
+        if self.score_scale not in SCORE_SCALES:
+            raise ValueError(f"{self._where()}score_scale={self.score_scale!r}: expected one of {', '.join(SCORE_SCALES)}")
+        if self.scores is None:
+            self.score_scale = "none"
         self.scores = self._column(self.scores, "scores", np.ones(n), (n,))
+        if self.score_scale != "none" and not np.all(np.isfinite(self.scores)):
+            i = int(np.flatnonzero(~np.isfinite(self.scores))[0])
+            raise ValueError(f"{self._where()}score {i} is not finite: {self.scores[i]}")
+        if self.score_scale == "probability":
+            bad = (self.scores < 0.0) | (self.scores > 1.0)
+            if np.any(bad):
+                i = int(np.flatnonzero(bad)[0])
+                raise ValueError(f"{self._where()}score {i} = {self.scores[i]} is not a probability in [0, 1] "
+                                 "(score_scale='probability')")
+            self.scores = logit(self.scores)
+            self.score_scale = "logit"
         self.labels = np.asarray(
             self.labels if self.labels is not None else ["Pedestrian"] * n, dtype=object
         ).reshape(n)
@@ -108,6 +139,7 @@ class Detections3D:
             alphas=self.alphas[idx],
             embeddings=None if self.embeddings is None else self.embeddings[idx],
             source=self.source,
+            score_scale="none" if self.score_scale == "none" else "logit",
         )
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from reidmot.data.atomic import atomic_write_text
-from reidmot.data.errors import parse_number, token_rows
+from reidmot.data.errors import DataFormatError, parse_number, token_rows
 from reidmot.data.kitti import LABEL_COLUMNS
 
 
@@ -78,3 +78,33 @@ def read_tracking_results(path) -> list[ResultRow]:
         out.append(ResultRow(int(v[0]), int(v[1]), tok[2], v[5], np.array(v[6:10]),
                              np.array([x, y, z, ry, l, w, h]), v[17] if len(tok) == 18 else 1.0))
     return out
+
+
+def validate_tracking_results(path, num_frames: int | None = None) -> int:
+    """Check a result file before an evaluator reads it; returns its number of rows.
+
+    Every row is parsed with :func:`read_tracking_results` (17 or 18 columns, numbers where numbers belong:
+    a :class:`~reidmot.data.errors.DataFormatError` names file, line and field), frames and track ids must be
+    non-negative integers, frames below ``num_frames``, and the file must end with a newline: a last line
+    without one is a cut-off write (this project's writer always ends a row with a newline).
+    """
+    path = Path(path)
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if data and not data.endswith(b"\n"):
+        last = data.count(b"\n") + 1
+        raise DataFormatError(path, last, None, "the last line has no newline: the file was cut off while written")
+    names = (*LABEL_COLUMNS, "score")
+    rows = 0
+    for lineno, tok in token_rows(path, (17, 18), "17 or 18 columns"):
+        for i, t in enumerate(tok):
+            if i == 2:
+                continue
+            v = parse_number(path, lineno, names[i], t)
+            if i < 2 and (v != int(v) or v < 0):
+                raise DataFormatError(path, lineno, names[i], f"expected a non-negative integer, got {t!r}")
+            if i == 0 and num_frames is not None and v >= num_frames:
+                raise DataFormatError(path, lineno, "frame", f"frame {t} is beyond the sequence's last frame "
+                                                             f"{num_frames - 1}")
+        rows += 1
+    return rows

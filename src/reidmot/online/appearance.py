@@ -138,7 +138,7 @@ class AppearanceHook:
         if e is None or len(dets) == 0:
             return dets
         return Detections3D(dets.boxes, dets.scores, dets.labels, dets.boxes2d, dets.alphas, embeddings=e,
-                            source=dets.source)
+                            source=dets.source, score_scale=dets.score_scale)
 
 
 def compute_sequence_embeddings(

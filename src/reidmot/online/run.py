@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import re
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,16 +27,20 @@ import numpy as np
 import yaml
 
 from reidmot.data.atomic import atomic_write_json, atomic_write_text
-from reidmot.data.detections import SequenceDetections, read_detections
+from reidmot.data.detections import Detections3D, SequenceDetections, logit, read_detections
 from reidmot.data.kitti import KittiTracking, Sequence, read_poses, read_seqmap
 from reidmot.data.results import (
     drop_rows_without_box2d,
     filter_by_mean_score,
     rows_from_tracks,
+    validate_tracking_results,
     write_tracking_results,
 )
+from reidmot.log import WarnOnce, get_logger
 from reidmot.tracking.config import TrackerConfig
 from reidmot.tracking.tracker import Tracker
+
+_LOG = get_logger(__name__)
 
 
 @dataclass
@@ -50,6 +55,9 @@ class RunSettings:
         classes: detection classes to keep.
         min_score: drop detections below this score when reading (``None``: keep all).
         poses: folder with per-sequence pose files (``<seq>.txt``, 3×4 per line) for ego-motion.
+        score_scale: the scale of the detection files' scores: ``logit`` (PointRCNN), ``probability`` (in
+            [0, 1]) or ``auto`` (logit when any score lies outside [0, 1]; scores all in [0, 1] are an error
+            that asks for the scale). Scores are held as logits, the unit of every score threshold.
     """
 
     kitti_root: str
@@ -58,6 +66,7 @@ class RunSettings:
     classes: tuple[str, ...] = ("Pedestrian",)
     min_score: float | None = None
     poses: str | None = None
+    score_scale: str = "auto"
     extra: dict = field(default_factory=dict)
 
 
@@ -145,6 +154,199 @@ def _config_digest(config: TrackerConfig, settings: RunSettings) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+class RunInputError(ValueError):
+    """An input of a run is missing or malformed (raised before any sequence is tracked)."""
+
+
+SCORE_SCALES = ("auto", "logit", "probability")
+
+
+@dataclass
+class CheckedInputs:
+    """What :func:`check_inputs` read and resolved, so that tracking reads nothing twice."""
+
+    detections: dict  # {seq: SequenceDetections} (empty with a detector object)
+    poses: dict  # {seq: (n, 4, 4) array} (only with ego_motion and a poses folder)
+    score_scale: str  # "logit" or "probability" (of the detection files; stored as logits in memory)
+    max_score: float | None  # the highest detection score (logits), None without detections
+    warnings: list = field(default_factory=list)
+
+
+def _resolve_score_scale(requested: str, detections: dict, where: str) -> str:
+    """``logit`` / ``probability``: ``requested`` unless ``auto``; with ``auto`` any score outside [0, 1]
+    means logits, and scores that all lie in [0, 1] are ambiguous (an error that says what to state)."""
+    if requested not in SCORE_SCALES:
+        raise RunInputError(f"score scale {requested!r}: expected one of {', '.join(SCORE_SCALES)}")
+    if requested != "auto":
+        return requested
+    lo, hi, n = np.inf, -np.inf, 0
+    for sd in detections.values():
+        for d in sd.frames.values():
+            if len(d):
+                lo, hi, n = min(lo, float(d.scores.min())), max(hi, float(d.scores.max())), n + len(d)
+    if n == 0 or lo < 0.0 or hi > 1.0:
+        return "logit"
+    raise RunInputError(
+        f"{where}: all {n} detection scores lie in [0, 1] ({lo:.3g} … {hi:.3g}), so the score scale cannot be told "
+        "from the files: state it with --score-scale probability (or logit); score thresholds are logits "
+        "(PointRCNN's scale) and probabilities are converted with ln(p / (1 − p))")
+
+
+def check_inputs(settings: RunSettings, config: TrackerConfig, kitti: KittiTracking, lengths: dict,
+                 detector=None, appearance: bool = False) -> CheckedInputs:
+    """Check (and read) every input of a run before any sequence is tracked.
+
+    Detection files of every sequence (read and validated line by line, frames within the sequence), the
+    calibration when a 2D box is projected or appearance is on, the pose files (one pose per frame) with
+    ``ego_motion``, the image folders with appearance (a missing folder is a warning: geometry decides there),
+    the scans with a detector. Every missing file is listed in one error.
+    """
+    missing: list[str] = []
+    notes: list[str] = []
+    names = list(lengths)
+    seqs = {name: kitti.sequence(name) for name in names}
+    if detector is None:
+        if settings.detections is None:
+            raise RunInputError("no detections folder and no detector given")
+        det_dir = Path(settings.detections)
+        if not det_dir.is_dir():
+            raise FileNotFoundError(f"detections folder not found: {det_dir}")
+        missing += [str(det_dir / f"{n}.txt") for n in names if not (det_dir / f"{n}.txt").is_file()]
+    else:
+        for n, seq in seqs.items():
+            d = seq.root / "velodyne" / n
+            if not d.is_dir():
+                missing.append(f"{d}/ (LiDAR scans for the detector)")
+    if config.box2d_source != "detection" or appearance:
+        missing += [str(s.calib_path) for s in seqs.values() if not s.calib_path.is_file()]
+    use_poses = config.ego_motion and settings.poses is not None
+    if use_poses:
+        pdir = Path(settings.poses)
+        missing += [str(pdir / f"{n}.txt") for n in names if not (pdir / f"{n}.txt").is_file()]
+    if missing:
+        shown = missing[:12] + ([f"… and {len(missing) - 12} more"] if len(missing) > 12 else [])
+        raise FileNotFoundError(f"{len(missing)} input file(s) missing: " + ", ".join(shown))
+    if appearance:
+        no_images = [n for n, s in seqs.items() if not (s.root / "image_02" / n).is_dir()]
+        if no_images:
+            notes.append(f"appearance is on but {len(no_images)} of {len(names)} sequence(s) have no image folder "
+                         f"under {kitti.split_root / 'image_02'} ({', '.join(no_images)}): geometry decides there")
+    detections = {}
+    if detector is None:
+        for n, num in lengths.items():
+            detections[n] = read_detections(Path(settings.detections) / f"{n}.txt", classes=settings.classes,
+                                            min_score=None, max_frame=num - 1)
+    scale = _resolve_score_scale(settings.score_scale, detections, str(settings.detections))
+    max_score = None
+    for n, sd in detections.items():
+        sd = to_logit_scale(sd, scale)
+        if settings.min_score is not None:
+            sd = _drop_below(sd, settings.min_score, scale)
+        detections[n] = sd
+        for d in sd.frames.values():
+            if len(d):
+                m = float(d.scores.max())
+                max_score = m if max_score is None else max(max_score, m)
+    poses = {}
+    if use_poses:
+        for n, num in lengths.items():
+            pose_file = Path(settings.poses) / f"{n}.txt"
+            poses[n] = read_poses(pose_file)
+            if len(poses[n]) < num:
+                raise ValueError(f"{pose_file}: {len(poses[n])} poses for the {num} frames of sequence {n} "
+                                 "(ego-motion compensation needs one pose per frame)")
+    if max_score is not None:
+        for key in ("birth_min_score", "output_min_score", "post_min_mean_score"):
+            thr = getattr(config, key)
+            if thr is not None and max_score < thr:
+                notes.append(f"no detection score reaches {key}={thr} (the highest is {max_score:.3f} as a logit, "
+                             f"scores read as {scale}): nothing will be reported; check the score scale "
+                             "(--score-scale) or tune the thresholds (reidmot tune)")
+    return CheckedInputs(detections, poses, scale, max_score, notes)
+
+
+def to_logit_scale(sd: SequenceDetections, scale: str) -> SequenceDetections:
+    """The detections with their scores in logits (the unit of every score threshold)."""
+    if scale == "logit":
+        return sd
+    frames = {f: Detections3D(d.boxes, d.scores, d.labels, d.boxes2d, d.alphas, d.embeddings, source=d.source,
+                              score_scale=scale) for f, d in sd.frames.items()}
+    return SequenceDetections(frames, sd.path)
+
+
+def _drop_below(sd: SequenceDetections, min_score: float, scale: str) -> SequenceDetections:
+    """``--min-score`` is in the unit of the file; the scores in memory are logits."""
+    thr = float(logit(min_score)) if scale == "probability" else min_score
+    frames = {f: d.subset(d.scores >= thr) for f, d in sd.frames.items()}
+    return SequenceDetections({f: d for f, d in frames.items() if len(d)}, sd.path)
+
+
+def _staging_dir(out: Path) -> Path:
+    return out.parent / f".{out.name}.partial"
+
+
+def _is_results_folder(out: Path) -> bool:
+    """``out`` may be replaced: it does not exist, is empty, or is a results folder this project wrote."""
+    if not out.exists():
+        return True
+    if not out.is_dir():
+        return False
+    entries = {p.name for p in out.iterdir()}
+    return not entries or bool(entries & {"config.yaml", "state.json"})
+
+
+def _prepare_staging(out: Path, stage: Path, digest: str, resume: bool, log) -> dict:
+    """A clean staging folder, or (``resume``) the one an interrupted run left, or a copy of ``out``'s
+    sequences written with the same configuration. Returns the sequences already done."""
+    import shutil
+
+    def state_of(folder: Path) -> dict | None:
+        p = folder / "state.json"
+        if not p.is_file():
+            return None
+        try:
+            return json.loads(p.read_text())
+        except (OSError, ValueError):
+            return None
+
+    if resume:
+        st = state_of(stage)
+        if st is not None and st.get("digest") == digest:
+            return st.get("sequences", {})
+        st = state_of(out)
+        if st is not None and st.get("digest") == digest:
+            if stage.exists():
+                shutil.rmtree(stage)
+            (stage / "data").mkdir(parents=True)
+            done = {}
+            for name, info in st.get("sequences", {}).items():
+                src = out / "data" / f"{name}.txt"
+                if src.is_file():
+                    shutil.copy2(src, stage / "data" / src.name)
+                    done[name] = info
+            return done
+        if st is not None or state_of(stage) is not None:
+            log(f"resume: {out} was written with another configuration; tracking all sequences again")
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True)
+    return {}
+
+
+def _swap_in(stage: Path, out: Path) -> None:
+    """Replace ``out`` by the complete ``stage`` folder (two renames; the old folder is removed after)."""
+    import shutil
+
+    old = out.parent / f".{out.name}.old"
+    if old.exists():
+        shutil.rmtree(old)
+    if out.exists():
+        os.replace(out, old)
+    os.replace(stage, out)
+    if old.exists():
+        shutil.rmtree(old)
+
+
 def track_run(
     settings: RunSettings,
     config: TrackerConfig,
@@ -154,8 +356,15 @@ def track_run(
     resume: bool = False,
     progress: bool = True,
     log: Callable[[str], None] = print,
+    before_commit: Callable[[Path], None] | None = None,
+    on_checked: Callable[[CheckedInputs], None] | None = None,
 ) -> dict:
     """Track every sequence of the split and write the results folder. Returns the timing summary.
+
+    Every input is checked first (:func:`check_inputs`); the folder is then written under
+    ``.<out>.partial`` beside ``out`` and swapped in only when complete, so ``out`` always holds either the
+    previous complete run or the new one. An interrupted or failed run leaves the partial folder, which
+    ``resume`` continues.
 
     Args:
         detector: optional object with ``detect_sequence(seq, frames) -> SequenceDetections``
@@ -163,56 +372,54 @@ def track_run(
         frame_hook_factory: optional ``f(seq, detections, num_frames) -> frame_hook`` (see
             :func:`track_sequence`); a hook with a ``stage_seconds`` dict (e.g. the appearance branch's
             projection/cropping and embedding times) has it added to the sequence's timing.
+        before_commit: ``f(staging_folder)`` run on the complete staging folder before it is swapped in
+            (e.g. the evaluation of ``reidmot run``, so that metrics and results are replaced together).
+        on_checked: ``f(checked_inputs)`` called once the inputs passed their checks (e.g. to print the config).
     """
     out = Path(out_dir)
+    warn = WarnOnce(_LOG)
     kitti = KittiTracking(settings.kitti_root)
     lengths = sequence_lengths(kitti, settings.split)
+    if not _is_results_folder(out):
+        raise RunInputError(f"--out {out} exists and is not a results folder (no config.yaml): "
+                            "choose a new or empty folder")
+    checked = check_inputs(settings, config, kitti, lengths, detector=detector,
+                           appearance=frame_hook_factory is not None and config.uses_appearance)
+    for note in checked.warnings:
+        warn(note, note)
+    if config.ego_motion and settings.poses is None:
+        warn("no-poses", f"preset {config.name!r} compensates ego-motion but no poses folder was given "
+                         "(--poses DIR): tracking in the camera frame")
+    if on_checked is not None:
+        on_checked(checked)
     digest = _config_digest(config, settings)
-    state_path = out / "state.json"
-    done: dict = {}
-    if resume and state_path.is_file():
-        state = json.loads(state_path.read_text())
-        if state.get("digest") == digest:
-            done = state.get("sequences", {})
-        else:
-            log(f"resume: {out} was written with another configuration; tracking all sequences again")
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "config.yaml", yaml.safe_dump(
-        {"tracker": config.to_dict(), "run": asdict(settings), "digest": digest}, sort_keys=False))
+    stage = _staging_dir(out)
+    done = _prepare_staging(out, stage, digest, resume, log)
+    atomic_write_text(stage / "config.yaml", yaml.safe_dump(
+        {"tracker": config.to_dict(), "run": asdict(settings), "score_scale": checked.score_scale,
+         "digest": digest}, sort_keys=False))
     seq_iter = list(lengths.items())
+    skipped = [name for name, _ in seq_iter
+               if name in done and done[name].get("inputs") == _input_stamp(settings, name)
+               and (stage / "data" / f"{name}.txt").is_file()]
+    if resume and skipped:
+        log(f"resume: skipped {len(skipped)} sequence(s) already written with this configuration and "
+            f"unchanged inputs: {', '.join(skipped)}")
     if progress:
         from tqdm import tqdm
 
         seq_iter = tqdm(seq_iter, desc="sequences", unit="seq")
-    per_seq = dict(done)
-    warned_no_poses = False
+    per_seq = {k: v for k, v in done.items() if k in skipped}
     for name, n in seq_iter:
         inputs = _input_stamp(settings, name)
-        if name in done and done[name].get("inputs") == inputs and (out / "data" / f"{name}.txt").is_file():
+        if name in skipped:
             continue
         seq = kitti.sequence(name)
         if detector is not None:
             dets = detector.detect_sequence(seq, range(n))
         else:
-            if settings.detections is None:
-                raise ValueError("no detections folder and no detector given")
-            det_path = Path(settings.detections) / f"{name}.txt"
-            dets = read_detections(det_path, classes=settings.classes, min_score=settings.min_score, max_frame=n - 1)
-        poses = None
-        if config.ego_motion and settings.poses is None:
-            if not warned_no_poses:
-                warnings.warn(f"preset {config.name!r} compensates ego-motion but no poses folder was given "
-                              "(--poses DIR): tracking in the camera frame", stacklevel=2)
-                log(f"warning: no --poses: ego-motion compensation of preset {config.name!r} is off")
-                warned_no_poses = True
-        elif config.ego_motion:
-            pose_file = Path(settings.poses) / f"{name}.txt"
-            if not pose_file.is_file():
-                raise FileNotFoundError(f"pose file not found: {pose_file}")
-            poses = read_poses(pose_file)
-            if len(poses) < n:
-                raise ValueError(f"{pose_file}: {len(poses)} poses for the {n} frames of sequence {name} "
-                                 "(ego-motion compensation needs one pose per frame)")
+            dets = checked.detections[name]
+        poses = checked.poses.get(name) if config.ego_motion else None
         hook = frame_hook_factory(seq, dets, n) if frame_hook_factory is not None else None
         res = track_sequence(seq, dets, config, n, poses=poses, frame_hook=hook, progress=progress)
         stage_seconds = dict(res.stage_seconds)
@@ -220,15 +427,23 @@ def track_run(
         if hook is not None and hasattr(hook, "stage_seconds"):
             stage_seconds.update(hook.stage_seconds)
             extra_info = dict(getattr(hook, "info", {}))
-        write_tracking_results(out / "data" / f"{name}.txt", res.rows)
+        write_tracking_results(stage / "data" / f"{name}.txt", res.rows)
         per_seq[name] = {
             "frames": n, "detections": res.num_detections, "tracker_seconds": res.tracker_seconds,
             "stage_seconds": stage_seconds, "rows": len(res.rows), "inputs": inputs,
             **({"appearance": extra_info} if extra_info else {}),
         }
-        atomic_write_json(state_path, {"digest": digest, "sequences": per_seq})
+        atomic_write_json(stage / "state.json", {"digest": digest, "sequences": per_seq})
+    atomic_write_json(stage / "state.json", {"digest": digest, "sequences": per_seq})
     timing = summarise_timing(per_seq)
-    atomic_write_json(out / "timing.json", timing)
+    atomic_write_json(stage / "timing.json", timing)
+    if sum(v.get("rows", 0) for v in per_seq.values()) == 0:
+        warn("no-tracks", f"the run reported no tracks at all ({timing['detections']} detections in "
+                          f"{timing['frames']} frames, preset {config.name!r}): check the score scale and the "
+                          "score thresholds (output_min_score, birth_min_score, post_min_mean_score)")
+    if before_commit is not None:
+        before_commit(stage)
+    _swap_in(stage, out)
     return timing
 
 
@@ -266,18 +481,85 @@ def summarise_timing(per_seq: dict) -> dict:
     }
 
 
-def evaluate_run(out_dir, kitti_root, split: str, classes=("pedestrian",)) -> dict:
-    """Evaluate a results folder and write ``metrics.json`` / ``metrics.csv`` beside it."""
+EVAL_CLASSES = ("pedestrian", "car")  # what TrackEval's Kitti2DBox evaluates
+
+
+def recorded_split(out_dir) -> str | None:
+    """The split a results folder was tracked on (``run.split`` of its ``config.yaml``), or ``None``."""
+    p = Path(out_dir) / "config.yaml"
+    if not p.is_file():
+        return None
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise ValueError(f"{p}: not valid YAML ({str(err).splitlines()[0]})") from None
+    run = data.get("run") if isinstance(data, dict) else None
+    split = run.get("split") if isinstance(run, dict) else None
+    return None if split is None else str(split)
+
+
+def _split_tag(split: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", Path(str(split)).name.replace("evaluate_tracking.seqmap.", "")).strip("_")
+
+
+def evaluate_run(out_dir, kitti_root, split: str | None = None, classes=("pedestrian",), allow_missing: bool = False,
+                 force_split: bool = False, log: Callable[[str], None] | None = None) -> dict:
+    """Evaluate a results folder and write ``metrics.json`` / ``metrics.csv`` beside it.
+
+    ``split=None`` evaluates the split recorded in the folder's ``config.yaml``. Another split (other sequences)
+    is an error unless ``force_split``; its metrics go to ``metrics-<split>.json`` / ``.csv`` and never replace
+    those of the recorded split. Every result file is read with the project's reader first (file, line and
+    field of a bad value, a cut-off last line, frames beyond the sequence); a missing result file is an error
+    listing them all unless ``allow_missing`` (then it counts as a sequence without tracks).
+    """
     from reidmot.eval.kitti import evaluate_kitti, metrics_to_csv
 
     out = Path(out_dir)
     data = out / "data"
     if not data.is_dir():
         raise FileNotFoundError(f"no results in {out} (expected {data}/<seq>.txt)")
+    bad = [c for c in classes if c not in EVAL_CLASSES]
+    if bad:
+        raise ValueError(f"unknown evaluation class(es) {', '.join(map(repr, bad))}: "
+                         f"TrackEval's Kitti2DBox evaluates {', '.join(EVAL_CLASSES)}")
     kitti = KittiTracking(kitti_root)
+    recorded = recorded_split(out)
+    if split is None:
+        if recorded is None:
+            raise ValueError(f"{out} has no config.yaml recording its split: give --split")
+        split = recorded
     lengths = sequence_lengths(kitti, split)
+    name = "metrics"
+    if recorded is not None and str(split) != recorded:
+        rec_seqs = sorted(sequence_lengths(kitti, recorded)) if _split_resolvable(kitti, recorded) else None
+        if rec_seqs != sorted(lengths):
+            if not force_split:
+                raise ValueError(f"{out} was tracked on split {recorded!r} (config.yaml) but --split {split!r} was "
+                                 "asked for: leave --split out to evaluate the recorded split, or add --force-split "
+                                 f"(writes metrics-{_split_tag(split)}.json)")
+            name = f"metrics-{_split_tag(split)}"
+    missing = [s for s in lengths if not (data / f"{s}.txt").is_file()]
+    if missing and not allow_missing:
+        raise FileNotFoundError(f"{len(missing)} result file(s) missing in {data}: {', '.join(missing)} "
+                                "(--allow-missing scores them as sequences without tracks)")
+    for s, n in lengths.items():
+        if s not in missing:
+            validate_tracking_results(data / f"{s}.txt", n)
+    if missing:
+        _LOG.warning(f"{len(missing)} result file(s) missing in {data} scored as sequences without tracks: "
+                     f"{', '.join(missing)}")
     metrics = evaluate_kitti(data, kitti.split_root / "label_02", lengths, classes=classes)
-    atomic_write_json(out / "metrics.json", metrics)
+    atomic_write_json(out / f"{name}.json", metrics)
     first = next(iter(metrics.values()))
-    atomic_write_text(out / "metrics.csv", metrics_to_csv(first))
+    atomic_write_text(out / f"{name}.csv", metrics_to_csv(first))
+    if log is not None:
+        log(f"metrics: {out / (name + '.json')}, {out / (name + '.csv')}")
     return metrics
+
+
+def _split_resolvable(kitti: KittiTracking, split: str) -> bool:
+    try:
+        kitti.split(split)
+        return True
+    except (FileNotFoundError, ValueError):
+        return False

@@ -14,6 +14,9 @@ Every field has a unit and a meaning; presets are plain instances:
 from __future__ import annotations
 
 import dataclasses
+import math
+import types
+import typing
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -139,24 +142,150 @@ class TrackerConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> TrackerConfig:
+    def from_dict(cls, d: dict, where: str = "") -> TrackerConfig:
+        """A config from a mapping; every value is checked against its field's declared type (:func:`coerce_field`)."""
         names = {f.name for f in fields(cls)}
         unknown = set(d) - names
         if unknown:
-            raise ValueError(f"unknown tracker parameter(s): {', '.join(sorted(unknown))}")
-        return cls(**d)
+            raise ValueError(f"{where}unknown tracker parameter(s): {', '.join(sorted(unknown))}")
+        return cls(**{k: coerce_field(cls, k, v, where=where) for k, v in d.items()})
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
     @classmethod
     def from_yaml(cls, text_or_path) -> TrackerConfig:
+        """A config from YAML text or a ``.yaml``/``.yml`` file (a missing file is an error, not YAML text).
+
+        The document is either the fields themselves or a mapping with a ``tracker`` key (a run's
+        ``config.yaml``, a ``reidmot tune`` preset). Errors name the file (and line).
+        """
         p = Path(str(text_or_path))
-        text = p.read_text() if p.suffix in (".yaml", ".yml") and p.is_file() else str(text_or_path)
-        data = yaml.safe_load(text) or {}
+        is_path = p.suffix in (".yaml", ".yml") or "\n" not in str(text_or_path) and p.exists()
+        if is_path:
+            if not p.is_file():
+                raise FileNotFoundError(f"config file not found: {p}")
+            text, where = p.read_text(), str(p)
+        else:
+            text, where = str(text_or_path), "<yaml>"
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as err:
+            mark = getattr(err, "problem_mark", None)
+            line = f":{mark.line + 1}" if mark is not None else ""
+            problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+            raise ValueError(f"{where}{line}: not valid YAML: {problem}") from None
+        data = data or {}
+        if not isinstance(data, dict):
+            raise ValueError(f"{where}: expected a mapping of TrackerConfig fields, got {type(data).__name__}")
         if "tracker" in data and isinstance(data["tracker"], dict):
             data = data["tracker"]
-        return cls.from_dict(data)
+        return cls.from_dict(data, where=f"{where}: ")
+
+
+# --- --set / YAML coercion (robustness): every field is checked against its declared type -------------------
+#: the allowed values of the string fields that are enums (checked by coerce_field and __post_init__)
+FIELD_CHOICES: dict[str, tuple[str, ...]] = {
+    "association": ASSOCIATIONS, "geometry_metric": GEOMETRY_METRICS, "matcher": MATCHERS, "memory": MEMORIES,
+    "box2d_source": BOX2D_SOURCES, "score_source": ("detection", "mean"), "ema_convention": ("new", "old"),
+}
+_NULL_WORDS = ("null", "none", "~", "")
+_TRUE_WORDS = ("true", "yes", "on", "1")
+_FALSE_WORDS = ("false", "no", "off", "0")
+
+
+def _type_options(tp) -> list:
+    """The alternatives of a field type: ``float | None`` → [float, NoneType]; ``Literal["a"]`` → ["a"]."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return [o for a in typing.get_args(tp) for o in _type_options(a)]
+    if origin is typing.Literal:
+        return list(typing.get_args(tp))
+    return [tp]
+
+
+def _describe(options: list, choices) -> str:
+    words = []
+    for o in options:
+        if o is type(None):
+            words.append("null")
+        elif o is bool:
+            words.append("true/false")
+        elif o is int:
+            words.append("an integer")
+        elif o is float:
+            words.append("a number")
+        elif o is str:
+            words.append(f"one of {', '.join(choices)}" if choices else "a string")
+        else:
+            words.append(repr(o))
+    return " or ".join(words)
+
+
+def coerce_field(cls, name: str, value, where: str = ""):
+    """``value`` (a ``--set`` string or a YAML value) converted to the declared type of field ``name`` of the
+    dataclass ``cls``, or a ``ValueError`` with one clear message.
+
+    Works from the field annotations alone (``int``, ``float``, ``bool``, ``str`` with :data:`FIELD_CHOICES`,
+    ``X | None``, ``Literal[...]``), so a new field is checked without further code. Strings: ``null``/``none``
+    → ``None`` where allowed; ``true/false/yes/no/on/off/1/0`` for booleans; integers must be whole
+    (``8.5`` is refused); numbers must be finite.
+    """
+    hints = typing.get_type_hints(cls)
+    if name not in hints:
+        raise ValueError(f"{where}unknown tracker parameter {name!r}")
+    options = _type_options(hints[name])
+    choices = FIELD_CHOICES.get(name)
+    text = value.strip() if isinstance(value, str) else None
+    for o in options:  # exact values first: None, literals, the right Python type
+        if o is type(None) and (value is None or (text is not None and text.lower() in _NULL_WORDS)):
+            return None
+        if not isinstance(o, type) and value == o:
+            return o
+    for o in options:
+        if o is bool:
+            if isinstance(value, bool):
+                return value
+            if text is not None and text.lower() in _TRUE_WORDS + _FALSE_WORDS:
+                return text.lower() in _TRUE_WORDS
+        elif o is int:
+            if isinstance(value, int) and not isinstance(value, bool):
+                return value
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            if text is not None:
+                try:
+                    return int(text)
+                except ValueError:
+                    pass
+        elif o is float:
+            v = None
+            if isinstance(value, int | float) and not isinstance(value, bool):
+                v = float(value)
+            elif text is not None:
+                try:
+                    v = float(text)
+                except ValueError:
+                    v = None
+            if v is not None and math.isfinite(v):
+                return v
+        elif o is str and isinstance(value, str):
+            if choices is None or text in choices:
+                return text
+    raise ValueError(f"{where}{name}={value!r}: expected {_describe(options, choices)}")
+
+
+def parse_overrides(items, cls=None) -> dict:
+    """``["max_age=8", "ego_motion=no"]`` (``--set``) → ``{"max_age": 8, "ego_motion": False}``, each value
+    coerced by :func:`coerce_field`."""
+    cls = cls or TrackerConfig
+    out = {}
+    for item in items or ():
+        if "=" not in item:
+            raise ValueError(f"--set expects key=value, got {item!r}")
+        k, v = item.split("=", 1)
+        out[k.strip()] = coerce_field(cls, k.strip(), v, where="--set ")
+    return out
 
 
 _AB3DMOT = TrackerConfig(

@@ -114,6 +114,17 @@ class Tracker:
         self._new_row[_COV] = self.kf.cov0
         self._new_row[_HITS_STREAK] = 1.0
 
+    def _refuse_unscored(self) -> None:
+        """Detections built without ``scores`` cannot pass a score threshold meaningfully: say so."""
+        cfg = self.config
+        used = [f"{k}={getattr(cfg, k)}" for k in ("birth_min_score", "output_min_score")
+                if getattr(cfg, k) is not None]
+        if used:
+            raise ValueError(
+                f"detections without scores, but TrackerConfig {cfg.name!r} filters on scores ({', '.join(used)}, "
+                "logits): pass scores=... (with score_scale='probability' for scores in [0, 1]) or use a config "
+                f"without score thresholds, e.g. get_preset({cfg.name!r}).replace(output_min_score=None)")
+
     # ------------------------------------------------------------------ track arrays (views)
     def __len__(self) -> int:
         return self._n
@@ -200,6 +211,8 @@ class Tracker:
         t0 = clock()
         self.frame_count += 1
         n_det = 0 if detections is None else len(detections)
+        if n_det and detections.score_scale == "none":
+            self._refuse_unscored()
         det_boxes = detections.boxes if n_det else None
         world_from_cam = None
         if cfg.ego_motion:

@@ -1,0 +1,64 @@
+"""Checks shared by the command modules: optional dependencies and the torch device (one line, exit 2)."""
+
+from __future__ import annotations
+
+import importlib.util
+
+INSTALL_HINT = "pip install -e '.[reid]' (or: make test, which installs it; see the README)"
+
+
+class UsageError(ValueError):
+    """A problem with the command line itself (printed as one line, exit code 2)."""
+
+
+def need_torch(what: str) -> None:
+    """A one-line error saying how to install the extra when torch is not installed."""
+    for mod in ("torch", "torchvision"):
+        if importlib.util.find_spec(mod) is None:
+            raise UsageError(f"{what} needs '{mod}', which is not installed: {INSTALL_HINT}")
+
+
+def check_device(device: str) -> None:
+    """``--device cuda`` (or ``cuda:N``) without a usable GPU is an error, not a traceback mid-run."""
+    if not str(device).startswith("cuda"):
+        if str(device) not in ("cpu", "mps") and not str(device).startswith("cpu"):
+            raise UsageError(f"--device {device!r}: expected cpu, cuda or cuda:N")
+        return
+    need_torch(f"--device {device}")
+    import torch
+
+    if not torch.cuda.is_available():
+        raise UsageError(f"--device {device}: no CUDA GPU is available (torch {torch.__version__}); use --device cpu")
+    idx = str(device).split(":", 1)[1] if ":" in str(device) else "0"
+    if not idx.isdigit() or int(idx) >= torch.cuda.device_count():
+        raise UsageError(f"--device {device}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+
+
+def check_weights(path, what: str = "weights") -> None:
+    """A weights/checkpoint file must exist and be readable by ``torch.load``: a missing, corrupt or truncated
+    file is one line (before any work starts) instead of a torch traceback later."""
+    if path is None:
+        return
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{what} file not found: {p}")
+    if p.suffix == ".onnx":
+        return
+    need_torch(f"{what} {p}")
+    import pickle
+    import zipfile
+
+    import torch
+
+    try:
+        torch.load(p, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        if "weights_only" in str(err) or "Weights only load failed" in str(err):
+            return  # a legal file with objects the weights-only unpickler refuses: the model loader decides
+        raise UsageError(f"{p}: not a readable torch {what} file (corrupt or truncated?): "
+                         f"{str(err).strip().splitlines()[0]}") from None
+    except (RuntimeError, EOFError, ValueError, zipfile.BadZipFile, OSError) as err:
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise UsageError(f"{p}: not a readable torch {what} file (corrupt or truncated?): {first}") from None

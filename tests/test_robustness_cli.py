@@ -1,0 +1,352 @@
+"""Issue 14: every reproduction of a silent wrong answer, traceback or lost result, run end to end through the CLI
+on a tiny synthetic KITTI layout (two sequences). Each must give the right number or one line and exit code 2."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from helpers_synth import make_dataset
+
+from reidmot.cli import main
+
+
+@pytest.fixture
+def synth(tmp_path):
+    root = tmp_path / "kitti"
+    make_dataset(root, seq="0000", frames=30, people=3)
+    make_dataset(root, seq="0001", frames=30, people=3, seed=1)
+    return root, root / "detections"
+
+
+def _run(synth, out, *extra, cmd="run", split="0000,0001", preset="paper"):
+    root, det = synth
+    return main([cmd, "--kitti-root", str(root), "--detections", str(det), "--split", split, "--preset", preset,
+                 "--out", str(out), "--no-progress", *extra])
+
+
+def _one_line_error(capsys, *needles):
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if "error:" in ln]
+    assert len(lines) == 1, err
+    for n in needles:
+        assert n in lines[0], lines[0]
+    return lines[0]
+
+
+def _combined(out, name="metrics.json"):
+    return json.loads((out / name).read_text())["pedestrian"]["COMBINED"]
+
+
+# ---------------------------------------------------------------- evaluation and results
+def test_eval_missing_result_file_is_an_error_listing_it(synth, tmp_path, capsys):
+    out = tmp_path / "res"
+    assert _run(synth, out) == 0
+    full = _combined(out)
+    (out / "data" / "0001.txt").unlink()
+    root, _ = synth
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root)]) == 2
+    _one_line_error(capsys, "missing", "0001", "--allow-missing")
+    assert _combined(out) == full  # nothing was overwritten
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root), "--allow-missing"]) == 0
+    assert _combined(out)["HOTA"] < full["HOTA"] - 10  # asked for explicitly: scored as an empty sequence
+
+
+def test_eval_uses_the_recorded_split_and_never_overwrites_it(synth, tmp_path, capsys):
+    out = tmp_path / "res"
+    assert _run(synth, out, split="0001") == 0
+    recorded = _combined(out)
+    root, _ = synth
+    # no --split: the recorded one (0001), not the old default "val"
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root)]) == 0
+    assert _combined(out) == recorded and recorded["HOTA"] > 90
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root), "--split", "0000,0001"]) == 2
+    _one_line_error(capsys, "0001", "--force-split")
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root), "--split", "0000,0001",
+                 "--allow-missing", "--force-split"]) == 0
+    assert _combined(out) == recorded  # metrics.json of the recorded split untouched
+    assert (out / "metrics-0000_0001.json").is_file()
+    assert _combined(out, "metrics-0000_0001.json")["HOTA"] < recorded["HOTA"]
+
+
+def test_eval_validates_result_files_with_the_projects_reader(synth, tmp_path, capsys):
+    out = tmp_path / "res"
+    assert _run(synth, out) == 0
+    root, _ = synth
+    f = out / "data" / "0000.txt"
+    good = f.read_text()
+    lines = good.splitlines(keepends=True)
+    tok = lines[4].split()
+    tok[13] = "abc"  # x
+    f.write_text("".join(lines[:4]) + " ".join(tok) + "\n" + "".join(lines[5:]))
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root)]) == 2
+    _one_line_error(capsys, "0000.txt:5", "field 'x'", "'abc'")
+    f.write_text(good[:-15])  # cut off in the middle of the last line
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root)]) == 2
+    _one_line_error(capsys, f"0000.txt:{len(lines)}", "cut off")
+    f.write_text(good.replace("\n", " 0\n", 1))  # 19 columns
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root)]) == 2
+    _one_line_error(capsys, "0000.txt:1", "columns")
+
+
+def test_eval_classes_typo_is_one_line(synth, tmp_path, capsys):
+    out = tmp_path / "res"
+    assert _run(synth, out, "--eval-classes", "pedestrain") == 2
+    _one_line_error(capsys, "pedestrain", "pedestrian, car")
+    assert not out.exists()  # refused before tracking
+
+
+def test_failed_run_leaves_the_old_complete_folder(synth, tmp_path, capsys, monkeypatch):
+    out = tmp_path / "res"
+    assert _run(synth, out, preset="ab3dmot") == 0
+    before = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    import reidmot.online.run as run_mod
+
+    real = run_mod.track_sequence
+    calls = []
+
+    def fail_on_second(seq, *a, **k):
+        calls.append(seq.name)
+        if len(calls) == 2:
+            raise OSError("disk full (simulated)")
+        return real(seq, *a, **k)
+
+    monkeypatch.setattr(run_mod, "track_sequence", fail_on_second)
+    assert _run(synth, out, preset="paper") == 2
+    assert "disk full" in capsys.readouterr().err
+    after = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before  # the old complete folder, not the new config.yaml beside old metrics
+    monkeypatch.setattr(run_mod, "track_sequence", real)
+    assert _run(synth, out, preset="paper") == 0
+    cfg = (out / "config.yaml").read_text()
+    assert "name: paper" in cfg and json.loads((out / "metrics.json").read_text())
+    assert not list(tmp_path.glob(".res.*"))  # no staging folder left behind
+
+
+def test_out_that_is_not_a_results_folder_is_refused(synth, tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("precious")
+    assert _run(synth, out) == 2
+    _one_line_error(capsys, "not a results folder")
+    assert (out / "thesis.tex").read_text() == "precious"
+
+
+def test_inputs_are_checked_before_tracking(synth, tmp_path, capsys, monkeypatch):
+    root, det = synth
+    import reidmot.online.run as run_mod
+
+    tracked = []
+    real = run_mod.track_sequence
+    monkeypatch.setattr(run_mod, "track_sequence", lambda seq, *a, **k: tracked.append(seq.name) or real(seq, *a, **k))
+    (det / "0001.txt").rename(tmp_path / "0001.bak")
+    assert _run(synth, tmp_path / "a") == 2
+    _one_line_error(capsys, "missing", "0001.txt")
+    assert tracked == [] and not (tmp_path / "a").exists()
+    text = (tmp_path / "0001.bak").read_text().splitlines()
+    row = text[7].split(",")
+    row[11] = "nan"  # y of a box, line 8
+    (det / "0001.txt").write_text("\n".join(text[:7] + [",".join(row)] + text[8:]) + "\n")
+    assert _run(synth, tmp_path / "a") == 2
+    _one_line_error(capsys, "0001.txt:8", "field 'y'", "non-finite")
+    assert tracked == []
+    (det / "0001.txt").write_text("\n".join(text) + "\n")
+    (root / "training" / "calib" / "0001.txt").unlink()  # default projects coasting boxes through P2
+    assert _run(synth, tmp_path / "a", preset="default") == 2
+    _one_line_error(capsys, "calib", "0001.txt")
+    assert tracked == []
+    poses = tmp_path / "poses"
+    poses.mkdir()
+    (poses / "0000.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n" * 30)
+    assert _run(synth, tmp_path / "b", "--poses", str(poses), "--split", "0000", preset="paper") == 0  # no ego-motion
+    assert _run(synth, tmp_path / "c", "--poses", str(poses), "--ego-motion", "--set", "box2d_source=detection",
+                split="0000,0001", preset="paper") == 2
+    _one_line_error(capsys, "poses", "0001.txt")
+
+
+# ---------------------------------------------------------------- score scale
+def _probability_copy(det, dst):
+    """The same detections with scores as probabilities (sigmoid of the logits), 12 decimals."""
+    dst.mkdir()
+    for f in det.glob("*.txt"):
+        rows = []
+        for line in f.read_text().splitlines():
+            t = line.split(",")
+            t[6] = f"{1 / (1 + np.exp(-float(t[6]))):.12f}"
+            rows.append(",".join(t))
+        (dst / f.name).write_text("\n".join(rows) + "\n")
+    return dst
+
+
+def test_default_means_the_same_for_a_probability_detector(synth, tmp_path, capsys):
+    root, det = synth
+    prob = _probability_copy(det, tmp_path / "prob")
+    base = ["run", "--kitti-root", str(root), "--split", "0000,0001", "--preset", "default", "--no-progress",
+            "--set", "output_min_score=5.0"]
+    assert main([*base, "--detections", str(det), "--out", str(tmp_path / "logit")]) == 0
+    assert "scores read as logit" in capsys.readouterr().out
+    # scores all in [0, 1]: ambiguous, the user is asked to state the scale
+    assert main([*base, "--detections", str(prob), "--out", str(tmp_path / "p")]) == 2
+    _one_line_error(capsys, "--score-scale probability")
+    assert main([*base, "--detections", str(prob), "--out", str(tmp_path / "p"), "--score-scale", "probability"]) == 0
+    a, b = _combined(tmp_path / "logit"), _combined(tmp_path / "p")
+    assert a["HOTA"] == pytest.approx(b["HOTA"], abs=1e-9) and a["IDSW"] == b["IDSW"]
+    rows_a = [ln.split()[:2] for ln in (tmp_path / "logit" / "data" / "0000.txt").read_text().splitlines()]
+    rows_b = [ln.split()[:2] for ln in (tmp_path / "p" / "data" / "0000.txt").read_text().splitlines()]
+    assert rows_a == rows_b and len(rows_a) > 20
+    # a logit file declared as probabilities: the first out-of-range line is named
+    assert main([*base, "--detections", str(det), "--out", str(tmp_path / "q"), "--score-scale", "probability"]) == 2
+    _one_line_error(capsys, "not a probability")
+
+
+def test_scores_that_never_reach_a_threshold_warn(synth, tmp_path, capsys):
+    assert _run(synth, tmp_path / "r", "--set", "output_min_score=9", preset="default") == 0
+    err = capsys.readouterr().err
+    assert err.count("no detection score reaches output_min_score=9.0") == 1
+    assert err.count("reported no tracks") == 1
+    assert err.count("no poses folder") == 1  # the no-poses warning once
+    assert "Traceback" not in err and "warnings.warn" not in err and "\x1b" not in err
+
+
+def test_python_api_without_scores_is_explicit():
+    from reidmot.data import Detections3D
+    from reidmot.tracking import Tracker, get_preset
+
+    boxes = np.array([[0.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75]])
+    tracker = Tracker(get_preset("paper"))  # no score thresholds: scores not needed
+    assert len(tracker.update(Detections3D(boxes))) == 1
+    from helpers_synth import P2
+
+    tracker = Tracker(get_preset("default"), P2=P2, image_size=(1242, 375))
+    with pytest.raises(ValueError, match="without scores.*output_min_score=2.0"):
+        tracker.update(Detections3D(boxes))
+    tracker.update(Detections3D.empty())  # an empty frame needs no scores
+    # probabilities are converted to the thresholds' unit (logits): 0.95 -> 2.94 >= 2.0 is reported
+    d = Detections3D(boxes, scores=[0.95], score_scale="probability")
+    assert d.scores[0] == pytest.approx(np.log(0.95 / 0.05))
+    with pytest.raises(ValueError, match="not a probability"):
+        Detections3D(boxes, scores=[2.5], score_scale="probability")
+    tracker = Tracker(get_preset("default").replace(min_hits=1), P2=P2, image_size=(1242, 375))
+    assert len(tracker.update(d)) == 1
+    tracker = Tracker(get_preset("default").replace(min_hits=1), P2=P2, image_size=(1242, 375))
+    assert len(tracker.update(Detections3D(boxes, scores=[0.95]))) == 0  # 0.95 as a logit is below 2.0
+
+
+def test_tune_picks_thresholds_on_train_never_on_the_evaluated_split(synth, tmp_path, capsys):
+    root, det = synth
+    args = ["tune", "--kitti-root", str(root), "--detections", str(det), "--preset", "default", "--no-progress",
+            "--out", str(tmp_path / "tune"), "--set", "ego_motion=false", "--values", "2,5,7.5,7.9"]
+    assert main([*args, "--split", "0000", "--not-split", "0000,0001"]) == 2
+    _one_line_error(capsys, "shares sequence(s) 0000")
+    assert main([*args, "--split", "0000", "--not-split", "0001"]) == 0
+    text = capsys.readouterr().out
+    import yaml
+
+    doc = yaml.safe_load((tmp_path / "tune" / "preset.yaml").read_text())
+    assert doc["tuned"]["sequences"] == ["0000"] and doc["tuned"]["field"] == "output_min_score"
+    scores = doc["tuned"]["scores"]
+    assert set(scores) == {"2.0", "5.0", "7.5", "7.9"}
+    assert doc["tuned"]["value"] == float(max(scores, key=scores.get))
+    assert scores["2.0"] > scores["7.9"]  # 7.9 reports almost nothing
+    assert doc["tracker"]["output_min_score"] == doc["tuned"]["value"] and "best output_min_score" in text
+    preset = str(tmp_path / "tune" / "preset.yaml")
+    base = ["run", "--kitti-root", str(root), "--detections", str(det), "--config", preset, "--no-progress"]
+    assert main([*base, "--split", "0000,0001", "--out", str(tmp_path / "x")]) == 2
+    _one_line_error(capsys, "tuned on sequence(s) 0000")
+    assert main([*base, "--split", "0001", "--out", str(tmp_path / "y")]) == 0
+
+
+# ---------------------------------------------------------------- command line and configuration
+@pytest.mark.parametrize("item, needle", [
+    ("max_age=eight", "max_age='eight': expected an integer"),
+    ("geometry_threshold=abc", "geometry_threshold='abc': expected a number"),
+    ("min_hits=three", "min_hits='three': expected an integer"),
+    ("max_age=8.5", "max_age='8.5': expected an integer"),
+    ("ego_motion=maybe", "ego_motion='maybe': expected true/false"),
+    ("matcher=hungarain", "expected one of hungarian, greedy"),
+    ("geometry_threshold=nan", "expected a number"),
+    ("max_age=null", "expected an integer"),
+    ("no_such_field=1", "unknown tracker parameter"),
+])
+def test_set_is_checked_by_declared_type(synth, tmp_path, capsys, item, needle):
+    assert _run(synth, tmp_path / "o", "--set", item, cmd="track") == 2
+    _one_line_error(capsys, needle)
+    assert not (tmp_path / "o").exists()
+
+
+def test_set_coerces_values(synth, tmp_path):
+    out = tmp_path / "o"
+    assert _run(synth, out, "--set", "output_min_score=none", "--set", "ego_motion=no", "--set", "max_age=8",
+                cmd="track", preset="default") == 0
+    import yaml
+
+    cfg = yaml.safe_load((out / "config.yaml").read_text())["tracker"]
+    assert cfg["output_min_score"] is None and cfg["ego_motion"] is False and cfg["max_age"] == 8
+
+
+def test_coerce_field_covers_every_field_type():
+    from dataclasses import fields
+
+    from reidmot.tracking.config import TrackerConfig, coerce_field
+
+    cfg = TrackerConfig()
+    for f in fields(TrackerConfig):  # every field's own value, written as text, comes back unchanged
+        v = getattr(cfg, f.name)
+        text = "null" if v is None else str(v).lower() if isinstance(v, bool) else str(v)
+        assert coerce_field(TrackerConfig, f.name, text) == v, f.name
+    assert coerce_field(TrackerConfig, "birth_min_score", "1.5") == 1.5
+    assert coerce_field(TrackerConfig, "birth_min_score", "~") is None
+    assert coerce_field(TrackerConfig, "output_coasting", "off") is False
+    assert coerce_field(TrackerConfig, "max_age", 8.0) == 8  # YAML 8.0 is a whole number
+    with pytest.raises(ValueError, match="expected an integer"):
+        coerce_field(TrackerConfig, "max_age", True)
+
+
+def test_config_file_errors_are_one_line(synth, tmp_path, capsys):
+    assert _run(synth, tmp_path / "o", "--config", str(tmp_path / "missing.yaml"), cmd="track") == 2
+    _one_line_error(capsys, "missing.yaml", "not found")
+    bad = tmp_path / "broken.yaml"
+    bad.write_text("max_age: [1\nmin_hits: 2\n")
+    assert _run(synth, tmp_path / "o", "--config", str(bad), cmd="track") == 2
+    _one_line_error(capsys, "broken.yaml:2", "not valid YAML")
+    bad.write_text("max_age: 8.5\n")
+    assert _run(synth, tmp_path / "o", "--config", str(bad), cmd="track") == 2
+    _one_line_error(capsys, "broken.yaml", "max_age=8.5")
+
+
+def test_ctrl_c_is_one_line_and_resume_says_what_it_skipped(synth, tmp_path, capsys, monkeypatch):
+    import reidmot.online.run as run_mod
+
+    real = run_mod.track_sequence
+    calls = []
+
+    def interrupt_second(seq, *a, **k):
+        calls.append(seq.name)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(seq, *a, **k)
+
+    monkeypatch.setattr(run_mod, "track_sequence", interrupt_second)
+    out = tmp_path / "res"
+    assert _run(synth, out) == 130
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == ["reidmot run: interrupted; rerun with --resume to continue"]
+    monkeypatch.setattr(run_mod, "track_sequence", real)
+    assert _run(synth, out, "--resume") == 0
+    text = capsys.readouterr().out
+    assert "resume: skipped 1 sequence(s)" in text and "0000" in text
+    assert _combined(out)["HOTA"] > 90
+
+
+def test_sim_width_zero_is_one_line(tmp_path, capsys):
+    assert main(["sim", "--scenario", "crossing", "--frames", "2", "--width", "0", "--out", str(tmp_path / "s")]) == 2
+    _one_line_error(capsys, "--width")
+
+
+def test_version_and_help(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.startswith("reidmot 0.")
