@@ -25,4 +25,4 @@ def test_core_imports_without_torch():
     res = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "ok" in res.stdout
-    assert "pip install 'reidmot[reid]'" in res.stderr
+    assert "pip install -e '.[reid]'" in res.stderr

@@ -80,6 +80,13 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         rc = args.func(args)
+    except ModuleNotFoundError as err:
+        if (err.name or "").split(".")[0] not in _OPTIONAL_DEPENDENCIES:
+            raise
+        from reidmot.commands.common import INSTALL_HINT
+
+        print(f"reidmot {args.command}: needs '{err.name}', which is not installed: {INSTALL_HINT}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"reidmot {args.command}: interrupted; rerun with --resume to continue", file=sys.stderr)
         return 130

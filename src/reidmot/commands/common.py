@@ -11,11 +11,43 @@ class UsageError(ValueError):
     """A problem with the command line itself (printed as one line, exit code 2)."""
 
 
+def missing_module(*names: str) -> str | None:
+    """The first of ``names`` that cannot be imported (found without importing it), else ``None``."""
+    import sys
+
+    for name in names:
+        if name in sys.modules:
+            if sys.modules[name] is None:  # import blocked
+                return name
+            continue
+        try:
+            if importlib.util.find_spec(name) is None:
+                return name
+        except (ImportError, ValueError):
+            return name
+    return None
+
+
 def need_torch(what: str) -> None:
     """A one-line error saying how to install the extra when torch is not installed."""
-    for mod in ("torch", "torchvision"):
-        if importlib.util.find_spec(mod) is None:
-            raise UsageError(f"{what} needs '{mod}', which is not installed: {INSTALL_HINT}")
+    mod = missing_module("torch", "torchvision")
+    if mod is not None:
+        raise UsageError(f"{what} needs '{mod}', which is not installed: {INSTALL_HINT}")
+
+
+def register_missing(subparsers, name: str, module: str, help_text: str) -> None:
+    """``reidmot <name> …`` when its dependency is missing: every invocation says how to install it (exit 2)."""
+    import argparse
+    import sys
+
+    p = subparsers.add_parser(name, help=f"{help_text} (needs {module}: not installed)", add_help=True)
+    p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+
+    def run(args) -> int:
+        print(f"reidmot {name}: needs '{module}', which is not installed: {INSTALL_HINT}", file=sys.stderr)
+        return 2
+
+    p.set_defaults(func=run)
 
 
 def check_device(device: str) -> None:

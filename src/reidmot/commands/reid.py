@@ -239,19 +239,27 @@ def cmd_bench(args) -> int:
 
 
 def register(subparsers) -> None:
-    from reidmot.reid.models import EMBEDDING_DIMS, MODEL_NAMES
-    from reidmot.reid.training import PRESETS
+    from reidmot.commands.common import missing_module, register_missing
+    from reidmot.reid.names import EMBEDDING_DIMS, HANDCRAFTED_MODELS, MODEL_NAMES, TRAIN_PRESETS
 
-    p = subparsers.add_parser("reid", help="ReID models: train, evaluate, export to ONNX, benchmark")
+    help_text = "ReID models: train, evaluate, export to ONNX, benchmark"
+    missing = missing_module("torch", "torchvision")
+    if missing:
+        register_missing(subparsers, "reid", missing, help_text)
+        return
+    PRESETS = TRAIN_PRESETS
+    model_list = ", ".join(MODEL_NAMES + HANDCRAFTED_MODELS)
+
+    p = subparsers.add_parser("reid", help=help_text)
     sub = p.add_subparsers(dest="reid_command", metavar="SUBCOMMAND")
     sub.required = True
 
     t = sub.add_parser("train", help="train a ReID model (CE + batch-hard triplet, P×K batches)")
     _add_data_args(t, train=True)
     t.add_argument("--out", required=True, help="run folder: last.pt, best.pt, metrics.csv")
-    t.add_argument("--model", default="resnet18", choices=MODEL_NAMES)
+    t.add_argument("--model", default="resnet18", choices=MODEL_NAMES, help="backbone (default: resnet18)")
     t.add_argument("--dim", type=int, default=512, help=f"embedding size d (paper: {EMBEDDING_DIMS})")
-    t.add_argument("--preset", default="paper", choices=tuple(PRESETS))
+    t.add_argument("--preset", default="paper", choices=tuple(PRESETS), help="training recipe (default: paper)")
     t.add_argument("--pretrained", help="'imagenet' (torchvision weights from the local cache) or a weights file")
     t.add_argument(
         "--init",
@@ -273,8 +281,8 @@ def register(subparsers) -> None:
     ):
         t.add_argument(f"--{name}", type=typ, default=None, help="override the preset")
     t.add_argument("--amp", action="store_true", help="mixed precision (float16 on CUDA, bfloat16 on CPU)")
-    t.add_argument("--device", default="cpu")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    t.add_argument("--seed", type=int, default=0, help="random seed")
     t.add_argument("--workers", type=int, default=0, help="data-loader worker processes")
     t.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     t.add_argument("--eval-every", type=int, default=1, help="evaluate every N epochs (0: never)")
@@ -283,46 +291,47 @@ def register(subparsers) -> None:
         "--resume", nargs="?", const="auto", default=None, help="resume from <out>/last.pt, or from the given checkpoint"
     )
     t.add_argument("--no-augment", action="store_true", help="no flip / pad-crop / random erasing")
-    t.add_argument("--quiet", action="store_true")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("eval", help="mAP and CMC rank-1/5/10 (Market-1501 protocol)")
     _add_data_args(e, train=False)
-    e.add_argument("--model", required=True, help="zoo name, reidmot checkpoint, .onnx file or 'color_histogram'")
+    e.add_argument("--model", required=True,
+                   help=f"a zoo name ({model_list}), a reidmot checkpoint or an .onnx file")
     e.add_argument("--weights", help="checkpoint for a zoo name (reidmot, Torchreid OSNet, .onnx)")
-    e.add_argument("--backend", choices=("torch", "onnx"), default="torch")
+    e.add_argument("--backend", choices=("torch", "onnx"), default="torch", help="inference backend")
     e.add_argument("--dim", type=int, default=512, help="d of an untrained BNNeck head")
-    e.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"))
-    e.add_argument("--device", default="cpu")
-    e.add_argument("--batch-size", type=int, default=64)
-    e.add_argument("--threads", type=int, default=0)
-    e.add_argument("--domain", help="label stored with the results, e.g. market->kitti")
+    e.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"), help="input size H W (default: the model's, 256 128)")
+    e.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    e.add_argument("--batch-size", type=int, default=64, help="crops per forward pass")
+    e.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    e.add_argument("--domain", help="label stored with the results, e.g. market-to-kitti (quote it if it holds '>')")
     e.add_argument("--output", help="write the metrics as JSON here")
     e.add_argument("--results-csv", help="append a row (model, embedding_dim, domain, mAP, …) to this CSV")
-    e.add_argument("--quiet", action="store_true")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_eval)
 
     x = sub.add_parser("export", help="export a model to ONNX (checked against PyTorch to 1e-4)")
     x.add_argument("--model", required=True, help="zoo name or reidmot checkpoint")
     x.add_argument("--weights", help="weights for a zoo name")
     x.add_argument("--onnx", required=True, help="output .onnx file")
-    x.add_argument("--dim", type=int, default=512)
-    x.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"))
-    x.add_argument("--opset", type=int, default=17)
+    x.add_argument("--dim", type=int, default=512, help="embedding size d of the BNNeck head")
+    x.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"), help="input size H W (default: the model's, 256 128)")
+    x.add_argument("--opset", type=int, default=17, help="ONNX opset version")
     x.add_argument("--no-check", action="store_true", help="skip the PyTorch/onnxruntime comparison")
     x.set_defaults(func=cmd_export)
 
     b = sub.add_parser("bench", help="parameters and crops/s of every model × d, PyTorch vs onnxruntime")
     b.add_argument("--models", nargs="*", default=None, help="default: every zoo model")
-    b.add_argument("--dims", nargs="*", type=int, default=list(EMBEDDING_DIMS))
-    b.add_argument("--batches", nargs="*", type=int, default=[1, 16])
-    b.add_argument("--iters", type=int, default=10)
-    b.add_argument("--warmup", type=int, default=2)
-    b.add_argument("--threads", type=int, default=2)
-    b.add_argument("--device", default="cpu")
-    b.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"))
-    b.add_argument("--no-onnx", action="store_true")
+    b.add_argument("--dims", nargs="*", type=int, default=list(EMBEDDING_DIMS), help="embedding sizes d to measure")
+    b.add_argument("--batches", nargs="*", type=int, default=[1, 16], help="batch sizes to measure")
+    b.add_argument("--iters", type=int, default=10, help="timed iterations")
+    b.add_argument("--warmup", type=int, default=2, help="untimed warm-up iterations")
+    b.add_argument("--threads", type=int, default=2, help="torch CPU threads (0: torch's default)")
+    b.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    b.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"), help="input size H W (default: the model's, 256 128)")
+    b.add_argument("--no-onnx", action="store_true", help="PyTorch only (skip onnxruntime)")
     b.add_argument("--map-csv", help="mAP results (model, embedding_dim, mAP) for the two plots")
     b.add_argument("--out", default="results/bench_reid", help="output folder (CSV and plots)")
-    b.add_argument("--quiet", action="store_true")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_bench)

@@ -1,6 +1,27 @@
-"""Tracking: Kalman filter, appearance memory, association, tracker (NumPy/SciPy only: no torch)."""
+"""Tracking: Kalman filter, appearance memory, association, tracker (NumPy/SciPy only: no torch).
 
-from reidmot.tracking.config import PRESETS, TrackerConfig, get_preset, register_preset
-from reidmot.tracking.tracker import Tracker, TrackOutput
+The names below are imported on first use (PEP 562), so that ``reidmot.tracking.config`` (the command line's
+presets) does not pull in SciPy through the tracker.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "PRESETS": "reidmot.tracking.config", "TrackerConfig": "reidmot.tracking.config",
+    "get_preset": "reidmot.tracking.config", "register_preset": "reidmot.tracking.config",
+    "Tracker": "reidmot.tracking.tracker", "TrackOutput": "reidmot.tracking.tracker",
+}
 
 __all__ = ["PRESETS", "TrackOutput", "Tracker", "TrackerConfig", "get_preset", "register_preset"]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'reidmot.tracking' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_EXPORTS))
