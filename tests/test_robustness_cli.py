@@ -350,3 +350,23 @@ def test_version_and_help(capsys):
         main(["--version"])
     assert e.value.code == 0
     assert capsys.readouterr().out.startswith("reidmot 0.")
+
+
+def test_unreadable_images_warn_once_naming_the_file(synth, tmp_path, capsys):
+    from PIL import Image
+
+    root, _ = synth
+    img_dir = root / "training" / "image_02" / "0000"
+    img_dir.mkdir(parents=True)
+    buf = tmp_path / "frame.png"
+    Image.fromarray(np.full((375, 1242, 3), 90, np.uint8)).save(buf)
+    for f in range(30):
+        (img_dir / f"{f:06d}.png").write_bytes(buf.read_bytes())
+    (img_dir / "000003.png").write_bytes(buf.read_bytes()[:400])  # truncated
+    (img_dir / "000005.png").write_text("not an image\n")  # a text file named .png
+    assert _run(synth, tmp_path / "o", "--assoc", "two_step", "--reid-model", "color_histogram", split="0000") == 0
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if "not a readable image" in ln]
+    assert len(lines) == 1, err
+    assert "000003.png" in lines[0] and "and 1 more" in lines[0]
+    assert "Traceback" not in err and "warnings.warn" not in err

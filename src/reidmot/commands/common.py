@@ -80,17 +80,15 @@ def check_weights(path, what: str = "weights") -> None:
         return
     need_torch(f"{what} {p}")
     import pickle
-    import zipfile
 
     import torch
 
     try:
         torch.load(p, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as err:
-        if "weights_only" in str(err) or "Weights only load failed" in str(err):
+    except Exception as err:  # torch raises RuntimeError, EOFError, KeyError, UnpicklingError… for a bad file
+        text = str(err)
+        if isinstance(err, pickle.UnpicklingError) and "Unsupported global" in text:
             return  # a legal file with objects the weights-only unpickler refuses: the model loader decides
+        first = (text.strip().splitlines() or [""])[0]
         raise UsageError(f"{p}: not a readable torch {what} file (corrupt or truncated?): "
-                         f"{str(err).strip().splitlines()[0]}") from None
-    except (RuntimeError, EOFError, ValueError, zipfile.BadZipFile, OSError) as err:
-        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
-        raise UsageError(f"{p}: not a readable torch {what} file (corrupt or truncated?): {first}") from None
+                         f"{type(err).__name__}: {first}") from None

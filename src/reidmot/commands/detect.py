@@ -49,7 +49,16 @@ def _parse_sequences(text: str | None):
     return out
 
 
+def _check_torch_inputs(args) -> None:
+    from reidmot.commands.common import check_device, check_weights, need_torch
+
+    need_torch(f"detect {args.detect_command}")
+    check_device(args.device)
+    check_weights(getattr(args, "checkpoint", None), "checkpoint")
+
+
 def _cmd_run(args) -> int:
+    _check_torch_inputs(args)
     from reidmot.data.detections import write_ab3dmot_detections
     from reidmot.data.kitti import KittiTracking
     from reidmot.detection.detector import PointPillarsDetector
@@ -128,6 +137,7 @@ def _print_eval(ev: dict) -> None:
 
 
 def _cmd_train(args) -> int:
+    _check_torch_inputs(args)
     from reidmot.detection.train import TrainConfig, train
 
     cfg = _model_config(args)
@@ -151,6 +161,7 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_eval(args) -> int:
+    _check_torch_inputs(args)
     from reidmot.data.atomic import atomic_write_json
     from reidmot.detection.detector import PointPillarsDetector
     from reidmot.detection.train import evaluate

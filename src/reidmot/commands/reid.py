@@ -49,6 +49,10 @@ def _size(v):
 
 
 def cmd_train(args) -> int:
+    from reidmot.commands.common import check_device, check_weights
+
+    check_device(args.device)
+    check_weights(args.init, "--init checkpoint")
     from reidmot.reid.training import TrainConfig, train
 
     train_seqs, eval_seqs = _kitti_seqs(args, True) if args.data_format == "kitti" else ((), ())
@@ -116,7 +120,23 @@ def _append_results_csv(path: Path, row: dict) -> None:
     atomic_write_csv(path, rows, cols)
 
 
+def _check_model_inputs(args) -> None:
+    """Device, model file and weights file checked before any data is read (one line each, exit 2)."""
+    from reidmot.commands.common import check_device, check_weights
+    from reidmot.reid.names import HANDCRAFTED_MODELS, MODEL_NAMES
+
+    check_device(args.device if getattr(args, "backend", "torch") != "onnx" else "cpu")
+    model = getattr(args, "model", None)
+    if model and model not in MODEL_NAMES + HANDCRAFTED_MODELS:
+        if not Path(model).is_file():
+            raise ValueError(f"--model {model!r}: neither a model name ({', '.join(MODEL_NAMES + HANDCRAFTED_MODELS)}) "
+                             "nor an existing checkpoint / .onnx file")
+        check_weights(model, "model")
+    check_weights(getattr(args, "weights", None), "weights")
+
+
 def cmd_eval(args) -> int:
+    _check_model_inputs(args)
     from reidmot.reid.datasets import load_reid_split
     from reidmot.reid.embedder import build_embedder
     from reidmot.reid.evaluation import evaluate_embedder
@@ -174,6 +194,8 @@ def cmd_eval(args) -> int:
 
 
 def cmd_export(args) -> int:
+    args.device = "cpu"
+    _check_model_inputs(args)
     import numpy as np
 
     from reidmot.reid.embedder import OnnxEmbedder, TorchEmbedder

@@ -133,7 +133,15 @@ def _run_track(args, before_commit=None) -> dict:
     uses_torch = args.detector == "pointpillars" or (cfg.uses_appearance and args.reid_model
                                                      and args.reid_model not in ("color_histogram", "colorhist"))
     if uses_torch:
+        from reidmot.commands.common import check_weights, need_torch
+
+        need_torch(f"--reid-model {args.reid_model}" if args.detector == "file" else "--detector pointpillars")
         check_device(args.device)
+        check_weights(args.reid_weights if cfg.uses_appearance and args.reid_model else None, "ReID weights")
+        if args.reid_model and Path(args.reid_model).is_file():
+            check_weights(args.reid_model, "ReID model")
+        if args.detector == "pointpillars":
+            check_weights(args.checkpoint, "detector checkpoint")
     if args.detector == "pointpillars":
         from reidmot.commands.common import need_torch
         need_torch("run --detector pointpillars")

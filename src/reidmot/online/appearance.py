@@ -19,7 +19,6 @@ import hashlib
 import io
 import json
 import time
-import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -30,6 +29,9 @@ from reidmot.data.detections import Detections3D, SequenceDetections
 from reidmot.data.kitti import Sequence
 from reidmot.data.kitti_reid import crop_boxes, normalize_aspect
 from reidmot.geometry.projection import project_boxes_to_image
+from reidmot.log import get_logger
+
+_LOG = get_logger(__name__)
 
 
 @dataclass
@@ -77,7 +79,9 @@ def cut_detection_crops(image: np.ndarray, boxes2d: np.ndarray, valid: np.ndarra
     return crop_boxes(image, boxes2d[used]), used
 
 
-def _read_image(path: Path) -> np.ndarray | None:
+def _read_image(path: Path, unreadable: list | None = None) -> np.ndarray | None:
+    """The RGB image, or ``None`` when the file is missing or unreadable (truncated, not an image); an
+    unreadable file's path and reason are appended to ``unreadable``."""
     if not path.is_file():
         return None
     try:
@@ -85,7 +89,9 @@ def _read_image(path: Path) -> np.ndarray | None:
 
         with Image.open(path) as im:
             return np.asarray(im.convert("RGB"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, SyntaxError) as err:
+        if unreadable is not None:
+            unreadable.append((path, " ".join(str(err).split()) or type(err).__name__))
         return None
 
 
@@ -150,6 +156,7 @@ def compute_sequence_embeddings(
     out: dict[int, np.ndarray] = {}
     t_crop = t_emb = 0.0
     missing = skipped = embedded = 0
+    unreadable: list = []
     dim = None
     frames = range(num_frames)
     if progress:
@@ -161,7 +168,7 @@ def compute_sequence_embeddings(
         if len(dets) == 0:
             continue
         t0 = time.perf_counter()
-        image = _read_image(seq.image_path(f))
+        image = _read_image(seq.image_path(f), unreadable)
         if image is None:
             missing += 1
             continue
@@ -183,12 +190,14 @@ def compute_sequence_embeddings(
             rows[used] = emb
             out[f] = rows
     frames_with_dets = sum(1 for f in range(num_frames) if len(detections[f]))
+    if unreadable:
+        path, why = unreadable[0]
+        more = f" (and {len(unreadable) - 1} more)" if len(unreadable) > 1 else ""
+        _LOG.warning(f"{path}: not a readable image ({why}){more}: tracked on geometry alone")
     if missing:
-        warnings.warn(
+        _LOG.warning(
             f"sequence {seq.name}: {missing} of {frames_with_dets} frames with detections have no readable image "
-            f"under {seq.root / 'image_02' / seq.name}; those frames are tracked on geometry alone",
-            stacklevel=2,
-        )
+            f"under {seq.root / 'image_02' / seq.name}; those frames are tracked on geometry alone")
     info = {"frames_missing_image": missing, "crops_skipped": skipped, "crops_embedded": embedded, "dim": dim,
             "frames_with_detections": frames_with_dets}
     return out, {"project_crop": t_crop, "embed": t_emb}, info

@@ -137,15 +137,19 @@ def track_sequence(
 
 
 def _image_size(seq: Sequence):
-    """``(width, height)`` of the sequence's images if any is present, else KITTI's 1242×375."""
+    """``(width, height)`` of the sequence's first readable image, else KITTI's 1242×375 (an unreadable file
+    is skipped with a warning naming it)."""
     d = seq.root / "image_02" / seq.name
     if d.is_dir():
+        from PIL import Image
+
         for p in sorted(d.iterdir()):
             if p.suffix.lower() in (".png", ".jpg"):
-                from PIL import Image
-
-                with Image.open(p) as im:
-                    return im.size
+                try:
+                    with Image.open(p) as im:
+                        return im.size
+                except (OSError, ValueError, SyntaxError) as err:
+                    _LOG.warning(f"{p}: not a readable image ({' '.join(str(err).split())}): skipped")
     return (1242, 375)
 
 
