@@ -370,3 +370,20 @@ def test_unreadable_images_warn_once_naming_the_file(synth, tmp_path, capsys):
     assert len(lines) == 1, err
     assert "000003.png" in lines[0] and "and 1 more" in lines[0]
     assert "Traceback" not in err and "warnings.warn" not in err
+
+
+def test_video_has_a_title_and_legend_band(synth, tmp_path):
+    from PIL import Image
+
+    from reidmot.viz.video import render_tracking_video
+
+    root, _ = synth
+    out = tmp_path / "res"
+    assert _run(synth, out, split="0000", cmd="track") == 0
+    gif = render_tracking_video(root, "0000", out / "data" / "0000.txt", tmp_path / "v.gif", max_frames=3,
+                                title="run 0: paper, geometry only (no appearance)")
+    plain = render_tracking_video(root, "0000", out / "data" / "0000.txt", tmp_path / "p.gif", max_frames=3)
+    with Image.open(gif) as a, Image.open(plain) as b:
+        assert a.size[0] == b.size[0] and a.size[1] == b.size[1] + 20  # one more text line: the title
+        band = np.asarray(a.convert("RGB"))[: a.size[1] - b.size[1] + 28]
+    assert (band.max(axis=2) > 240).sum() > 200  # white title text is drawn at the output size

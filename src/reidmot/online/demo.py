@@ -26,14 +26,17 @@ def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_
     out = Path(out)
     t0 = time.perf_counter()
     print(f"[1/4] simulating scenario '{scenario}' ({frames} frames, seed {seed}) → {out / 'sim'}")
-    sim = simulate(scenario, frames, seed, out / "sim", seq_name="0000", images=images, lidar=lidar, progress=True)
+    import sys
+
+    sim = simulate(scenario, frames, seed, out / "sim", seq_name="0000", images=images, lidar=lidar,
+                   progress=sys.stderr.isatty())
     print(f"      done in {time.perf_counter() - t0:.1f} s")
     settings = RunSettings(kitti_root=str(sim.root), detections=str(sim.root / "detections"),
                            split=str(sim.root / "evaluate_tracking.seqmap.sim"), poses=str(sim.root / "poses"))
     base = get_preset(preset)
     runs = {
-        f"{preset} (geometry only)": (base.replace(association="giou"), None),
-        f"{preset} + 2-step ReID (colour histogram)": (
+        f"{preset}, geometry only (no appearance)": (base.replace(association="giou"), None),
+        f"{preset} + appearance (2-step ReID, colour histogram)": (
             base.replace(association="two_step", memory="ema", emb_threshold=0.9),
             appearance_hook_factory(AppearanceSettings(model="color_histogram"), settings),
         ),
@@ -57,7 +60,7 @@ def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_
         print("[4/4] rendering the annotated video")
         for i, name in enumerate(results):
             path = render_tracking_video(sim.root / "training", "0000", results[name] / "data" / "0000.txt",
-                                         out / f"demo_run{i}.gif")
+                                         out / f"demo_run{i}.gif", title=f"run {i}: {name}")
             print(f"      {name}: {path}")
     print(f"demo finished in {time.perf_counter() - t0:.1f} s; everything is under {out}")
     return table

@@ -68,12 +68,14 @@ def _font(size: int):
 
 
 def draw_bev(points_cam: np.ndarray | None, gt_boxes: np.ndarray, tracks: list, view: BevView,
-             trails: dict | None = None, occluder_points: np.ndarray | None = None):
+             trails: dict | None = None, occluder_points: np.ndarray | None = None, font_scale: float = 1.0):
     """A bird's-eye-view panel (PIL image) in the current camera frame.
 
     ``tracks`` are ``(track_id, box (7,))`` pairs; ``trails`` maps track ids to ``(k, 2)`` past
-    ``(x, z)`` positions in the current camera frame.
+    ``(x, z)`` positions in the current camera frame. ``font_scale`` enlarges the text (and the ID labels)
+    for a video that is scaled down afterwards, so that it stays readable at the output size.
     """
+    fs = float(font_scale)
     from PIL import Image, ImageDraw
 
     W, H = view.width, view.size
@@ -82,7 +84,7 @@ def draw_bev(points_cam: np.ndarray | None, gt_boxes: np.ndarray, tracks: list, 
     for zr in range(0, int(view.z_max) + 1, 10):  # range rings every 10 m
         _x, y = view.to_px(0, zr)
         dr.line([(0, float(y)), (W, float(y))], fill=(40, 44, 54))
-        dr.text((3, float(y) - 11), f"{zr} m", fill=(90, 96, 110), font=_font(10))
+        dr.text((3, float(y) - 12 * fs), f"{zr} m", fill=(120, 126, 140), font=_font(int(11 * fs)))
     if points_cam is not None and len(points_cam):
         p = points_cam
         keep = (np.abs(p[:, 0]) < view.x_range) & (p[:, 2] > view.z_min) & (p[:, 2] < view.z_max) & (p[:, 1] < 1.5)
@@ -110,7 +112,7 @@ def draw_bev(points_cam: np.ndarray | None, gt_boxes: np.ndarray, tracks: list, 
         c = bev_corners(b[None])[0]
         u, v = view.to_px(c[:, 0], c[:, 1])
         dr.polygon(list(zip(u.tolist(), v.tolist(), strict=True)), outline=(150, 150, 150))
-    font = _font(12)
+    font = _font(int(13 * fs))
     for tid, pts in (trails or {}).items():
         if len(pts) > 1:
             u, v = view.to_px(pts[:, 0], pts[:, 1])
@@ -125,19 +127,21 @@ def draw_bev(points_cam: np.ndarray | None, gt_boxes: np.ndarray, tracks: list, 
         u0, v0 = view.to_px(cx, cz)
         u1, v1 = view.to_px(cx + 0.6 * hx, cz + 0.6 * hz)
         dr.line([(float(u0), float(v0)), (float(u1), float(v1))], fill=col, width=2)
-        dr.text((float(u0) + 5, float(v0) - 14), str(tid), fill=col, font=font)
+        dr.text((float(u0) + 5 * fs, float(v0) - 15 * fs), str(tid), fill=col, font=font, stroke_width=max(1, int(fs)),
+                stroke_fill=(0, 0, 0))
     ex, ey = view.to_px(0, 0)
     dr.polygon([(float(ex), float(ey) - 8), (float(ex) - 5, float(ey) + 4), (float(ex) + 5, float(ey) + 4)],
                fill=(255, 255, 255))
     return img
 
 
-def draw_camera(image, calib, tracks: list, gt_boxes2d: np.ndarray | None = None):
+def draw_camera(image, calib, tracks: list, gt_boxes2d: np.ndarray | None = None, font_scale: float = 1.0):
     """Draw projected 3D track boxes with IDs (and thin grey ground-truth 2D boxes) onto a PIL image."""
     from PIL import ImageDraw
 
+    fs = float(font_scale)
     dr = ImageDraw.Draw(image)
-    font = _font(14)
+    font = _font(int(14 * fs))
     if gt_boxes2d is not None:
         for x1, y1, x2, y2 in gt_boxes2d:
             dr.rectangle([float(x1), float(y1), float(x2), float(y2)], outline=(200, 200, 200), width=1)
@@ -157,11 +161,33 @@ def draw_camera(image, calib, tracks: list, gt_boxes2d: np.ndarray | None = None
             dr.line([tuple(uv[a]), tuple(uv[b])], fill=col, width=2)
         top = uv[4:].min(axis=0)
         label = str(tid)
-        tw = 9 * len(label) + 6
-        x0, y0 = float(uv[:, 0].min()), float(top[1]) - 18
-        dr.rectangle([x0, y0, x0 + tw, y0 + 16], fill=col)
-        dr.text((x0 + 3, y0 + 1), label, fill=(0, 0, 0), font=font)
+        tw = (9 * len(label) + 6) * fs
+        x0, y0 = float(uv[:, 0].min()), float(top[1]) - 18 * fs
+        dr.rectangle([x0, y0, x0 + tw, y0 + 16 * fs], fill=col)
+        dr.text((x0 + 3 * fs, y0 + 1 * fs), label, fill=(0, 0, 0), font=font)
     return image
+
+
+LEGEND_GT = "grey = ground truth"
+
+
+def _with_header(canvas, title: str | None, show_gt: bool):
+    """The frame below a dark band with the title and the legend (drawn at the output size: readable as is)."""
+    from PIL import Image, ImageDraw
+
+    legend = ("colour = track (number = track ID)" + (f"   {LEGEND_GT}" if show_gt else "")
+              + "   right: bird's-eye view, LiDAR points, rings every 10 m")
+    lines = [t for t in (title, legend) if t]
+    h = 8 + 20 * len(lines)
+    out = Image.new("RGB", (canvas.size[0], canvas.size[1] + h), (12, 12, 16))
+    out.paste(canvas, (0, h))
+    dr = ImageDraw.Draw(out)
+    y = 4
+    if title:
+        dr.text((8, y), title, fill=(255, 255, 255), font=_font(16))
+        y += 20
+    dr.text((8, y), legend, fill=(200, 200, 200), font=_font(13))
+    return out
 
 
 def render_tracking_video(
@@ -175,6 +201,7 @@ def render_tracking_video(
     scale: float | None = None,
     bev: BevView | None = None,
     trail: int = 15,
+    title: str | None = None,
 ) -> Path:
     """Write an annotated video of one tracked sequence.
 
@@ -190,6 +217,8 @@ def render_tracking_video(
         scale: resize factor of the output (default 0.6 for GIF, 1.0 otherwise).
         bev: the bird's-eye-view window (default: fitted to the ground truth's depth range, 15–45 m ahead).
         trail: frames of track history drawn in the bird's-eye view.
+        title: a line above the frames (e.g. which run it is: geometry only, or with appearance); a legend
+            line follows it. Text and ID labels are drawn at a size readable at the output scale.
 
     Returns:
         ``out_path``.
@@ -241,7 +270,8 @@ def render_tracking_video(
         if labels is not None:
             lf = labels.in_frame(f).of_class("Pedestrian", "Person")
             gt_b, gt_2d = lf.boxes, lf.boxes2d
-        draw_camera(img, calib, tracks, gt_2d)
+        fs = max(1.0, 1.0 / scale)
+        draw_camera(img, calib, tracks, gt_2d, font_scale=fs)
         # trails in the world frame (via the poses) shown in the current camera frame
         T = poses[f] if poses is not None and f < len(poses) else np.eye(4)
         for tid, b in tracks:
@@ -260,15 +290,17 @@ def render_tracking_video(
             pts_cam = calib.lidar_to_rect(seq.read_velodyne(f))
         view_h = img.size[1]
         v = BevView(view.x_range, view.z_min, view.z_max, view_h)
-        panel = draw_bev(pts_cam, gt_b, tracks, v, trails)
+        panel = draw_bev(pts_cam, gt_b, tracks, v, trails, font_scale=fs)
         canvas = Image.new("RGB", (img.size[0] + panel.size[0], view_h))
         canvas.paste(img, (0, 0))
         canvas.paste(panel, (img.size[0], 0))
         from PIL import ImageDraw
 
-        ImageDraw.Draw(canvas).text((8, 6), f"frame {f}", fill=(255, 255, 255), font=_font(14))
+        ImageDraw.Draw(canvas).text((8, 6), f"frame {f}", fill=(255, 255, 255), font=_font(int(16 * fs)),
+                                    stroke_width=max(1, int(fs)), stroke_fill=(0, 0, 0))
         if scale != 1.0:
             canvas = canvas.resize((int(canvas.size[0] * scale), int(canvas.size[1] * scale)), Image.BILINEAR)
+        canvas = _with_header(canvas, title, show_gt=labels is not None)
         if is_gif:
             frames_out.append(canvas.quantize(colors=192, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE))
         else:
