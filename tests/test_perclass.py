@@ -357,8 +357,8 @@ def test_offline_mean_score_filter_uses_each_class_threshold():
 def test_a_class_without_any_detection_is_warned_once(tmp_path, capsys):
     root, det = _multi_dataset(tmp_path / "kitti")
     out = tmp_path / "res"
-    with pytest.warns(UserWarning, match="class Car: no detections") as rec:
-        main(["track", "--kitti-root", str(root), "--detections", str(det / "pointrcnn_Pedestrian"), "--split", "0000",
-              "--classes", "Car,Pedestrian", "--preset", "ab3dmot", "--out", str(out), "--no-progress"])
-    assert sum("no detections" in str(w.message) for w in rec) == 1
-    assert "Pedestrian: no detections" not in capsys.readouterr().out
+    main(["track", "--kitti-root", str(root), "--detections", str(det / "pointrcnn_Pedestrian"), "--split", "0000",
+          "--classes", "Car,Pedestrian", "--preset", "ab3dmot", "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err
+    assert err.count("class Car: no detections") == 1
+    assert "Pedestrian: no detections" not in err

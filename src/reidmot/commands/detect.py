@@ -49,7 +49,16 @@ def _parse_sequences(text: str | None):
     return out
 
 
+def _check_torch_inputs(args) -> None:
+    from reidmot.commands.common import check_device, check_weights, need_torch
+
+    need_torch(f"detect {args.detect_command}")
+    check_device(args.device)
+    check_weights(getattr(args, "checkpoint", None), "checkpoint")
+
+
 def _cmd_run(args) -> int:
+    _check_torch_inputs(args)
     from reidmot.data.detections import write_ab3dmot_detections
     from reidmot.data.kitti import KittiTracking
     from reidmot.detection.detector import PointPillarsDetector
@@ -128,6 +137,7 @@ def _print_eval(ev: dict) -> None:
 
 
 def _cmd_train(args) -> int:
+    _check_torch_inputs(args)
     from reidmot.detection.train import TrainConfig, train
 
     cfg = _model_config(args)
@@ -151,6 +161,7 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_eval(args) -> int:
+    _check_torch_inputs(args)
     from reidmot.data.atomic import atomic_write_json
     from reidmot.detection.detector import PointPillarsDetector
     from reidmot.detection.train import evaluate
@@ -207,7 +218,8 @@ def register(subparsers) -> None:
     t = sub.add_parser("train", help="train PointPillars (KITTI object or tracking layout)")
     common(t, "KITTI object root (label_2/) or tracking root (label_02/, e.g. the simulator's output)")
     t.add_argument("--out", required=True, help="checkpoint folder (latest.pth is resumed)")
-    t.add_argument("--layout", choices=("auto", "object", "tracking"), default="auto")
+    t.add_argument("--layout", choices=("auto", "object", "tracking"), default="auto",
+        help="dataset layout: auto (detected), object (label_2/) or tracking (label_02/)")
     t.add_argument("--model", choices=("small", "kitti"), default="small",
                    help="kitti: OpenPCDet's full model; small: reduced range/channels for CPU runs")
     t.add_argument("--classes", default=None, help="classes to train (default: small → Pedestrian, kitti → all 3)")
@@ -220,39 +232,41 @@ def register(subparsers) -> None:
     t.add_argument("--frames", default=None, help="training frames")
     t.add_argument("--val-sequences", default=None, help="held-out sequences evaluated after training")
     t.add_argument("--val-frames", default=None, help="held-out frames evaluated after training")
-    t.add_argument("--eval-class", default="Pedestrian")
-    t.add_argument("--epochs", type=int, default=80)
-    t.add_argument("--batch-size", type=int, default=4)
-    t.add_argument("--lr", type=float, default=0.003)
-    t.add_argument("--weight-decay", type=float, default=0.01)
+    t.add_argument("--eval-class", default="Pedestrian", help="class evaluated (default: Pedestrian)")
+    t.add_argument("--epochs", type=int, default=80, help="training epochs")
+    t.add_argument("--batch-size", type=int, default=4, help="scans per batch")
+    t.add_argument("--lr", type=float, default=0.003, help="peak learning rate (one-cycle)")
+    t.add_argument("--weight-decay", type=float, default=0.01, help="AdamW weight decay")
     t.add_argument("--max-iters", type=int, default=None, help="cap iterations per epoch")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=int, default=0, help="random seed")
     t.add_argument("--threads", type=int, default=None,
                    help="torch CPU threads (default: torch's; 1 is fastest on a busy 2-core machine)")
-    t.add_argument("--no-augment", action="store_true")
-    t.add_argument("--no-resume", action="store_true")
+    t.add_argument("--no-augment", action="store_true", help="no flip / rotation / scaling augmentation")
+    t.add_argument("--no-resume", action="store_true", help="start afresh instead of resuming latest.pth")
     t.set_defaults(func=_cmd_train)
 
     e = sub.add_parser("eval", help="precision/recall at BEV IoU on labelled scans")
     common(e, "KITTI object or tracking root with labels")
-    e.add_argument("--checkpoint", required=True)
-    e.add_argument("--layout", choices=("auto", "object", "tracking"), default="auto")
-    e.add_argument("--sequences", default=None)
-    e.add_argument("--frames", default=None)
-    e.add_argument("--eval-class", default="Pedestrian")
-    e.add_argument("--iou", type=float, default=0.5)
-    e.add_argument("--score-thresh", type=float, default=None)
+    e.add_argument("--checkpoint", required=True, help="detector checkpoint (.pth)")
+    e.add_argument("--layout", choices=("auto", "object", "tracking"), default="auto",
+        help="dataset layout: auto (detected), object (label_2/) or tracking (label_02/)")
+    e.add_argument("--sequences", default=None, help="sequences to use (comma-separated; default: all)")
+    e.add_argument("--frames", default=None, help="frames to use (default: all)")
+    e.add_argument("--eval-class", default="Pedestrian", help="class evaluated (default: Pedestrian)")
+    e.add_argument("--iou", type=float, default=0.5, help="BEV IoU for a true positive (default: 0.5)")
+    e.add_argument("--score-thresh", type=float, default=None,
+        help="score threshold of the detections (default: the checkpoint's)")
     e.add_argument("--min-points", type=int, default=0,
                    help="ground truth with fewer LiDAR points inside is 'don't care'")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
     e.set_defaults(func=_cmd_eval)
 
     s = sub.add_parser("synth", help="write small synthetic LiDAR sequences (KITTI tracking layout)")
-    s.add_argument("--out", required=True)
-    s.add_argument("--sequences", type=int, default=4)
-    s.add_argument("--frames", type=int, default=20)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True, help="output root")
+    s.add_argument("--sequences", type=int, default=4, help="sequences to use (comma-separated; default: all)")
+    s.add_argument("--frames", type=int, default=20, help="frames to use (default: all)")
+    s.add_argument("--seed", type=int, default=0, help="random seed")
     s.add_argument("--x-max", type=float, default=30.0, help="pedestrians start 3 to x-max metres ahead")
-    s.add_argument("--min-peds", type=int, default=3)
-    s.add_argument("--max-peds", type=int, default=8)
+    s.add_argument("--min-peds", type=int, default=3, help="fewest pedestrians per sequence")
+    s.add_argument("--max-peds", type=int, default=8, help="most pedestrians per sequence")
     s.set_defaults(func=_cmd_synth)

@@ -1,8 +1,29 @@
-"""Tracking: Kalman filter, appearance memory, association, tracker (NumPy/SciPy only: no torch)."""
+"""Tracking: Kalman filter, appearance memory, association, tracker (NumPy/SciPy only: no torch).
 
-from reidmot.tracking.config import PRESETS, TrackerConfig, get_preset, register_preset
-from reidmot.tracking.multiclass import MultiClassTracker, build_tracker
-from reidmot.tracking.tracker import Tracker, TrackOutput
+The names below are imported on first use (PEP 562), so that ``reidmot.tracking.config`` (the command line's
+presets) does not pull in SciPy through the tracker.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "PRESETS": "reidmot.tracking.config", "TrackerConfig": "reidmot.tracking.config",
+    "get_preset": "reidmot.tracking.config", "register_preset": "reidmot.tracking.config",
+    "Tracker": "reidmot.tracking.tracker", "TrackOutput": "reidmot.tracking.tracker",
+    "MultiClassTracker": "reidmot.tracking.multiclass", "build_tracker": "reidmot.tracking.multiclass",
+}
 
 __all__ = ["PRESETS", "MultiClassTracker", "TrackOutput", "Tracker", "TrackerConfig", "build_tracker", "get_preset",
            "register_preset"]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'reidmot.tracking' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_EXPORTS))

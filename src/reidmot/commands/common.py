@@ -1,0 +1,94 @@
+"""Checks shared by the command modules: optional dependencies and the torch device (one line, exit 2)."""
+
+from __future__ import annotations
+
+import importlib.util
+
+INSTALL_HINT = "pip install -e '.[reid]' (or: make test, which installs it; see the README)"
+
+
+class UsageError(ValueError):
+    """A problem with the command line itself (printed as one line, exit code 2)."""
+
+
+def missing_module(*names: str) -> str | None:
+    """The first of ``names`` that cannot be imported (found without importing it), else ``None``."""
+    import sys
+
+    for name in names:
+        if name in sys.modules:
+            if sys.modules[name] is None:  # import blocked
+                return name
+            continue
+        try:
+            if importlib.util.find_spec(name) is None:
+                return name
+        except (ImportError, ValueError):
+            return name
+    return None
+
+
+def need_torch(what: str) -> None:
+    """A one-line error saying how to install the extra when torch is not installed."""
+    mod = missing_module("torch", "torchvision")
+    if mod is not None:
+        raise UsageError(f"{what} needs '{mod}', which is not installed: {INSTALL_HINT}")
+
+
+def register_missing(subparsers, name: str, module: str, help_text: str) -> None:
+    """``reidmot <name> …`` when its dependency is missing: every invocation says how to install it (exit 2)."""
+    import argparse
+    import sys
+
+    p = subparsers.add_parser(name, help=f"{help_text} (needs {module}: not installed)", add_help=True)
+    p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+
+    def run(args) -> int:
+        print(f"reidmot {name}: needs '{module}', which is not installed: {INSTALL_HINT}", file=sys.stderr)
+        return 2
+
+    p.set_defaults(func=run)
+
+
+def check_device(device: str) -> None:
+    """``--device cuda`` (or ``cuda:N``) without a usable GPU is an error, not a traceback mid-run."""
+    if not str(device).startswith("cuda"):
+        if str(device) not in ("cpu", "mps") and not str(device).startswith("cpu"):
+            raise UsageError(f"--device {device!r}: expected cpu, cuda or cuda:N")
+        return
+    need_torch(f"--device {device}")
+    import torch
+
+    if not torch.cuda.is_available():
+        raise UsageError(f"--device {device}: no CUDA GPU is available (torch {torch.__version__}); use --device cpu")
+    idx = str(device).split(":", 1)[1] if ":" in str(device) else "0"
+    if not idx.isdigit() or int(idx) >= torch.cuda.device_count():
+        raise UsageError(f"--device {device}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+
+
+def check_weights(path, what: str = "weights") -> None:
+    """A weights/checkpoint file must exist and be readable by ``torch.load``: a missing, corrupt or truncated
+    file is one line (before any work starts) instead of a torch traceback later."""
+    if path is None:
+        return
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{what} file not found: {p}")
+    if p.suffix == ".onnx":
+        return
+    need_torch(f"{what} {p}")
+    import pickle
+
+    import torch
+
+    try:
+        torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises RuntimeError, EOFError, KeyError, UnpicklingError… for a bad file
+        text = str(err)
+        if isinstance(err, pickle.UnpicklingError) and "Unsupported global" in text:
+            return  # a legal file with objects the weights-only unpickler refuses: the model loader decides
+        first = (text.strip().splitlines() or [""])[0]
+        raise UsageError(f"{p}: not a readable torch {what} file (corrupt or truncated?): "
+                         f"{type(err).__name__}: {first}") from None
