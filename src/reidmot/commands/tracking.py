@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from reidmot.tracking.config import PRESETS, TrackerConfig, get_preset, parse_overrides
+from reidmot.tracking.config import PRESETS, TrackerConfig, coerce_field, get_preset
 
 
 def load_config(path) -> TrackerConfig:
@@ -39,8 +39,10 @@ def config_from_args(args) -> TrackerConfig:
             raise ValueError(f"--set expects key=value, got {item!r}")
         k, v = item.split("=", 1)
         cls, k = split_class_key(k)
-        target = changes if cls is None else class_changes.setdefault(cls, {})
-        target.update(parse_overrides([f"{k}={v}"]))
+        if cls is None:
+            changes[k] = coerce_field(TrackerConfig, k, v, where="--set ")
+        else:
+            class_changes.setdefault(cls, {})[k] = coerce_field(TrackerConfig, k, v, where=f"--set per_class[{cls}]: ")
     for flag, key in (("assoc", "association"), ("memory", "memory"), ("window", "window_size"),
                       ("ema_alpha", "ema_alpha"), ("wsum_weight", "wsum_weight"), ("emb_threshold", "emb_threshold")):
         v = getattr(args, flag, None)

@@ -203,7 +203,8 @@ class TrackerConfig:
             if unknown:
                 raise ValueError(f"TrackerConfig.per_class[{cls}]: unknown tracker parameter(s): "
                                  f"{', '.join(sorted(map(str, unknown)))}")
-            clean[cls] = dict(overrides)
+            where = f"TrackerConfig.per_class[{cls}]: "
+            clean[cls] = {k: coerce_field(type(self), k, v, where=where) for k, v in overrides.items()}
         object.__setattr__(self, "per_class", clean)
         for cls in clean:
             try:
@@ -331,6 +332,8 @@ def coerce_field(cls, name: str, value, where: str = ""):
     options = _type_options(hints[name])
     choices = FIELD_CHOICES.get(name)
     text = value.strip() if isinstance(value, str) else None
+    if dict in options and isinstance(value, dict):  # per_class: its entries are checked by TrackerConfig itself
+        return value
     for o in options:  # exact values first: None, literals, the right Python type
         if o is type(None) and (value is None or (text is not None and text.lower() in _NULL_WORDS)):
             return None
