@@ -3,9 +3,11 @@
 Never touches val. For each class, every combination of a small grid around ``default``'s own settings is
 tracked on the train split (PointRCNN detections of that class, ORB-SLAM3 poses) and evaluated with TrackEval
 (car: ``Kitti2DBox``; cyclist: reidmot's extension, see ``reidmot.eval.kitti.EXTENDED_CLASSES``). The
-winner has the highest combined HOTA (ties: fewer IDSW, then the earlier grid row). Its per-sequence HOTA
+best row has the highest combined HOTA (ties: fewer IDSW, then the earlier grid row). Its per-sequence HOTA
 is compared with ``default``'s base settings (the values every class had before) as a paired difference
-with a 95 % t interval over the train sequences. Output: a JSON with every row and a Markdown table.
+with a 95 % t interval over the train sequences that hold the class. The best row is *adopted* only when
+that interval lies above zero; otherwise the class keeps the base settings (a gain within the noise of a
+ten-sequence split is not a gain). Output: a JSON with every row and a Markdown table.
 
     PYTHONPATH=src python scripts/select_per_class_default.py \
         --kitti-root ../shared/data/kitti/tracking --detections ../shared/data/kitti/detections \
@@ -97,9 +99,11 @@ def main() -> int:
         best, ref = rows[best_i], rows[0]  # row 0: default's base settings
         seqs = sequences_with(args.kitti_root, [q for q in ref["per_sequence"] if q != "COMBINED"], cls)
         mean, lo, hi, n = paired_interval(best["per_sequence"], ref["per_sequence"], seqs)
+        adopted = best["overrides"] if lo > 0 else {}
         report["classes"][cls] = {
             "grid": {k: [list(v) if isinstance(v, tuple) else v for v in vs] for k, vs in grid.items()},
-            "chosen": best["overrides"], "chosen_train": best["combined"], "base_train": ref["combined"],
+            "best": best["overrides"], "best_train": best["combined"], "base_train": ref["combined"],
+            "adopted": adopted,
             "paired_hota_difference": {"mean": mean, "ci95": [lo, hi], "sequences": seqs},
             "rows": [{"overrides": r["overrides"], "combined": r["combined"]} for r in rows],
         }
@@ -107,10 +111,11 @@ def main() -> int:
         lines.append("| overrides | HOTA | DetA | AssA | MOTA | IDSW | IDF1 |\n|---|---|---|---|---|---|---|")
         for i, r in sorted(enumerate(rows), key=lambda ir: -ir[1]["combined"]["HOTA"])[:10]:
             c = r["combined"]
-            tag = " **(chosen)**" if i == best_i else " (base)" if i == 0 else ""
+            tag = " **(best)**" if i == best_i else " (base)" if i == 0 else ""
             lines.append(f"| {', '.join(f'{k}={v}' for k, v in r['overrides'].items())}{tag} | {c['HOTA']:.2f} | "
                          f"{c['DetA']:.2f} | {c['AssA']:.2f} | {c['MOTA']:.2f} | {c['IDSW']} | {c['IDF1']:.2f} |")
-        lines.append(f"\nchosen − base, per-sequence HOTA: {mean:+.2f} (95 % CI {lo:+.2f} … {hi:+.2f}, {n} sequences)\n")
+        lines.append(f"\nbest − base, per-sequence HOTA: {mean:+.2f} (95 % CI {lo:+.2f} … {hi:+.2f}, {n} sequences "
+                     f"{', '.join(seqs)}); adopted: {adopted or 'base settings (interval not above 0)'}\n")
     (out / "selection.json").write_text(json.dumps(report, indent=1, default=str))
     (out / "selection.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

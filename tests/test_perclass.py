@@ -124,6 +124,22 @@ def test_ab3dmot_presets_hold_ab3dmot_kitti_pointrcnn_table():
     assert get_preset("paper").per_class == {} and get_preset("paper_2_step").per_class == {}
 
 
+def test_default_preset_per_class_settings_are_the_train_selection():
+    """scripts/select_per_class_default.py on KITTI train: no grid row beat the base settings with a paired 95 %
+    interval above zero, so Car and Cyclist keep default's base association and life cycle, appearance off."""
+    d = get_preset("default")
+    ped = d.for_class("Pedestrian")
+    assert (ped.matcher, ped.geometry_threshold, ped.min_hits, ped.max_age, ped.output_min_score) == (
+        "hungarian", 0.0, 3, 10, 2.0)
+    assert ped.appearance is True and ped.ego_motion and ped.box2d_source == "detection_or_projection"
+    assert d.per_class == {"Car": {"appearance": False}, "Cyclist": {"appearance": False}}
+    for cls in ("Car", "Cyclist"):
+        c = d.for_class(cls)
+        assert c == ped.replace(appearance=False), cls
+    # appearance stays off for cars even when the base is switched on
+    assert d.replace(appearance=True, association="two_step").for_class("Car").uses_appearance is False
+
+
 # ---------------------------------------------------------------------------------------------- tracker
 def _det(label, boxes, emb=None, scores=None):
     boxes = np.asarray(boxes, dtype=float)

@@ -269,6 +269,14 @@ PRESETS["default"] = PRESETS["paper"].replace(
     name="default", min_hits=3, max_age=10, output_min_score=2.0, ego_motion=True,
     box2d_source="detection_or_projection",
 )
+# --- per-class settings (issue 15, perclass) ---
+# default's Car and Cyclist settings, chosen on the KITTI *train* split (scripts/select_per_class_default.py,
+# docs/perclass.md): a 48-setting grid per class (GIoU3D >= 0 / >= -0.2 / centre distance <= 2 m, min_hits,
+# max_age, output_min_score). The best train row beat the base settings by +0.24 HOTA for Car (95 % CI
+# -0.30 … +0.79 over 9 sequences) and +0.95 for Cyclist (-0.62 … +2.52 over 5): neither interval is above
+# zero, so both classes keep the base (Pedestrian) association and life cycle. They differ in appearance only:
+# person ReID embeddings never enter car or cyclist association.
+PRESETS["default"] = PRESETS["default"].replace(per_class={"Car": {"appearance": False}, "Cyclist": {"appearance": False}})
 
 
 # The tracker side of every row of the paper's Tables I and II (the ReID model and d are run settings:
