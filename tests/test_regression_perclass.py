@@ -60,3 +60,20 @@ def test_extended_route_equals_official_on_real_cars_and_pedestrians(ab3dmot_thr
     routed = evaluate_kitti(out / "data", kitti.split_root / "label_02", sequence_lengths(kitti, "val"),
                             classes=("car", "pedestrian"), route_extended=True)
     assert routed["car"] == metrics["car"] and routed["pedestrian"] == metrics["pedestrian"]
+
+
+@pytest.mark.shared
+def test_default_three_classes_with_poses(shared_data, tmp_path):
+    """default with ORB-SLAM3 poses, three classes in one pass: cars at least as good as today's single-class
+    default on cars (HOTA 75.06, IDSW 7), pedestrians today's default row (HOTA 47.18, IDSW 55)."""
+    dets = shared_data / "kitti" / "detections"
+    if not all((dets / f"pointrcnn_{c}").is_dir() for c in ("Car", "Pedestrian", "Cyclist")):
+        pytest.skip(f"no per-class PointRCNN detections in {dets}")
+    settings = RunSettings(kitti_root=str(shared_data / "kitti" / "tracking"), detections=str(dets), split="val",
+                           classes=("Car", "Pedestrian", "Cyclist"), poses=str(shared_data / "kitti" / "poses" / "orbslam3"))
+    track_run(settings, get_preset("default"), tmp_path, progress=False, log=lambda _m: None)
+    m = evaluate_run(tmp_path, settings.kitti_root, "val", classes=("car", "pedestrian", "cyclist"))
+    car, ped, cyc = (m[c]["COMBINED"] for c in ("car", "pedestrian", "cyclist"))
+    assert car["HOTA"] >= 75.06 - 0.005 and car["IDSW"] <= 7
+    _check(ped, dict(HOTA=47.18, DetA=45.14, AssA=49.51, MOTA=59.50, IDSW=55, IDF1=72.66))
+    _check(cyc, dict(HOTA=71.50, DetA=64.97, AssA=78.89, MOTA=70.47, IDSW=1, IDF1=85.06))
