@@ -8,6 +8,8 @@ import json
 import numpy as np
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from reidmot.cli import main
 from reidmot.commands.tracking import config_from_args, describe_config, split_class_key
@@ -378,3 +380,33 @@ def test_a_class_without_any_detection_is_warned_once(tmp_path, capsys):
               "--classes", "Car,Pedestrian", "--preset", "ab3dmot", "--out", str(out), "--no-progress"])
     assert sum("no detections" in str(w.message) for w in rec) == 1
     assert "Pedestrian: no detections" not in capsys.readouterr().out
+
+
+_NAMES = st.text(st.sampled_from("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ_0123456789"), min_size=1, max_size=12)
+_OVERRIDES = st.fixed_dictionaries({}, optional={
+    "max_age": st.integers(1, 50), "min_hits": st.integers(0, 20), "matcher": st.sampled_from(["greedy", "hungarian"]),
+    "geometry_threshold": st.floats(-1, 1, allow_nan=False), "appearance": st.sampled_from([None, True, False]),
+    "output_min_score": st.one_of(st.none(), st.floats(-5, 10, allow_nan=False)),
+})
+
+
+@settings(max_examples=60, deadline=None)
+@given(cls=_NAMES, field=_NAMES)
+def test_split_class_key_property(cls, field):
+    assert split_class_key(f"{cls}.{field}") == (cls, field)
+    assert split_class_key(field) == (None, field)
+
+
+@settings(max_examples=60, deadline=None)
+@given(per_class=st.dictionaries(_NAMES, _OVERRIDES, max_size=4), base_age=st.integers(1, 30))
+def test_per_class_yaml_round_trip_and_resolution_property(per_class, base_age):
+    cfg = TrackerConfig(max_age=base_age, per_class=per_class)
+    back = TrackerConfig.from_yaml(cfg.to_yaml())
+    assert back == cfg
+    for cls, ov in per_class.items():
+        c = back.for_class(cls)
+        assert c.max_age == ov.get("max_age", base_age) and c.per_class == {}
+        for k, v in ov.items():
+            if k != "appearance" or v is not None:
+                assert getattr(c, k) == v, (cls, k)
+        assert c.appearance in (True, False)
