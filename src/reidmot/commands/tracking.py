@@ -116,6 +116,10 @@ def _run_track(args) -> dict:
         kitti_root=args.kitti_root, detections=args.detections, split=args.split,
         classes=tuple(c.strip() for c in args.classes.split(",")), min_score=args.min_score, poses=args.poses,
     )
+    if args.detector == "file":
+        from reidmot.data.detections import detection_folders
+
+        detection_folders(settings.detections, settings.classes)  # a missing class folder fails before any work
     detector = None
     if args.detector == "pointpillars":
         from reidmot.detection.detector import PointPillarsDetector
