@@ -31,7 +31,7 @@ test: $(VENV)/.full-stamp
 	$(PY) -m pytest -n 2 tests
 
 lint: $(VENV)/.full-stamp
-	$(VENV)/bin/ruff check src tests benchmarks
+	$(VENV)/bin/ruff check src tests benchmarks scripts
 
 clean:
 	rm -rf $(VENV) results build *.egg-info
