@@ -3,9 +3,10 @@
 Every field has a unit and a meaning; presets are plain instances:
 
 * ``ab3dmot`` — AB3DMOT's Pedestrian settings (greedy matching, GIoU3D ≥ −0.4, min_hits 1, max_age 4),
-  its output rule and its stale 2D box; reproduces the public implementation exactly.
+  its output rule and its stale 2D box; reproduces the public implementation exactly. Its ``per_class``
+  table holds AB3DMOT's KITTI PointRCNN settings for Car, Pedestrian and Cyclist.
 * ``ab3dmot_filtered`` — the same plus AB3DMOT's own post-hoc filter (drop tracks whose mean
-  detection score is below 2.683133, its PointRCNN Pedestrian threshold).
+  detection score is below 2.683133, its PointRCNN Pedestrian threshold; Car 3.240738, Cyclist 3.645319).
 * ``paper`` — the paper's Implementation Details (Hungarian, GIoU3D ≥ 0, min_hits 5, max_age 10),
   otherwise AB3DMOT's behaviour.
 * ``default`` — reidmot's own, see :data:`PRESETS` and the README for what makes the difference.
