@@ -3,9 +3,10 @@
 Every field has a unit and a meaning; presets are plain instances:
 
 * ``ab3dmot`` — AB3DMOT's Pedestrian settings (greedy matching, GIoU3D ≥ −0.4, min_hits 1, max_age 4),
-  its output rule and its stale 2D box; reproduces the public implementation exactly.
+  its output rule and its stale 2D box; reproduces the public implementation exactly. Its ``per_class``
+  table holds AB3DMOT's KITTI PointRCNN settings for Car, Pedestrian and Cyclist.
 * ``ab3dmot_filtered`` — the same plus AB3DMOT's own post-hoc filter (drop tracks whose mean
-  detection score is below 2.683133, its PointRCNN Pedestrian threshold).
+  detection score is below 2.683133, its PointRCNN Pedestrian threshold; Car 3.240738, Cyclist 3.645319).
 * ``paper`` — the paper's Implementation Details (Hungarian, GIoU3D ≥ 0, min_hits 5, max_age 10),
   otherwise AB3DMOT's behaviour.
 * ``default`` — reidmot's own, see :data:`PRESETS` and the README for what makes the difference.
@@ -438,6 +439,14 @@ PRESETS["default"] = PRESETS["paper"].replace(
     name="default", min_hits=3, max_age=10, output_min_score=2.0, ego_motion=True,
     box2d_source="detection_or_projection",
 )
+# --- per-class settings (issue 15, perclass) ---
+# default's Car and Cyclist settings, chosen on the KITTI *train* split (scripts/select_per_class_default.py,
+# docs/perclass.md): a 48-setting grid per class (GIoU3D >= 0 / >= -0.2 / centre distance <= 2 m, min_hits,
+# max_age, output_min_score). The best train row beat the base settings by +0.24 HOTA for Car (95 % CI
+# -0.30 … +0.79 over 9 sequences) and +0.95 for Cyclist (-0.62 … +2.52 over 5): neither interval is above
+# zero, so both classes keep the base (Pedestrian) association and life cycle. They differ in appearance only:
+# person ReID embeddings never enter car or cyclist association.
+PRESETS["default"] = PRESETS["default"].replace(per_class={"Car": {"appearance": False}, "Cyclist": {"appearance": False}})
 
 
 # The tracker side of every row of the paper's Tables I and II (the ReID model and d are run settings:
