@@ -22,6 +22,20 @@ def _one_torch_thread():
     torch.set_num_threads(before)
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _private_reidmot_cache(tmp_path_factory):
+    """ONNX exports that the embedder caches (``$REIDMOT_CACHE_DIR``) go to a session folder, not ~/.cache."""
+    import os
+
+    old = os.environ.get("REIDMOT_CACHE_DIR")
+    os.environ["REIDMOT_CACHE_DIR"] = str(tmp_path_factory.mktemp("reidmot_cache"))
+    yield
+    if old is None:
+        os.environ.pop("REIDMOT_CACHE_DIR", None)
+    else:
+        os.environ["REIDMOT_CACHE_DIR"] = old
+
+
 @pytest.fixture(scope="session")
 def shared_data():
     """The real reference data folder; tests using it are skipped when it is absent."""

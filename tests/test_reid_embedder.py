@@ -82,7 +82,7 @@ def test_onnx_backend_matches_torch(name, tmp_path, osnet_onnx):
 
 def test_embedder_interface_and_build_embedder(shared_data):
     weights = shared_data / "reid" / "weights" / "osnet_x0_25_market1501.pt"
-    te = build_embedder("osnet_x0_25", weights=str(weights), batch_size=2)
+    te = build_embedder("osnet_x0_25", weights=str(weights), batch_size=2, backend="torch")
     assert te.backend == "torch" and te.embedding_dim == 512 and te.input_size == (256, 128)
     crops = _crops(3)
     e = te.embed(crops)  # three crops in batches of two
@@ -100,7 +100,7 @@ def test_build_embedder_errors(tmp_path, osnet_onnx):
     with pytest.raises(FileNotFoundError):
         build_embedder(str(tmp_path / "missing.onnx"), backend="onnx")
     path = str(osnet_onnx[1])
-    with pytest.raises(ValueError, match="backend='onnx'"):
-        build_embedder(path)
+    # a .onnx model path implies the onnx backend, whatever backend is asked for
+    assert build_embedder(path).backend == "onnx" and build_embedder(path, backend="torch").backend == "onnx"
     assert build_embedder(path, backend="onnx").embedding_dim == 128
     assert build_embedder("osnet_x0_25", weights=path).backend == "onnx"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from helpers_synth import make_dataset
 from test_appearance_pipeline import paint_images
 
@@ -36,21 +37,32 @@ def test_study_simulated_with_colour_histogram(tmp_path, capsys):
     assert "long_occlusion" in capsys.readouterr().out
 
 
-def test_study_paper_table_rows_and_cli(tmp_path, capsys):
-    import pytest
+@pytest.fixture(scope="session")
+def trained_resnet18(tmp_path_factory):
+    """A ResNet-18 (d=128, input 32×16) trained for a few P×K batches by the project's own training code on
+    synthetic identity crops: tiny, but its BNNeck head is trained (not a random network)."""
+    pytest.importorskip("torch")
+    from reidmot.reid.synthetic import write_synthetic_market
+    from reidmot.reid.training import TrainConfig, train
 
-    torch = pytest.importorskip("torch")
-    import torchvision
+    tmp = tmp_path_factory.mktemp("trained_r18")
+    data = write_synthetic_market(tmp / "data", num_train_ids=4, num_test_ids=2, images_per_id=4, size=(32, 16))
+    cfg = TrainConfig.from_preset("paper", data=str(data), out_dir=str(tmp / "run"), model="resnet18",
+                                  embedding_dim=128, input_size=(32, 16), batch_size=8, num_instances=4, epochs=1,
+                                  warmup_epochs=1, max_batches_per_epoch=2, eval_every=0, augment=False,
+                                  progress=False)
+    return train(cfg)["last"]
 
+
+def test_study_paper_table_rows_and_cli(tmp_path, capsys, trained_resnet18):
+    pytest.importorskip("torch")
     from reidmot.study.paper_tables import paper_table_rows
     from reidmot.tracking.config import get_preset
 
     assert len(paper_table_rows(1)) == 10 and len(paper_table_rows(2)) == 13
     assert get_preset("paper_2_step").association == "two_step" and get_preset("paper_2_step").memory == "cma"
     assert get_preset("paper_window_50").window_size == 50 and get_preset("paper_ema").ema_alpha == 0.9
-    torch.manual_seed(0)
-    weights = tmp_path / "resnet18_backbone.pt"
-    torch.save(torchvision.models.resnet18().state_dict(), weights)
+    weights = trained_resnet18
     root, det = make_dataset(tmp_path / "kitti", frames=12, people=2, seed=2, miss=0.0)
     paint_images(root, frames=12)
     out = tmp_path / "t1"
@@ -61,3 +73,20 @@ def test_study_paper_table_rows_and_cli(tmp_path, capsys):
     assert [r["label"] for r in rows] == ["-- / giou", "ResNet18 / 2d_emb", "ResNet18 / w_sum", "ResNet18 / 2_step"]
     text = capsys.readouterr().out
     assert "skipped (no weights given): MGN(MN3s) / paper_2d_emb" in text
+
+
+def test_study_paper_table_refuses_backbone_only_weights(tmp_path, capsys):
+    """Backbone-only weights leave the BNNeck head random: refused before any row runs, unless allowed."""
+    torch = pytest.importorskip("torch")
+    import torchvision
+
+    weights = tmp_path / "resnet18_backbone.pt"
+    torch.save(torchvision.models.resnet18().state_dict(), weights)
+    root, det = make_dataset(tmp_path / "kitti", frames=6, people=2, seed=2, miss=0.0)
+    out = tmp_path / "t1"
+    args = ["study", "paper-table", "--table", "1", "--kitti-root", str(root), "--detections", str(det),
+            "--split", "0000", "--weights", f"resnet18={weights}", "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "untrained appearance model" in err and "backbone-only" in err and len(err.strip().splitlines()) == 1
+    assert not (out / "table.json").exists()  # nothing ran

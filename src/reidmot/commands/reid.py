@@ -1,4 +1,4 @@
-"""``reidmot reid {train,eval,export,bench}`` — thin command-line layer over :mod:`reidmot.reid`."""
+"""``reidmot reid {train,eval,calibrate,export,bench}`` — thin command-line layer over :mod:`reidmot.reid`."""
 
 from __future__ import annotations
 
@@ -121,10 +121,6 @@ def cmd_eval(args) -> int:
     from reidmot.reid.embedder import build_embedder
     from reidmot.reid.evaluation import evaluate_embedder
 
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
     if args.data_format == "kitti" and not args.kitti_cache:
         raise ValueError("--format kitti needs --kitti-cache DIR (where the crops are cut to)")
     _, eval_seqs = _kitti_seqs(args, False) if args.data_format == "kitti" else ((), ())
@@ -146,7 +142,7 @@ def cmd_eval(args) -> int:
         num_threads=args.threads,
         input_size=_size(args.input_size),
     )
-    m = evaluate_embedder(emb, split.query, split.gallery, batch_size=args.batch_size, progress=not args.quiet)
+    m = evaluate_embedder(emb, split.query, split.gallery, batch_size=args.batch_size or 64, progress=not args.quiet)
     res = {
         "model": getattr(emb, "name", args.model),
         "weights": args.weights,
@@ -170,6 +166,55 @@ def cmd_eval(args) -> int:
             Path(args.results_csv),
             {k: res[k] for k in ("model", "embedding_dim", "domain", "backend", "mAP", "rank1", "rank5", "rank10", "data")},
         )
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from reidmot.data.kitti import AB3DMOT_VAL
+    from reidmot.reid.calibration import calibrate_embedder, write_calibration
+    from reidmot.reid.datasets import load_reid_split
+    from reidmot.reid.embedder import build_embedder
+    from reidmot.reid.weights import check_trained
+
+    check_trained(args.model, args.weights, args.allow_untrained, warn=print)
+    seqs = ()
+    if args.data_format == "kitti":
+        if not args.kitti_cache:
+            raise ValueError("--format kitti needs --kitti-cache DIR (where the crops are cut to)")
+        from reidmot.data.kitti import AB3DMOT_TRAIN
+
+        seqs = tuple(args.seqs) if args.seqs else AB3DMOT_TRAIN
+        evaluated = sorted(set(seqs) & set(AB3DMOT_VAL))
+        if evaluated and not args.allow_val_seqs:
+            raise ValueError(f"--seqs {' '.join(evaluated)}: part of the AB3DMOT val split that tracking is evaluated "
+                             f"on; calibrate on other sequences (or --allow-val-seqs if you evaluate elsewhere)")
+    split = load_reid_split(args.data, args.data_format, cache_dir=args.kitti_cache, train_sequences=seqs,
+                            progress=not args.quiet)
+    samples = split.train + split.query + split.gallery  # a validation set: every labelled crop in it
+    if split.train and (split.query or split.gallery):
+        # training ids are relabelled 0..C-1; keep them apart from the query/gallery ids
+        off = max([s.pid for s in split.query + split.gallery] + [0]) + 1
+        from reidmot.data.market1501 import ReIDSample
+
+        samples = [ReIDSample(s.path, s.pid + off, s.camid) for s in split.train] + split.query + split.gallery
+    elif split.train:
+        from reidmot.data.market1501 import ReIDSample
+
+        samples = [ReIDSample(s.path, s.pid + 1, s.camid) for s in split.train]  # relabelled from 0: keep > 0
+    emb = build_embedder(args.model, weights=args.weights, backend=args.backend, device=args.device,
+                         embedding_dim=args.dim, num_threads=args.threads, input_size=_size(args.input_size))
+    rec = calibrate_embedder(emb, samples, args.false_match_rate, max_images=args.max_images,
+                             progress=not args.quiet)
+    rec.update(data=str(args.data), format=args.data_format, sequences=list(seqs))
+    path, png = write_calibration(rec, args.model, args.weights, output=args.output)
+    q = rec["same"]["quantiles"]
+    print(f"{rec['embedder']['name']} on {rec['num_images']} crops / {rec['num_identities']} ids: "
+          f"same-identity cosine median {q['0.5']:.3f} (5 % {q['0.05']:.3f}), different-identity median "
+          f"{rec['diff']['quantiles']['0.5']:.3f} (99 % {rec['diff']['quantiles']['0.99']:.3f})")
+    print(f"threshold {rec['threshold']:.4f} for false-match rate {rec['false_match_rate']:g} "
+          f"(reached {rec['false_match_rate_reached']:.4f}); true-match rate {rec['true_match_rate']:.3f} "
+          f"(at 0.9: {rec['true_match_rate_at_0.9']:.3f})")
+    print(f"wrote {path}" + (f" and {png}" if png else ""))
     return 0
 
 
@@ -290,12 +335,13 @@ def register(subparsers) -> None:
     _add_data_args(e, train=False)
     e.add_argument("--model", required=True, help="zoo name, reidmot checkpoint, .onnx file or 'color_histogram'")
     e.add_argument("--weights", help="checkpoint for a zoo name (reidmot, Torchreid OSNet, .onnx)")
-    e.add_argument("--backend", choices=("torch", "onnx"), default="torch")
-    e.add_argument("--dim", type=int, default=512, help="d of an untrained BNNeck head")
+    e.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
+                   help="auto (default): onnxruntime on CPU when installed, else torch")
+    e.add_argument("--dim", type=int, default=None, help="d of an untrained BNNeck head (default 512)")
     e.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"))
     e.add_argument("--device", default="cpu")
-    e.add_argument("--batch-size", type=int, default=64)
-    e.add_argument("--threads", type=int, default=0)
+    e.add_argument("--batch-size", type=int, default=None, help="crops per chunk (default 8 on CPU, 64 on GPU)")
+    e.add_argument("--threads", type=int, default=1, help="CPU threads of torch / onnxruntime (default 1)")
     e.add_argument("--domain", help="label stored with the results, e.g. market->kitti")
     e.add_argument("--output", help="write the metrics as JSON here")
     e.add_argument("--results-csv", help="append a row (model, embedding_dim, domain, mAP, …) to this CSV")
@@ -306,11 +352,33 @@ def register(subparsers) -> None:
     x.add_argument("--model", required=True, help="zoo name or reidmot checkpoint")
     x.add_argument("--weights", help="weights for a zoo name")
     x.add_argument("--onnx", required=True, help="output .onnx file")
-    x.add_argument("--dim", type=int, default=512)
+    x.add_argument("--dim", type=int, default=None, help="d of a new BNNeck head (refused when the weights fix d)")
     x.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"))
     x.add_argument("--opset", type=int, default=17)
     x.add_argument("--no-check", action="store_true", help="skip the PyTorch/onnxruntime comparison")
     x.set_defaults(func=cmd_export)
+
+    c = sub.add_parser("calibrate", help="similarity threshold for a false-match rate, measured on validation crops")
+    c.add_argument("--model", required=True, help="zoo name, reidmot checkpoint, .onnx file or 'color_histogram'")
+    c.add_argument("--weights", help="weights for a zoo name; the calibration is written beside them")
+    c.add_argument("--data", required=True, help="VALIDATION crops with identities (never the data you evaluate on): "
+                                                 "Market layout, identity folders, or a KITTI tracking root")
+    c.add_argument("--format", dest="data_format", choices=("market", "folder", "kitti"), default="market")
+    c.add_argument("--kitti-cache", help="format kitti: where the crops are cut to")
+    c.add_argument("--seqs", nargs="*", help="format kitti: sequences (default: the AB3DMOT train split)")
+    c.add_argument("--allow-val-seqs", action="store_true", help="format kitti: allow AB3DMOT val sequences")
+    c.add_argument("--false-match-rate", type=float, default=0.01,
+                   help="share of different-identity pairs accepted at the threshold (default 0.01)")
+    c.add_argument("--output", help="calibration JSON (default: <weights>.calibration.json; a PNG plot beside it)")
+    c.add_argument("--max-images", type=int, default=3000, help="random subset of at most this many crops")
+    c.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto")
+    c.add_argument("--dim", type=int, default=None)
+    c.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"))
+    c.add_argument("--device", default="cpu")
+    c.add_argument("--threads", type=int, default=1)
+    c.add_argument("--allow-untrained", action="store_true", help="calibrate a model without trained weights")
+    c.add_argument("--quiet", action="store_true")
+    c.set_defaults(func=cmd_calibrate)
 
     b = sub.add_parser("bench", help="parameters and crops/s of every model × d, PyTorch vs onnxruntime")
     b.add_argument("--models", nargs="*", default=None, help="default: every zoo model")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def cmd_grid(args) -> int:
-    from reidmot.online.appearance import AppearanceSettings
+    from reidmot.commands.tracking import appearance_settings_from_args
     from reidmot.online.run import RunSettings
     from reidmot.study.grid import format_markdown, run_grid, strategy_memory_grid
     from reidmot.tracking.config import get_preset
@@ -12,10 +12,11 @@ def cmd_grid(args) -> int:
     settings = RunSettings(kitti_root=args.kitti_root, detections=args.detections, split=args.split, poses=args.poses)
     app = None
     if args.reid_model:
-        app = AppearanceSettings(model=args.reid_model, weights=args.reid_weights, backend=args.reid_backend,
-                                 embedding_dim=args.reid_dim, device=args.device,
-                                 cache_dir=args.embed_cache or f"{args.out}/embed-cache")
-    rows = strategy_memory_grid(get_preset(args.preset), associations=args.assoc.split(","),
+        app = appearance_settings_from_args(args, args.embed_cache or f"{args.out}/embed-cache")
+    base = get_preset(args.preset)
+    if args.emb_threshold is not None:
+        base = base.replace(emb_threshold=args.emb_threshold)
+    rows = strategy_memory_grid(base, associations=args.assoc.split(","),
                                 memories=args.memory.split(","), windows=[int(n) for n in args.window.split(",")])
     results = run_grid(rows, settings, args.out, app)
     print(format_markdown(results))
@@ -31,7 +32,7 @@ def cmd_simulated(args) -> int:
                         train_seeds=[int(s) for s in args.train_seeds.split(",")], reid_model=args.reid_model,
                         reid_weights=args.reid_weights, embedding_dim=args.reid_dim, epochs=args.epochs,
                         memories=args.memory.split(","), windows=[int(n) for n in args.window.split(",")],
-                        preset=args.preset)
+                        preset=args.preset, allow_untrained=args.allow_untrained)
     return 0
 
 
@@ -47,12 +48,15 @@ def cmd_paper_table(args) -> int:
         k, v = item.split("=", 1)
         weights[k.strip()] = v.strip()
     settings = RunSettings(kitti_root=args.kitti_root, detections=args.detections, split=args.split)
-    results = run_paper_table(args.table, settings, args.out, weights, device=args.device)
+    results = run_paper_table(args.table, settings, args.out, weights, device=args.device,
+                              allow_untrained=args.allow_untrained)
     print(format_markdown(results, title=f"Table {'I' if args.table == 1 else 'II'}"))
     return 0
 
 
 def register(sub) -> None:
+    from reidmot.commands.tracking import add_reid_arguments
+
     p = sub.add_parser("study", help="experiment grids (the paper's Tables I and II and beyond)")
     ss = p.add_subparsers(dest="study_command", metavar="STUDY")
     ss.required = True
@@ -65,10 +69,7 @@ def register(sub) -> None:
     g.add_argument("--assoc", default="giou,emb,wsum,two_step")
     g.add_argument("--memory", default="cma")
     g.add_argument("--window", default="1,10,50")
-    g.add_argument("--reid-model")
-    g.add_argument("--reid-weights")
-    g.add_argument("--reid-backend", default="torch", choices=("torch", "onnx"))
-    g.add_argument("--reid-dim", type=int)
+    add_reid_arguments(g)
     g.add_argument("--embed-cache")
     g.add_argument("--device", default="cpu")
     g.add_argument("--out", required=True)
@@ -81,6 +82,8 @@ def register(sub) -> None:
     t.add_argument("--weights", action="append", metavar="MODEL=PATH",
                    help="ReID checkpoint per model: mgn (d=128), mobilenet_v2 (d=2048), resnet18 (d=128); repeatable")
     t.add_argument("--device", default="cpu")
+    t.add_argument("--allow-untrained", action="store_true", help="accept weights whose ReID head is untrained "
+                                                                 "(timing only)")
     t.add_argument("--out", required=True)
     t.set_defaults(func=cmd_paper_table)
     s = ss.add_parser("simulated", help="train ReID on simulated crops, then the grid on held-out simulated scenes")
@@ -96,4 +99,6 @@ def register(sub) -> None:
     s.add_argument("--memory", default="cma,ema,window")
     s.add_argument("--window", default="1,10,50")
     s.add_argument("--preset", default="paper")
+    s.add_argument("--allow-untrained", action="store_true", help="accept --reid-weights without a trained ReID "
+                                                                 "head (timing only)")
     s.set_defaults(func=cmd_simulated)

@@ -33,6 +33,47 @@ def config_from_args(args) -> TrackerConfig:
     return cfg.replace(**changes) if changes else cfg
 
 
+def emb_threshold_arg(text: str):
+    """``--emb-threshold``: a cosine similarity in [-1, 1] or ``auto`` (the embedder's calibrated threshold)."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [-1, 1] or 'auto', got {text!r}") from None
+    if not -1.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [-1, 1] or 'auto', got {text!r}")
+    return v
+
+
+def add_reid_arguments(a, threshold: bool = True) -> None:
+    """The ReID options shared by ``track``/``run`` and the ``study`` commands."""
+    if threshold:
+        a.add_argument("--emb-threshold", type=emb_threshold_arg,
+                       help="appearance similarity threshold, or 'auto': the ReID model's calibrated threshold "
+                            "('reidmot reid calibrate'; the paper presets keep 0.9)")
+    a.add_argument("--reid-model", help="ReID model name (e.g. osnet_x0_25, mobilenet_v2, colorhist)")
+    a.add_argument("--reid-weights", help="ReID weights file")
+    a.add_argument("--reid-backend", default="auto", choices=("auto", "torch", "onnx"),
+                   help="auto (default): onnxruntime on CPU when installed, else torch")
+    a.add_argument("--reid-dim", type=int, default=None, help="embedding size d of the ReID head")
+    a.add_argument("--reid-threads", type=int, default=1, help="CPU threads of the ReID network (default 1)")
+    a.add_argument("--reid-calibration", help="calibration JSON for emb_threshold auto (default: the sidecar "
+                                              "<weights>.calibration.json)")
+    a.add_argument("--allow-untrained", action="store_true",
+                   help="accept a ReID model without trained weights (random networks match almost anything: "
+                        "for timing runs only)")
+
+
+def appearance_settings_from_args(args, cache_dir: str):
+    from reidmot.online.appearance import AppearanceSettings
+
+    return AppearanceSettings(model=args.reid_model, weights=args.reid_weights, backend=args.reid_backend,
+                              embedding_dim=args.reid_dim, device=args.device, cache_dir=cache_dir,
+                              num_threads=args.reid_threads, allow_untrained=args.allow_untrained,
+                              calibration=args.reid_calibration)
+
+
 def add_track_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("data")
     g.add_argument("--kitti-root", required=True, help="KITTI tracking root (with training/) or a split folder")
@@ -55,11 +96,7 @@ def add_track_arguments(p: argparse.ArgumentParser) -> None:
     a.add_argument("--window", type=int, help="window gallery size N")
     a.add_argument("--ema-alpha", type=float)
     a.add_argument("--wsum-weight", type=float)
-    a.add_argument("--emb-threshold", type=float)
-    a.add_argument("--reid-model", help="ReID model name (e.g. osnet_x0_25, mobilenet_v2, colorhist)")
-    a.add_argument("--reid-weights", help="ReID weights file")
-    a.add_argument("--reid-backend", default="torch", choices=("torch", "onnx"))
-    a.add_argument("--reid-dim", type=int, default=None, help="embedding size d of the ReID head")
+    add_reid_arguments(a)
     a.add_argument("--embed-cache", help="folder for cached embeddings (default: <out>/../.embed-cache)")
     a.add_argument("--device", default="cpu")
     d = p.add_argument_group("detector")
@@ -81,6 +118,25 @@ def _run_track(args) -> dict:
         kitti_root=args.kitti_root, detections=args.detections, split=args.split,
         classes=tuple(c.strip() for c in args.classes.split(",")), min_score=args.min_score, poses=args.poses,
     )
+    hook_factory = None
+    if cfg.uses_appearance and args.reid_model:
+        from reidmot.online.appearance import appearance_hook_factory, resolve_emb_threshold
+
+        app = appearance_settings_from_args(args, args.embed_cache or str(Path(args.out).parent / ".embed-cache"))
+        hook_factory = appearance_hook_factory(app, settings)  # refuses an untrained model before any work
+        auto = cfg.emb_threshold == "auto"
+        cfg = resolve_emb_threshold(cfg, app)
+        settings.extra["reid"] = app.describe()
+        if auto:
+            settings.extra["reid"]["emb_threshold_auto"] = cfg.emb_threshold
+            print(f"emb_threshold auto -> {cfg.emb_threshold:.4f} (calibrated)")
+    elif cfg.emb_threshold == "auto":
+        from reidmot.online.appearance import resolve_emb_threshold
+
+        # geometry-only association: the threshold is unused but still resolved (or refused) for the record
+        cfg = resolve_emb_threshold(cfg, appearance_settings_from_args(args, None) if args.reid_model else None)
+    elif cfg.uses_appearance:
+        print(f"note: association {cfg.association!r} without --reid-model: no embeddings, geometry decides")
     detector = None
     if args.detector == "pointpillars":
         from reidmot.detection.detector import PointPillarsDetector
@@ -89,17 +145,6 @@ def _run_track(args) -> dict:
                                         score_format=args.detector_score_format)
         settings.extra["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint,
                                       "score_format": args.detector_score_format}
-    hook_factory = None
-    if cfg.uses_appearance and args.reid_model:
-        from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
-
-        app = AppearanceSettings(model=args.reid_model, weights=args.reid_weights, backend=args.reid_backend,
-                                 embedding_dim=args.reid_dim, device=args.device,
-                                 cache_dir=args.embed_cache or str(Path(args.out).parent / ".embed-cache"))
-        settings.extra["reid"] = app.describe()
-        hook_factory = appearance_hook_factory(app, settings)
-    elif cfg.uses_appearance:
-        print(f"note: association {cfg.association!r} without --reid-model: no embeddings, geometry decides")
     print(f"tracker preset: {cfg.name}\n" + "\n".join(f"  {k}: {v}" for k, v in cfg.to_dict().items()))
     timing = track_run(settings, cfg, args.out, detector=detector, frame_hook_factory=hook_factory,
                        resume=args.resume, progress=not args.no_progress)

@@ -40,9 +40,15 @@ class AppearanceSettings:
         model: ReID model name (``reidmot.reid.build_embedder``: zoo name, checkpoint, ``.onnx``,
             ``color_histogram``).
         weights: weights file or ``None``.
-        backend: ``torch`` or ``onnx``.
-        embedding_dim: ``d`` of a freshly built head (``None``: the builder's default).
+        backend: ``auto`` (onnxruntime on a CPU when installed, else torch), ``torch`` or ``onnx``.
+        embedding_dim: ``d`` of a freshly built head (``None``: the weights' d).
         device: torch device.
+        num_threads: CPU threads of the embedder (torch and onnxruntime), default 1.
+        batch_size: crops per chunk (``None``: 8 on CPU, 64 on a GPU).
+        allow_untrained: accept a model without trained weights (timing runs only); by default such a model
+            is refused before any work starts (:func:`reidmot.reid.weights.check_trained`).
+        calibration: calibration JSON for ``emb_threshold: auto`` (``None``: the sidecar next to the
+            weights, ``<weights>.calibration.json``).
         min_crop_height, min_crop_width: smallest crop embedded, pixels.
         crop_aspect: width/height the crop is cut at around the projected box's centre (the projected
             hull of a 3D box is ~1.5× wider than the person; 0.41 is KITTI's mean pedestrian aspect,
@@ -52,13 +58,17 @@ class AppearanceSettings:
 
     model: str
     weights: str | None = None
-    backend: str = "torch"
+    backend: str = "auto"
     embedding_dim: int | None = None
     device: str = "cpu"
     min_crop_height: int = 16
     min_crop_width: int = 6
     crop_aspect: float | None = 0.41
     cache_dir: str | None = None
+    num_threads: int | None = 1
+    batch_size: int | None = None
+    allow_untrained: bool = False
+    calibration: str | None = None
 
     def describe(self) -> dict:
         return asdict(self)
@@ -107,6 +117,7 @@ def cache_key(settings: AppearanceSettings, seq: Sequence, detections: SequenceD
     h = hashlib.sha256()
     h.update(json.dumps({
         "model": settings.model, "weights": _file_digest(settings.weights), "dim": settings.embedding_dim,
+        "model_file": _file_digest(settings.model) if str(settings.model).endswith((".pt", ".pth", ".onnx")) else "",
         "backend": settings.backend, "min_h": settings.min_crop_height, "min_w": settings.min_crop_width,
         "aspect": settings.crop_aspect,
         "seq": seq.name, "frames": num_frames,
@@ -223,9 +234,10 @@ class EmbedderFactory:
         if self._embedder is None:
             from reidmot.reid.embedder import build_embedder
 
-            kw = {} if self.settings.embedding_dim is None else {"embedding_dim": self.settings.embedding_dim}
-            self._embedder = build_embedder(self.settings.model, weights=self.settings.weights,
-                                            backend=self.settings.backend, device=self.settings.device, **kw)
+            st = self.settings
+            self._embedder = build_embedder(st.model, weights=st.weights, backend=st.backend, device=st.device,
+                                            embedding_dim=st.embedding_dim, num_threads=st.num_threads,
+                                            batch_size=st.batch_size, calibration=st.calibration)
             self.builds += 1
         return self._embedder
 
@@ -233,8 +245,16 @@ class EmbedderFactory:
 def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, embedder=None, log=print):
     """``f(seq, detections, num_frames) -> AppearanceHook`` for :func:`reidmot.online.run.track_run`.
 
-    ``embedder`` overrides the one built from ``settings`` (any object with ``embed(crops)``).
+    ``embedder`` overrides the one built from ``settings`` (any object with ``embed(crops)``). An untrained
+    model is refused here, before any sequence is read, unless ``settings.allow_untrained``.
     """
+    if embedder is None:
+        from reidmot.reid.weights import check_trained
+
+        check_trained(settings.model, settings.weights, settings.allow_untrained, warn=log)
+    elif getattr(embedder, "trained", True) is False and not settings.allow_untrained:
+        raise ValueError(f"untrained appearance model {getattr(embedder, 'name', embedder)!r}: pass trained weights "
+                         f"(or allow_untrained for timing only)")
     factory = EmbedderFactory(settings)
 
     def make(seq: Sequence, detections: SequenceDetections, num_frames: int) -> AppearanceHook:
@@ -254,3 +274,27 @@ def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, emb
 
     make.factory = factory
     return make
+
+
+def resolve_emb_threshold(cfg, settings: AppearanceSettings | None = None, embedder=None):
+    """``cfg`` with ``emb_threshold: auto`` replaced by the embedder's calibrated threshold (a copy), before a
+    Tracker is built; other configs are returned unchanged.
+
+    The threshold comes from ``embedder.calibration`` when an embedder object is given, else from the
+    calibration file of ``settings`` (``settings.calibration`` or the sidecar next to the weights,
+    :func:`reidmot.reid.calibration.load_calibration`). No calibration: ``ValueError`` saying how to make one.
+    """
+    if cfg.emb_threshold != "auto":
+        return cfg
+    rec = getattr(embedder, "calibration", None) if embedder is not None else None
+    if rec is None and settings is not None:
+        from reidmot.reid.calibration import load_calibration
+
+        rec = load_calibration(settings.model, settings.weights, settings.calibration)
+    if rec is None:
+        what = "no appearance model was given" if settings is None and embedder is None else (
+            f"no calibration for ReID model {settings.model if settings else getattr(embedder, 'name', '?')!r}"
+            + (f" (looked for {settings.weights}.calibration.json)" if settings is not None and settings.weights else ""))
+        raise ValueError(f"TrackerConfig.emb_threshold: 'auto' needs a calibrated embedder, but {what}: run "
+                         f"'reidmot reid calibrate --model M --weights W --data VALIDATION_CROPS' or give a number")
+    return cfg.replace(emb_threshold=float(rec["threshold"]))

@@ -3,7 +3,8 @@
 The exported graph takes ``input`` ``(batch, 3, H, W)`` float32 (ImageNet-normalised RGB, see
 :mod:`reidmot.reid.transforms`; the batch axis is dynamic) and returns ``embedding`` ``(batch, d)`` float32,
 L2-normalised. Metadata (``reidmot.model_config`` JSON with name / d / input size, ``reidmot.embedding_dim``,
-``reidmot.mean``, ``reidmot.std``) lets :class:`~reidmot.reid.embedder.OnnxEmbedder` preprocess exactly as the
+``reidmot.mean``, ``reidmot.std``, and ``reidmot.trained = false`` for a model without trained weights)
+lets :class:`~reidmot.reid.embedder.OnnxEmbedder` preprocess exactly as the
 torch backend does. Uses the TorchScript-based exporter (``dynamo=False``), which needs no extra packages.
 """
 
@@ -19,6 +20,7 @@ import torch
 
 from reidmot.data.atomic import atomic_write_bytes
 from reidmot.reid.transforms import IMAGENET_MEAN, IMAGENET_STD
+from reidmot.reid.weights import model_trained_metadata
 
 DEFAULT_OPSET = 17
 
@@ -70,6 +72,7 @@ def export_onnx_bytes(model, opset: int = DEFAULT_OPSET, dynamic_batch: bool = T
         "reidmot.mean": json.dumps([float(v) for v in IMAGENET_MEAN]),
         "reidmot.std": json.dumps([float(v) for v in IMAGENET_STD]),
     }
+    meta.update(model_trained_metadata(model))  # "reidmot.trained": false for an untrained model
     for k, v in meta.items():
         p = proto.metadata_props.add()
         p.key, p.value = k, v

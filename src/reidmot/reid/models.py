@@ -38,6 +38,7 @@ from torch import nn
 
 from reidmot.reid.mgn import MGNBackbone
 from reidmot.reid.osnet import OSNET_CHANNELS, build_osnet, load_torchreid_osnet
+from reidmot.reid.weights import load_weights
 
 TORCHVISION_MODELS = (
     "resnet18",
@@ -237,7 +238,7 @@ def _torchvision_weights_file(name: str) -> Path:
 
 
 def _load_state_dict_file(path) -> dict:
-    obj = torch.load(path, map_location="cpu", weights_only=True)
+    obj = load_weights(path)
     if isinstance(obj, dict) and "state_dict" in obj:
         obj = obj["state_dict"]
     if isinstance(obj, dict) and "model" in obj and isinstance(obj["model"], dict):
@@ -362,7 +363,7 @@ def model_from_checkpoint(path, num_classes: int | None = None, map_location="cp
 
     The classifier is dropped when ``num_classes == 0`` (inference) or kept as stored (``None``).
     """
-    ck = torch.load(path, map_location=map_location, weights_only=True)
+    ck = load_weights(path, map_location=map_location)
     if not isinstance(ck, dict) or "model_config" not in ck or "model" not in ck:
         raise ValueError(f"{path}: not a reidmot ReID checkpoint (expected keys 'model_config' and 'model')")
     cfg = ModelConfig.from_dict(ck["model_config"])
@@ -378,31 +379,58 @@ def model_from_checkpoint(path, num_classes: int | None = None, map_location="cp
 
 
 def load_model(
-    name_or_checkpoint: str, weights=None, embedding_dim: int = 512, head: str | None = None, input_size=None
+    name_or_checkpoint: str, weights=None, embedding_dim: int | None = None, head: str | None = None, input_size=None
 ) -> ReIDModel:
     """Build an inference model from a zoo name plus optional weights, or from a training checkpoint.
 
     * ``load_model("path/to/checkpoint.pt")`` or ``load_model(name, weights="checkpoint.pt")`` with a reidmot
-      checkpoint → the trained model;
+      checkpoint → the trained model (its ``d``; an ``embedding_dim`` that differs is refused);
     * ``load_model("osnet_x0_25", weights="osnet_x0_25_market1501.pt")`` → the Torchreid network with its own
-      512-d feature (``head="native"`` unless told otherwise);
+      512-d feature (``head="native"`` unless told otherwise; an ``embedding_dim`` other than 512 is refused:
+      a BNNeck head of another size would be untrained — train one with ``reid train --init``);
     * ``load_model("resnet18", weights="resnet18-f37072fd.pth")`` → ImageNet backbone + untrained BNNeck.
+
+    The returned model has ``trained`` (bool) and ``untrained_reason`` (str or ``None``) attributes, which the
+    ONNX export records (:func:`reidmot.reid.weights.untrained_reason` reads them back).
     """
+    from reidmot.reid.weights import untrained_reason
+
     p = Path(name_or_checkpoint)
+    ck_path = None
     if name_or_checkpoint not in MODEL_NAMES and p.is_file():
-        return model_from_checkpoint(p, num_classes=0)
-    if weights is not None and _is_reidmot_checkpoint(weights):
-        return model_from_checkpoint(weights, num_classes=0)
+        ck_path = p
+    elif weights is not None and _is_reidmot_checkpoint(weights):
+        ck_path = Path(weights)
+    if ck_path is not None:
+        model = model_from_checkpoint(ck_path, num_classes=0)
+        if embedding_dim is not None and int(embedding_dim) != model.embedding_dim:
+            raise ValueError(f"{ck_path}: the checkpoint has d={model.embedding_dim}; --dim {embedding_dim} "
+                             f"cannot change it (omit --dim, or train a model with that d)")
+        model.trained, model.untrained_reason = True, None
+        return model
+    osnet_native = name_or_checkpoint in OSNET_MODELS and weights is not None and head in (None, "native")
+    if osnet_native and embedding_dim is not None and int(embedding_dim) != 512:
+        raise ValueError(f"{weights}: Torchreid OSNet weights give the network's own 512-d feature; --dim "
+                         f"{embedding_dim} would need a new, untrained head (omit --dim, or fine-tune one with "
+                         f"'reidmot reid train --model {name_or_checkpoint} --init {weights} --dim {embedding_dim}')")
     if head is None:
-        head = "native" if (name_or_checkpoint in OSNET_MODELS and weights is not None) else "bnneck"
-    return build_model(name_or_checkpoint, embedding_dim, 0, weights or False, head, input_size)
+        head = "native" if osnet_native else "bnneck"
+    model = build_model(name_or_checkpoint, embedding_dim or 512, 0, weights or False, head, input_size)
+    if weights is None:
+        reason = untrained_reason(name_or_checkpoint, None)
+    elif head == "native":
+        reason = None  # the Torchreid network with its own trained feature
+    else:
+        reason = (f"{weights}: backbone-only weights for {name_or_checkpoint!r}: its BNNeck projection to d is "
+                  f"randomly initialised")
+    model.trained, model.untrained_reason = reason is None, reason
+    return model
 
 
 def _is_reidmot_checkpoint(path) -> bool:
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:
+    if str(path).endswith(".onnx"):
         return False
+    ck = load_weights(path)
     return isinstance(ck, dict) and "model_config" in ck
 
 

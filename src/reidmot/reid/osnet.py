@@ -199,10 +199,9 @@ def build_osnet(name: str, num_classes: int = 0) -> OSNet:
 def read_torchreid_state_dict(path) -> dict[str, torch.Tensor]:
     """A Torchreid checkpoint as a plain state dict (``state_dict`` wrapper and ``module.`` prefixes
     removed)."""
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # legacy pickles with non-tensor metadata; our own files never take this path
-        obj = torch.load(path, map_location="cpu", weights_only=False)
+    from reidmot.reid.weights import load_weights
+
+    obj = load_weights(path)  # weights_only=True; one-line errors naming the file (never full unpickling)
     if isinstance(obj, dict) and "state_dict" in obj and isinstance(obj["state_dict"], dict):
         obj = obj["state_dict"]
     if not isinstance(obj, dict):

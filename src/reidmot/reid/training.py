@@ -202,11 +202,9 @@ def _write_csv(path: Path, history: list[dict]) -> None:
 def init_from(model: ReIDModel, path) -> None:
     """Initialise ``model`` from a reidmot checkpoint or a Torchreid OSNet checkpoint (classifier skipped)."""
     from reidmot.reid.osnet import load_torchreid_osnet
+    from reidmot.reid.weights import load_weights
 
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # e.g. a legacy Torchreid pickle; handled by the OSNet loader below
-        ck = None
+    ck = load_weights(path)  # one-line error naming the file when unreadable
     if isinstance(ck, dict) and "model" in ck and "model_config" in ck:
         sd = {k: v for k, v in ck["model"].items() if "classifier" not in k}
         res = model.load_state_dict(sd, strict=False)
@@ -288,7 +286,9 @@ def train(cfg: TrainConfig, resume=False) -> dict:
     if resume_path is not None:
         if not resume_path.is_file():
             raise FileNotFoundError(f"no checkpoint to resume from: {resume_path}")
-        ck = torch.load(resume_path, map_location="cpu", weights_only=True)
+        from reidmot.reid.weights import load_weights
+
+        ck = load_weights(resume_path)
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])

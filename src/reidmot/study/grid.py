@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from reidmot.data.atomic import atomic_write_csv, atomic_write_json, atomic_write_text
-from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
+from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory, resolve_emb_threshold
 from reidmot.online.run import RunSettings, evaluate_run, track_run
 from reidmot.tracking.config import TrackerConfig
 
@@ -49,10 +49,13 @@ def run_grid(rows: list[GridRow], settings: RunSettings, out_dir, appearance: Ap
     out = Path(out_dir)
     results = []
     hook_factory = appearance_hook_factory(appearance, settings, embedder=embedder) if appearance else None
+    for row in rows:  # an unresolvable 'auto' threshold fails before the first run
+        resolve_emb_threshold(row.config, appearance, embedder)
     for i, row in enumerate(rows):
         run_dir = out / f"{i:02d}_{row.config.name}"
         hook = hook_factory if (row.config.uses_appearance and hook_factory is not None) else None
-        timing = track_run(settings, row.config, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
+        config = resolve_emb_threshold(row.config, appearance, embedder)  # emb_threshold: auto -> calibrated
+        timing = track_run(settings, config, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
         m = evaluate_run(run_dir, settings.kitti_root, settings.split)["pedestrian"]["COMBINED"]
         rec = {"label": row.label, **{k: m[k] for k in TABLE_KEYS}, "time_ms": timing["total_ms_per_frame"],
                "tracker_ms": 1000.0 * timing["tracker_seconds"] / max(timing["frames"], 1), "run": str(run_dir)}

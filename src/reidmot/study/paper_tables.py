@@ -26,9 +26,14 @@ def paper_table_rows(table: int) -> list[tuple[str | None, int | None, str]]:
 
 
 def run_paper_table(table: int, settings: RunSettings, out_dir, weights: dict[str, str],
-                    cache_dir: str | None = None, device: str = "cpu", log=print) -> list[dict]:
+                    cache_dir: str | None = None, device: str = "cpu", allow_untrained: bool = False,
+                    log=print) -> list[dict]:
     """Run every row of a table for which weights are available; returns the table rows."""
+    from reidmot.reid.weights import check_trained
+
     out = Path(out_dir)
+    for model in sorted({m for m, _, _ in paper_table_rows(table) if m is not None and m in weights}):
+        check_trained(model, weights[model], allow_untrained, warn=log)  # before the first row runs
     results, skipped = [], []
     for i, (model, dim, preset) in enumerate(paper_table_rows(table)):
         hook = None
@@ -37,7 +42,7 @@ def run_paper_table(table: int, settings: RunSettings, out_dir, weights: dict[st
                 skipped.append(f"{MODEL_LABELS[model]} / {preset}")
                 continue
             app = AppearanceSettings(model=model, weights=weights[model], embedding_dim=dim, device=device,
-                                     cache_dir=cache_dir or str(out / "embed-cache"))
+                                     cache_dir=cache_dir or str(out / "embed-cache"), allow_untrained=allow_untrained)
             hook = appearance_hook_factory(app, settings)
         cfg = get_preset(preset)
         run_dir = out / f"{i:02d}_{model or 'geometry'}_{preset}"

@@ -44,8 +44,13 @@ def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model:
 def run_simulated_study(out, scenario: str = "long_occlusion", frames: int = 150, test_seeds=(100, 101),
                         train_seeds=(200, 201, 202), reid_model: str = "resnet18", reid_weights: str | None = None,
                         embedding_dim: int = 128, epochs: int = 6, memories=("cma", "ema", "window"),
-                        windows=(1, 10, 50), preset: str = "paper", log=print) -> list[dict]:
+                        windows=(1, 10, 50), preset: str = "paper", allow_untrained: bool = False,
+                        log=print) -> list[dict]:
     out = Path(out)
+    if reid_weights is not None:  # refuse an untrained network before simulating anything
+        from reidmot.reid.weights import check_trained
+
+        check_trained(reid_model, reid_weights, allow_untrained, warn=log)
     if reid_weights is None and reid_model != "color_histogram":
         log(f"[1/3] training {reid_model} (d={embedding_dim}) on simulated crops (seeds {list(train_seeds)})")
         reid_weights = train_reid_on_simulator(out, scenario, frames, train_seeds, reid_model, embedding_dim, epochs)
@@ -58,7 +63,8 @@ def run_simulated_study(out, scenario: str = "long_occlusion", frames: int = 150
         export_reid_crops(test_root, out / "test_crops", test_fraction=0.99)
     settings = RunSettings(kitti_root=str(test_root), detections=str(test_root / "detections"),
                            split=str(test_root / "evaluate_tracking.seqmap.sim"))
-    app = AppearanceSettings(model=reid_model, weights=reid_weights, cache_dir=str(out / "embed-cache"))
+    app = AppearanceSettings(model=reid_model, weights=reid_weights, cache_dir=str(out / "embed-cache"),
+                             allow_untrained=allow_untrained)
     base = get_preset(preset)
     rows = strategy_memory_grid(base, memories=memories, windows=windows)
     log(f"[3/3] running {len(rows)} tracker configurations")

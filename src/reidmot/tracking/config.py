@@ -40,7 +40,8 @@ class TrackerConfig:
         geometry_threshold: a geometric match is accepted when its affinity ≥ this value
             (GIoU/IoU unitless; for ``dist_3d`` it is −metres, e.g. −2 accepts ≤ 2 m).
         emb_threshold: an appearance match (``emb``, ``two_step`` second round) is accepted when the cosine
-            similarity ≥ this value (paper 0.9).
+            similarity ≥ this value (paper 0.9), or ``"auto"``: the embedder's calibrated threshold
+            (``reidmot reid calibrate``), resolved before the Tracker is built.
         wsum_weight: ``w`` in ``C = w·(1 − GIoU) + (1 − w)·(1 − S)`` (paper 0.5).
         wsum_cost_threshold: ``wsum`` matches with a cost above this are discarded; ``None`` uses
             ``1 − geometry_threshold`` so that, with no appearance, ``wsum`` equals geometry only.
@@ -78,7 +79,7 @@ class TrackerConfig:
     geometry_metric: str = "giou_3d"
     matcher: str = "hungarian"
     geometry_threshold: float = 0.0
-    emb_threshold: float = 0.9
+    emb_threshold: float | str = 0.9  # or "auto" (calibrated, see reidmot.reid.calibration)
     wsum_weight: float = 0.5
     wsum_cost_threshold: float | None = None
     two_step_max_distance: float | None = None
@@ -122,6 +123,13 @@ class TrackerConfig:
             raise ValueError(f"TrackerConfig.wsum_weight must be in [0, 1], got {self.wsum_weight}")
         if not 0.0 <= self.ema_alpha <= 1.0:
             raise ValueError(f"TrackerConfig.ema_alpha must be in [0, 1], got {self.ema_alpha}")
+        # calibrated appearance threshold (appear-reid): a number in [-1, 1] or "auto"
+        if isinstance(self.emb_threshold, str):
+            if self.emb_threshold != "auto":
+                raise ValueError(f"TrackerConfig.emb_threshold={self.emb_threshold!r}: expected a number or 'auto'")
+        elif isinstance(self.emb_threshold, bool) or not isinstance(self.emb_threshold, (int, float)) \
+                or not -1.0 <= float(self.emb_threshold) <= 1.0:
+            raise ValueError(f"TrackerConfig.emb_threshold={self.emb_threshold!r}: expected a number in [-1, 1] or 'auto'")
 
     @property
     def uses_appearance(self) -> bool:

@@ -1,0 +1,217 @@
+"""Appearance you can trust (issue 10, ReID side): untrained networks refused, safe weight loading, --dim honesty,
+ONNX metadata, threads, chunked embedding, calibrated thresholds and ``emb_threshold: auto``."""
+
+from __future__ import annotations
+
+import json
+import pickle
+
+import numpy as np
+import pytest
+from helpers_synth import make_dataset
+from test_appearance_pipeline import paint_images
+
+from reidmot.cli import main
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("onnxruntime")
+
+from reidmot.reid import build_embedder, build_model  # noqa: E402
+from reidmot.reid.embedder import OnnxEmbedder, TorchEmbedder  # noqa: E402
+from reidmot.reid.export import export_onnx  # noqa: E402
+from reidmot.reid.weights import load_weights, untrained_reason  # noqa: E402
+
+
+def _crops(n=5, seed=0):
+    rng = np.random.default_rng(seed)
+    return [rng.integers(0, 256, (int(rng.integers(20, 90)), int(rng.integers(10, 45)), 3), dtype=np.uint8)
+            for _ in range(n)]
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("trust_ds")
+    root, det = make_dataset(tmp / "kitti", frames=8, people=2, seed=3, miss=0.0)
+    paint_images(root, frames=8)
+    return root, det
+
+
+# ------------------------------------------------------------------ 1. untrained networks are refused
+@pytest.mark.parametrize("model", ["resnet18", "mobilenet_v2", "mgn", "vit_b_16", "osnet_x0_25"])
+def test_zoo_model_without_weights_is_untrained(model):
+    reason = untrained_reason(model, None)
+    assert reason is not None and model in reason
+    assert untrained_reason("color_histogram") is None
+
+
+def test_cli_run_refuses_untrained_model_unless_allowed(small_dataset, tmp_path, capsys):
+    root, det = small_dataset
+    args = ["run", "--kitti-root", str(root), "--detections", str(det), "--split", "0000", "--preset", "paper",
+            "--assoc", "two_step", "--reid-model", "mobilenet_v3_small", "--reid-dim", "128", "--no-progress"]
+    assert main(args + ["--out", str(tmp_path / "refused")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "untrained appearance model" in err and "mobilenet_v3_small" in err
+    assert not (tmp_path / "refused" / "data").exists()  # refused before any work
+    assert main(args + ["--out", str(tmp_path / "timing"), "--allow-untrained", "--reid-threads", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "untrained appearance model allowed" in out and (tmp_path / "timing" / "data" / "0000.txt").is_file()
+
+
+def test_untrained_export_is_marked_and_refused(tmp_path):
+    from reidmot.reid.models import load_model
+
+    path = export_onnx(load_model("osnet_x0_25", embedding_dim=64, input_size=(64, 32)), tmp_path / "rand.onnx")
+    assert "untrained" in (untrained_reason(str(path)) or "") or "no weights" in (untrained_reason(str(path)) or "")
+    from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
+
+    with pytest.raises(ValueError, match="untrained appearance model"):
+        appearance_hook_factory(AppearanceSettings(model=str(path)))
+    appearance_hook_factory(AppearanceSettings(model=str(path), allow_untrained=True), log=lambda s: None)
+
+
+def test_trained_checkpoints_are_accepted(shared_data, tmp_path):
+    osnet = shared_data / "reid" / "weights" / "osnet_x0_25_market1501.pt"
+    assert untrained_reason("osnet_x0_25", str(osnet)) is None
+    model = build_model("resnet18", embedding_dim=32, input_size=(32, 16))
+    ck = tmp_path / "ck.pt"
+    torch.save({"model_config": model.config.to_dict(), "model": model.state_dict()}, ck)
+    assert untrained_reason(str(ck)) is None and untrained_reason("resnet18", str(ck)) is None
+    torch.save(model.backbone.state_dict(), tmp_path / "backbone.pt")
+    assert "backbone-only" in untrained_reason("resnet18", str(tmp_path / "backbone.pt"))
+
+
+# ------------------------------------------------------------------ 3. weights are read safely
+class _Evil:
+    def __reduce__(self):
+        return (print, ("code ran",))
+
+
+def test_weights_errors_name_the_file_and_never_unpickle_code(tmp_path, shared_data, capsys):
+    from reidmot.reid.osnet import build_osnet, load_torchreid_osnet
+
+    good = (shared_data / "reid" / "weights" / "osnet_x0_25_market1501.pt").read_bytes()
+    trunc = tmp_path / "trunc.pt"
+    trunc.write_bytes(good[: len(good) // 3])
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint" * 10)
+    evil = tmp_path / "evil.pt"
+    torch.save({"conv1.conv.weight": torch.zeros(1), "x": _Evil()}, evil)
+    for path in (trunc, garbage):
+        with pytest.raises(ValueError, match=f"{path.name}: corrupt or truncated"):
+            load_weights(path)
+        with pytest.raises(ValueError, match=path.name):
+            load_torchreid_osnet(build_osnet("osnet_x0_25"), path)
+    with pytest.raises(ValueError, match="evil.pt: refused.*execute code"):
+        load_torchreid_osnet(build_osnet("osnet_x0_25"), evil)
+    assert "code ran" not in capsys.readouterr().out
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        load_weights(tmp_path / "missing.pt")
+    # the CLI: one line, exit 2
+    assert main(["reid", "export", "--model", "osnet_x0_25", "--weights", str(trunc), "--onnx",
+                 str(tmp_path / "x.onnx")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "trunc.pt" in err
+    assert isinstance(pickle.UnpicklingError, type)  # (the error class the loader maps)
+
+
+# ------------------------------------------------------------------ 4. --dim, ONNX metadata, .onnx paths
+def test_dim_with_torchreid_osnet_is_refused(shared_data, tmp_path, capsys):
+    w = str(shared_data / "reid" / "weights" / "osnet_x0_25_market1501.pt")
+    with pytest.raises(ValueError, match="512-d feature.*--dim 128"):
+        build_embedder("osnet_x0_25", weights=w, embedding_dim=128, backend="torch")
+    assert build_embedder("osnet_x0_25", weights=w, embedding_dim=512, backend="torch").embedding_dim == 512
+    assert main(["reid", "export", "--model", "osnet_x0_25", "--weights", w, "--dim", "128", "--onnx",
+                 str(tmp_path / "m.onnx")]) == 2
+    assert "--dim 128" in capsys.readouterr().err and not (tmp_path / "m.onnx").exists()
+
+
+def test_dim_contradicting_a_checkpoint_is_refused(tmp_path):
+    model = build_model("resnet18", embedding_dim=32, input_size=(32, 16))
+    ck = tmp_path / "ck.pt"
+    torch.save({"model_config": model.config.to_dict(), "model": model.state_dict()}, ck)
+    with pytest.raises(ValueError, match="d=32"):
+        build_embedder(str(ck), embedding_dim=128, backend="torch")
+    assert build_embedder(str(ck), backend="torch").embedding_dim == 32
+
+
+def _bn_model():
+    torch.manual_seed(0)
+    model = build_model("osnet_x0_25", embedding_dim=64, input_size=(64, 32))
+    model.train()
+    with torch.no_grad():
+        model(torch.randn(8, 3, 64, 32))
+    return model.eval()
+
+
+def test_onnx_embedder_uses_metadata_mean_std(tmp_path):
+    import onnx
+
+    model = _bn_model()
+    path = export_onnx(model, tmp_path / "m.onnx")
+    proto = onnx.load(str(path))
+    mean, std = [0.5, 0.5, 0.5], [0.25, 0.3, 0.35]
+    for p in proto.metadata_props:
+        if p.key == "reidmot.mean":
+            p.value = json.dumps(mean)
+        if p.key == "reidmot.std":
+            p.value = json.dumps(std)
+    other = tmp_path / "other_norm.onnx"
+    onnx.save(proto, str(other))
+    oe = OnnxEmbedder(other)
+    te = TorchEmbedder(model)
+    te.mean, te.std = np.array(mean, np.float32), np.array(std, np.float32)
+    crops = _crops(4)
+    assert np.allclose(oe.mean, mean) and np.allclose(oe.std, std)
+    assert np.abs(oe.embed(crops) - te.embed(crops)).max() < 1e-5
+    assert np.abs(OnnxEmbedder(path).embed(crops) - oe.embed(crops)).max() > 1e-3  # the metadata matters
+
+
+# ------------------------------------------------------------------ 7. threads, auto backend, chunks
+def test_threads_are_applied_to_torch_and_onnxruntime(shared_data):
+    w = str(shared_data / "reid" / "weights" / "osnet_x0_25_market1501.pt")
+    before = torch.get_num_threads()
+    try:
+        te = build_embedder("osnet_x0_25", weights=w, backend="torch", num_threads=2)
+        assert torch.get_num_threads() == 2 and te.num_threads == 2
+        build_embedder("osnet_x0_25", weights=w, backend="torch")  # default: one thread
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+    oe = build_embedder("osnet_x0_25", weights=w, num_threads=2)
+    assert oe.backend == "onnx" and oe.num_threads == 2
+    assert oe.session.get_session_options().intra_op_num_threads == 2
+    assert build_embedder("osnet_x0_25", weights=w).session.get_session_options().intra_op_num_threads == 1
+
+
+def test_auto_backend_is_onnxruntime_on_cpu_and_equal_to_torch(shared_data, tmp_path, monkeypatch):
+    monkeypatch.setenv("REIDMOT_CACHE_DIR", str(tmp_path / "cache"))
+    w = str(shared_data / "reid" / "weights" / "osnet_x0_25_market1501.pt")
+    auto = build_embedder("osnet_x0_25", weights=w)
+    te = build_embedder("osnet_x0_25", weights=w, backend="torch")
+    assert auto.backend == "onnx" and te.backend == "torch"
+    cached = list((tmp_path / "cache" / "onnx").glob("osnet_x0_25-*.onnx"))
+    assert len(cached) == 1  # exported once, on the fly, and cached
+    crops = _crops(6, seed=4)
+    assert np.abs(auto.embed(crops) - te.embed(crops)).max() < 1e-5
+    again = build_embedder("osnet_x0_25", weights=w)
+    assert np.abs(again.embed(crops) - auto.embed(crops)).max() == 0.0
+
+
+def test_crops_are_preprocessed_and_embedded_in_bounded_chunks(monkeypatch):
+    import reidmot.reid.embedder as E
+
+    model = _bn_model()
+    te = TorchEmbedder(model, batch_size=3)
+    assert TorchEmbedder(model).batch_size == E.DEFAULT_CPU_BATCH == 8
+    seen_pre, seen_net = [], []
+    real_pre, real_net = E.preprocess_crops, te._embed_batch
+    monkeypatch.setattr(E, "preprocess_crops", lambda crops, *a: seen_pre.append(len(crops)) or real_pre(crops, *a))
+    monkeypatch.setattr(te, "_embed_batch", lambda x: seen_net.append(len(x)) or real_net(x))
+    crops = _crops(8, seed=2)
+    out = te.embed(crops)
+    assert seen_pre == seen_net == [3, 3, 2]
+    whole = TorchEmbedder(model, batch_size=64).embed(crops)
+    assert np.abs(out - whole).max() < 1e-5
+    bad = crops[:4] + [crops[0][..., :2]]
+    with pytest.raises(ValueError, match="crop 4"):
+        te.embed(bad)
