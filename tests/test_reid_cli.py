@@ -89,4 +89,4 @@ def test_cli_train_kitti_to_kitti_from_market(shared_data, tmp_path, capsys):
                  "--dim", "128", "--init", str(shared_data / "reid" / "weights" / "osnet_x0_25_market1501.pt"),
                  "--batch-size", "8", "--epochs", "1", "--warmup-epochs", "1", "--threads", "1", "--quiet"]) == 0
     assert "train 21 images / 8 ids" in capsys.readouterr().out
-    assert (out / "kitti_reid" / "identities.csv").is_file() and (out / "last.pt").is_file()
+    assert len(list((out / "kitti_reid").glob("kitti-reid-*/identities.csv"))) == 1 and (out / "last.pt").is_file()

@@ -215,3 +215,52 @@ def test_crops_are_preprocessed_and_embedded_in_bounded_chunks(monkeypatch):
     bad = crops[:4] + [crops[0][..., :2]]
     with pytest.raises(ValueError, match="crop 4"):
         te.embed(bad)
+
+
+# ------------------------------------------------------------------ 2. the KITTI-ReID crop cache is keyed on its inputs
+def test_kitti_reid_cache_is_keyed_on_its_inputs(kitti_root, tmp_path, capsys, monkeypatch):
+    import reidmot.data.kitti_reid as KR
+    from reidmot.reid.datasets import load_reid_split
+
+    cache = tmp_path / "kr"
+    common = ["reid", "eval", "--model", "color_histogram", "--data", str(kitti_root), "--format", "kitti",
+              "--kitti-cache", str(cache), "--quiet"]
+    assert main(common + ["--eval-seqs", "0016", "--output", str(tmp_path / "m16.json")]) == 0
+    assert json.loads((tmp_path / "m16.json").read_text())["num_queries"] > 0
+    built = sorted(cache.glob("kitti-reid-*"))
+    assert len(built) == 1
+    # the 0016 cache is never used for 0000 (which has no images here): a clear error, no numbers, no empty cache
+    assert main(common + ["--eval-seqs", "0000", "--output", str(tmp_path / "m00.json")]) == 2
+    err = capsys.readouterr().err
+    assert "no pedestrian crops in sequences 0000" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "m00.json").exists()
+    assert sorted(cache.glob("kitti-reid-*")) == built and not list(cache.glob(".tmp-*"))
+    # the same inputs reuse the cache without cutting crops again; other inputs get their own folder
+    calls = []
+    monkeypatch.setattr(KR, "build_kitti_reid", lambda *a, **k: calls.append(a) or {"query": 0})
+    again = load_reid_split(kitti_root, "kitti", cache_dir=cache, eval_sequences=("0016",), progress=False)
+    assert calls == [] and again.query
+    k = KR.kitti_reid_cache_key
+    assert k(kitti_root, (), ("0016",)) != k(kitti_root, (), ("0000",))
+    assert k(kitti_root, (), ("0016",)) != k(kitti_root, ("0016",), ())
+    assert k(kitti_root, (), ("0016",)) != k(kitti_root, (), ("0016",), filt=KR.KittiReIDFilter(min_height=40))
+    assert k(kitti_root, (), ("0016",)) != k(kitti_root, (), ("0016",), num_pseudo_cams=3)
+    assert k(kitti_root, (), ("0016",)) == k(kitti_root, (), ("0016",))
+
+
+def test_kitti_reid_cache_key_follows_label_and_image_content(tmp_path):
+    import shutil
+
+    from reidmot.data.kitti_reid import kitti_reid_cache_key
+
+    root, _ = make_dataset(tmp_path / "kitti", frames=4, people=2, seed=1)
+    paint_images(root, frames=4)
+    k0 = kitti_reid_cache_key(root, (), ("0000",))
+    lab = root / "training" / "label_02" / "0000.txt"
+    text = lab.read_text()
+    lab.write_text(text.replace("Pedestrian", "Pedestrian", 1) + "\n")
+    k1 = kitti_reid_cache_key(root, (), ("0000",))
+    assert k1 != k0
+    img = root / "training" / "image_02" / "0000" / "000001.png"
+    shutil.copy(root / "training" / "image_02" / "0000" / "000000.png", img)
+    assert kitti_reid_cache_key(root, (), ("0000",)) != k1

@@ -89,4 +89,4 @@ def test_study_paper_table_refuses_backbone_only_weights(tmp_path, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "untrained appearance model" in err and "backbone-only" in err and len(err.strip().splitlines()) == 1
-    assert not (out / "table.json").exists()  # nothing ran
+    assert not out.exists() or not any(out.iterdir())  # refused before the geometry row ran

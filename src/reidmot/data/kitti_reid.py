@@ -274,6 +274,102 @@ def build_kitti_reid(
     return counts
 
 
+KITTI_REID_CACHE_VERSION = "kitti-reid-v2"
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    if not path.is_file():
+        return "absent"
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def kitti_reid_cache_key(
+    root,
+    train_sequences: Iterable[str] = (),
+    eval_sequences: Iterable[str] = (),
+    box_source: str = "projected",
+    filt: KittiReIDFilter | None = None,
+    num_pseudo_cams: int = 2,
+    queries_per_camera: int = 1,
+) -> str:
+    """Content hash of everything a KITTI-ReID export depends on: the resolved root, both sequence lists (in
+    order), for every sequence the SHA-256 of its label and calibration files and the names, sizes and
+    modification times of its images, the box source, the filter, the pseudo-camera and query settings."""
+    import hashlib
+    import json
+    from dataclasses import asdict
+
+    filt = filt or KittiReIDFilter()
+    tracking = KittiTracking(root)
+    h = hashlib.sha256()
+    head = {"version": KITTI_REID_CACHE_VERSION, "root": str(Path(root).resolve()),
+            "train": [str(s) for s in train_sequences], "eval": [str(s) for s in eval_sequences],
+            "box_source": box_source, "filter": asdict(filt), "pseudo_cams": int(num_pseudo_cams),
+            "queries_per_camera": int(queries_per_camera)}
+    h.update(json.dumps(head, sort_keys=True, default=list).encode())
+    for seq in sorted(set(head["train"]) | set(head["eval"])):
+        sq = tracking.sequence(seq)
+        h.update(f"|{seq}|{_sha256(sq.label_path)}|{_sha256(sq.calib_path)}|".encode())
+        img_dir = sq.root / "image_02" / seq
+        if img_dir.is_dir():
+            for p in sorted(img_dir.iterdir()):
+                st = p.stat()
+                h.update(f"{p.name}:{st.st_size}:{st.st_mtime_ns};".encode())
+    return h.hexdigest()[:20]
+
+
+def cached_kitti_reid(
+    root,
+    cache_dir,
+    train_sequences: Iterable[str] = (),
+    eval_sequences: Iterable[str] = (),
+    box_source: str = "projected",
+    filt: KittiReIDFilter | None = None,
+    num_pseudo_cams: int = 2,
+    progress: bool = True,
+) -> Path:
+    """The KITTI-ReID export for exactly these inputs, under ``cache_dir/kitti-reid-<key>/`` (built when absent).
+
+    The key is :func:`kitti_reid_cache_key`, so a cache built for other sequences, labels, images, filters or
+    crop settings is never reused. The export is built in a temporary folder and renamed into place when
+    complete; an export without a single crop is not kept (``ValueError`` naming the sequences and the image
+    folders), so it cannot poison later runs.
+    """
+    import os
+    import shutil
+
+    train_sequences, eval_sequences = [str(s) for s in train_sequences], [str(s) for s in eval_sequences]
+    key = kitti_reid_cache_key(root, train_sequences, eval_sequences, box_source, filt, num_pseudo_cams)
+    cache = Path(cache_dir)
+    final = cache / f"kitti-reid-{key}"
+    if (final / "identities.csv").is_file():
+        return final
+    tmp = cache / f".tmp-kitti-reid-{key}-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        counts = build_kitti_reid(root, tmp, train_sequences, eval_sequences, box_source=box_source, filt=filt,
+                                  num_pseudo_cams=num_pseudo_cams, progress=progress)
+        if sum(counts.values()) == 0:
+            seqs = train_sequences + eval_sequences
+            dirs = ", ".join(str(Path(root) / "training" / "image_02" / s) for s in seqs[:3])
+            raise ValueError(f"KITTI-ReID: no pedestrian crops in sequences {' '.join(seqs) or '(none)'} (images "
+                             f"under {dirs}{' …' if len(seqs) > 3 else ''}; filter {filt or KittiReIDFilter()}): "
+                             f"nothing cached")
+        if final.exists():  # another process finished the same export first
+            shutil.rmtree(tmp, ignore_errors=True)
+            return final
+        os.replace(tmp, final)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return final
+
+
 def read_identities(path) -> dict[int, tuple[str, int]]:
     """``identities.csv`` written by :func:`build_kitti_reid` → ``{pid: (seq, track_id)}``."""
     out = {}

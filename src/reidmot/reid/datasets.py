@@ -5,20 +5,19 @@
 * ``market`` — Market-1501 layout (also the simulator's and KITTI-ReID's exported crops);
 * ``folder`` — one sub-folder per identity (:class:`~reidmot.data.image_folder.ImageFolderReID`);
 * ``kitti`` — a KITTI tracking root: KITTI-ReID crops are cut (3D boxes projected through ``P2``) and written
-  in the Market layout to ``cache_dir`` first (:func:`~reidmot.data.kitti_reid.build_kitti_reid`), with the
-  given training and evaluation sequences.
+  in the Market layout to ``cache_dir/kitti-reid-<key>/`` first (:func:`~reidmot.data.kitti_reid.cached_kitti_reid`),
+  with the given training and evaluation sequences; the key hashes every input (sequences, label/calibration
+  contents, image files, filter and crop settings), so a cache is only reused for the same inputs.
 """
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
 from reidmot.data.image_folder import ImageFolderReID
-from reidmot.data.kitti_reid import KittiReIDFilter, build_kitti_reid, read_image_rgb
+from reidmot.data.kitti_reid import KittiReIDFilter, cached_kitti_reid, read_image_rgb
 from reidmot.data.market1501 import Market1501, ReIDSample, ReIDSplit
 
 DATA_FORMATS = ("market", "folder", "kitti")
@@ -72,9 +71,6 @@ def load_reid_split(
         return ImageFolderReID(path, num_pseudo_cams=num_pseudo_cams).split(eval_fraction=eval_fraction)
     if cache_dir is None:
         raise ValueError("format 'kitti' needs a cache folder for the cut crops (--kitti-cache)")
-    cache = Path(cache_dir)
-    if not (cache / "identities.csv").is_file():
-        build_kitti_reid(
-            path, cache, train_sequences, eval_sequences, filt=kitti_filter, num_pseudo_cams=num_pseudo_cams, progress=progress
-        )
+    cache = cached_kitti_reid(path, cache_dir, train_sequences, eval_sequences, filt=kitti_filter,
+                              num_pseudo_cams=num_pseudo_cams, progress=progress)
     return Market1501(cache).split()
