@@ -264,3 +264,135 @@ def test_kitti_reid_cache_key_follows_label_and_image_content(tmp_path):
     img = root / "training" / "image_02" / "0000" / "000001.png"
     shutil.copy(root / "training" / "image_02" / "0000" / "000000.png", img)
     assert kitti_reid_cache_key(root, (), ("0000",)) != k1
+
+
+# ------------------------------------------------------------------ 5. calibrated thresholds, emb_threshold: auto
+def _brute_threshold(diff, f):
+    """Smallest candidate t (each value, or just above it) with share(diff >= t) <= f."""
+    cands = sorted(set(diff.tolist()) | {float(np.nextafter(v, np.inf)) for v in diff.tolist()})
+    return min(t for t in cands + [2.0] if np.mean(diff >= t) <= f)
+
+
+def test_threshold_for_false_match_rate_matches_brute_force():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from reidmot.reid.calibration import threshold_for_false_match_rate
+
+    @settings(max_examples=60, deadline=None)
+    @given(st.lists(st.floats(-1, 1, width=32), min_size=1, max_size=40), st.floats(0.0, 0.99))
+    def check(values, f):
+        d = np.array(values, np.float64)
+        t = threshold_for_false_match_rate(d, f)
+        assert np.mean(d >= t) <= f + 1e-12
+        assert t == -1.0 or t == _brute_threshold(d, f)
+
+    check()
+    d = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95])
+    assert 0.9 < threshold_for_false_match_rate(d, 0.1) <= np.nextafter(0.9, 1)  # one false match allowed: 0.95
+    with pytest.raises(ValueError, match="false-match rate"):
+        threshold_for_false_match_rate(d, 1.0)
+
+
+@pytest.fixture(scope="module")
+def synth_crops(tmp_path_factory):
+    from reidmot.reid.synthetic import write_synthetic_market
+
+    return write_synthetic_market(tmp_path_factory.mktemp("cal_synth"), num_train_ids=3, num_test_ids=3,
+                                  images_per_id=4, size=(32, 16))
+
+
+def test_calibrate_cli_record_plot_and_threshold(synth_crops, tmp_path, capsys):
+    from reidmot.data.kitti_reid import read_image_rgb
+    from reidmot.data.market1501 import Market1501
+    from reidmot.reid.embedder import ColorHistogramEmbedder
+
+    out = tmp_path / "hist.calibration.json"
+    assert main(["reid", "calibrate", "--model", "color_histogram", "--data", str(synth_crops)]) == 2
+    assert "--output" in capsys.readouterr().err  # no weights file to sit beside
+    assert main(["reid", "calibrate", "--model", "color_histogram", "--data", str(synth_crops), "--output", str(out),
+                 "--false-match-rate", "0.05", "--quiet"]) == 0
+    rec = json.loads(out.read_text())
+    png = tmp_path / "hist.calibration.png"
+    assert rec["plot"] == str(png) and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # recompute independently: every crop of the folder, ids kept apart, pairs across cameras
+    split = Market1501(synth_crops).split()
+    samples = [(s.path, s.pid + 1000, s.camid) for s in split.train] + [(s.path, s.pid, s.camid)
+                                                                        for s in split.query + split.gallery]
+    e = ColorHistogramEmbedder().embed([read_image_rgb(p) for p, _, _ in samples])
+    pid = np.array([s[1] for s in samples])
+    cam = np.array([s[2] for s in samples])
+    S = e.astype(np.float64) @ e.T.astype(np.float64)
+    same, diff = [], []
+    for i in range(len(samples)):
+        for j in range(i + 1, len(samples)):
+            if pid[i] != pid[j]:
+                diff.append(S[i, j])
+            elif cam[i] != cam[j]:
+                same.append(S[i, j])
+    diff, same = np.array(diff), np.array(same)
+    assert rec["diff"]["count"] == len(diff) and rec["same"]["count"] == len(same)
+    assert rec["num_identities"] == 6 and rec["false_match_rate"] == 0.05
+    assert rec["threshold"] == pytest.approx(_brute_threshold(diff, 0.05), abs=1e-6)
+    assert rec["true_match_rate"] == pytest.approx(np.mean(same >= rec["threshold"]), abs=1e-9)
+    assert sum(rec["histogram"]["diff"]) == len(diff)
+    assert "threshold" in capsys.readouterr().out
+
+
+def test_calibration_sidecar_is_found_by_the_embedder_and_checked(synth_crops, tmp_path, capsys):
+    from reidmot.reid.calibration import load_calibration
+
+    model = build_model("resnet18", embedding_dim=32, input_size=(32, 16))
+    ck = tmp_path / "ck.pt"
+    torch.save({"model_config": model.config.to_dict(), "model": model.state_dict()}, ck)
+    assert build_embedder(str(ck)).calibration is None
+    assert main(["reid", "calibrate", "--model", str(ck), "--data", str(synth_crops), "--quiet"]) == 0
+    side = tmp_path / "ck.pt.calibration.json"
+    rec = json.loads(side.read_text())
+    emb = build_embedder(str(ck))
+    assert emb.calibrated_threshold == rec["threshold"] and rec["weights"] == str(ck)
+    # other weights under the same name: the sidecar is refused, never silently used
+    torch.save({"model_config": model.config.to_dict(), "model": build_model("resnet18", 32, input_size=(32, 16))
+                .state_dict()}, ck)
+    with pytest.raises(ValueError, match="calibrated for other weights"):
+        load_calibration(str(ck))
+    side.write_text(json.dumps(dict(rec, threshold=3.0, weights_sha256=None)))
+    with pytest.raises(ValueError, match="threshold"):
+        load_calibration(str(ck))
+
+
+def test_emb_threshold_auto_config_and_tracker_guard():
+    from reidmot.tracking.config import PAPER_TABLE_PRESETS, TrackerConfig, get_preset
+    from reidmot.tracking.tracker import Tracker
+
+    cfg = get_preset("paper").replace(association="two_step", emb_threshold="auto")
+    assert TrackerConfig.from_yaml(cfg.to_yaml()).emb_threshold == "auto"
+    with pytest.raises(ValueError, match="emb_threshold"):
+        get_preset("paper").replace(emb_threshold="high")
+    with pytest.raises(ValueError, match="emb_threshold"):
+        get_preset("paper").replace(emb_threshold=1.5)
+    with pytest.raises(ValueError, match="resolve"):
+        Tracker(cfg)
+    # the paper presets keep the paper's fixed 0.9
+    assert get_preset("paper").emb_threshold == 0.9
+    assert {p.emb_threshold for p in PAPER_TABLE_PRESETS.values()} == {0.9}
+
+
+def test_emb_threshold_auto_resolved_from_calibration_in_run(small_dataset, synth_crops, tmp_path, capsys):
+    import yaml
+
+    root, det = small_dataset
+    cal = tmp_path / "hist.json"
+    assert main(["reid", "calibrate", "--model", "color_histogram", "--data", str(synth_crops), "--output", str(cal),
+                 "--quiet"]) == 0
+    t = json.loads(cal.read_text())["threshold"]
+    args = ["run", "--kitti-root", str(root), "--detections", str(det), "--split", "0000", "--preset", "paper",
+            "--assoc", "two_step", "--emb-threshold", "auto", "--reid-model", "color_histogram", "--no-progress"]
+    assert main(args + ["--out", str(tmp_path / "nocal")]) == 2
+    err = capsys.readouterr().err
+    assert "'auto' needs a calibrated embedder" in err and len(err.strip().splitlines()) == 1
+    assert main(args + ["--out", str(tmp_path / "a"), "--reid-calibration", str(cal)]) == 0
+    saved = yaml.safe_load((tmp_path / "a" / "config.yaml").read_text())
+    saved = saved.get("tracker", saved)
+    assert saved["emb_threshold"] == pytest.approx(t) and t != 0.9
+    assert f"emb_threshold auto -> {t:.4f}" in capsys.readouterr().out
