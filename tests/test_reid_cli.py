@@ -30,7 +30,7 @@ def test_cli_train_and_resume(synth, tmp_path, capsys):
     assert "trained 2 epochs" in out
     with open(tmp_path / "metrics.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert [r["epoch"] for r in rows] == ["1", "2"] and all(r["mAP"] for r in rows)
+    assert [r["epoch"] for r in rows] == ["1", "2"] and all(r["val_mAP"] for r in rows)
     assert (tmp_path / "last.pt").is_file() and (tmp_path / "best.pt").is_file()
     # the trained checkpoint evaluates through the same CLI
     assert main(["reid", "eval", "--model", str(tmp_path / "last.pt"), "--data", str(synth), "--quiet",

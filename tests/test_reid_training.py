@@ -107,11 +107,37 @@ def test_short_cpu_training_beats_untrained_and_histogram(synth, tmp_path):
     hist = evaluate_embedder(ColorHistogramEmbedder(), split.query, split.gallery, progress=False).mAP
     cfg = TrainConfig.from_preset("paper", data=str(synth), out_dir=str(tmp_path), model="resnet18",
                                   embedding_dim=128, input_size=(48, 24), epochs=4, warmup_epochs=1,
-                                  batch_size=24, augment=False, eval_every=4, progress=False)
+                                  batch_size=24, augment=False, eval_every=4, val_fraction=0.0, progress=False)
     res = train(cfg)
     losses = [r["loss"] for r in res["history"]]
-    trained = res["history"][-1]["mAP"]
+    trained = res["test"]["mAP"]  # the test split, evaluated once with the selected checkpoint
+    assert res["val_identities"] == 0 and res["test"]["checkpoint"].endswith("last.pt")  # no validation: last
     print(f"\nloss {losses[0]:.3f} -> {losses[-1]:.3f}; mAP trained {trained:.3f}, untrained {untrained:.3f}, "
           f"colour histogram {hist:.3f}")
     assert losses[-1] < 0.5 * losses[0]
     assert trained > untrained + 0.05 and trained > hist + 0.05
+
+
+def test_model_selection_uses_held_out_training_identities_and_test_once(synth, tmp_path, monkeypatch):
+    import reidmot.reid.training as T
+    from reidmot.reid.training import holdout_validation
+
+    split = Market1501(synth).split()
+    tr, q, g, val_pids = holdout_validation(split.train, 0.1, seed=0)
+    assert len(val_pids) == 2 and q and g  # 10 % of 12 ids, at least 2
+    assert not {s.path for s in tr} & {s.path for s in q + g}
+    assert sorted({s.pid for s in tr}) == list(range(10))  # relabelled for the classifier
+    assert holdout_validation(split.train, 0.1, seed=0)[3] == val_pids
+    assert holdout_validation(split.train, 0.0)[3] == [] and len(holdout_validation(split.train, 0.0)[0]) == len(split.train)
+    calls = []
+    real = T.evaluate_embedder
+    monkeypatch.setattr(T, "evaluate_embedder", lambda e, qq, gg, **k: calls.append({s.path for s in qq + gg})
+                        or real(e, qq, gg, **k))
+    cfg = TrainConfig.from_preset("paper", data=str(synth), out_dir=str(tmp_path), model="resnet18", embedding_dim=32,
+                                  input_size=(32, 16), epochs=2, warmup_epochs=1, batch_size=8,
+                                  max_batches_per_epoch=1, augment=False, progress=False)
+    res = train(cfg)
+    test_paths = {s.path for s in split.query + split.gallery}
+    val_paths = {s.path for s in q + g}
+    assert [c == val_paths for c in calls] == [True, True, False] and calls[-1] == test_paths
+    assert res["test"]["checkpoint"].endswith("best.pt") and (tmp_path / "test_metrics.json").is_file()

@@ -85,6 +85,7 @@ def cmd_train(args) -> int:
         train_sequences=train_seqs,
         eval_sequences=eval_seqs,
         eval_fraction=args.eval_fraction,
+        val_fraction=args.val_fraction,
         augment=not args.no_augment,
         progress=not args.quiet,
     )
@@ -97,10 +98,14 @@ def cmd_train(args) -> int:
         return 0
     last = result["history"][-1] if result["history"] else {}
     print(f"{result['split']}")
+    test = result.get("test")
     print(
         f"trained {len(result['history'])} epochs; last loss {last.get('loss', float('nan')):.4f}; "
-        f"best mAP {result['best_mAP']:.4f}; checkpoint {result['last']}; metrics {result['metrics_csv']}"
+        f"best validation mAP {result['best_mAP']:.4f} ({result['val_identities']} held-out training ids); "
+        f"checkpoint {result['last']}; metrics {result['metrics_csv']}"
     )
+    if test:
+        print(f"test (once, {Path(test['checkpoint']).name}): mAP {test['mAP'] * 100:.2f}  rank-1 {test['rank1'] * 100:.2f}")
     return 0
 
 
@@ -322,7 +327,10 @@ def register(subparsers) -> None:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--workers", type=int, default=0, help="data-loader worker processes")
     t.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
-    t.add_argument("--eval-every", type=int, default=1, help="evaluate every N epochs (0: never)")
+    t.add_argument("--eval-every", type=int, default=1, help="validate every N epochs (0: never)")
+    t.add_argument("--val-fraction", type=float, default=None,
+                   help="share of the TRAINING identities held out for model selection and the plateau schedule "
+                        "(default 0.1, at least 2 ids; 0: none); the test split is evaluated once, at the end")
     t.add_argument("--max-batches", type=int, default=None, help="cap on batches per epoch (quick runs)")
     t.add_argument(
         "--resume", nargs="?", const="auto", default=None, help="resume from <out>/last.pt, or from the given checkpoint"

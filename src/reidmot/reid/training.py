@@ -4,13 +4,19 @@ Presets (:data:`PRESETS`; any field can be overridden):
 
 * ``paper`` — the paper's recipe: AdamW, lr 1e-3, batch 32 (8 ids × 4), triplet margin 1.0, 400 epochs,
   10-epoch linear warm-up (from 0.1 × lr) then reduce-on-plateau (×0.1 after 10 epochs without improvement of
-  the validation mAP, or of the training loss when there is no query/gallery split).
+  the validation mAP, or of the training loss when there is no validation split).
 * ``strong_baseline`` — Luo et al.'s "bag of tricks": Adam, lr 3.5e-4, weight decay 5e-4, batch 64 (16 × 4),
   margin 0.3, label smoothing 0.1, 120 epochs, 10-epoch warm-up, step decay ×0.1 at epochs 40 and 70.
 
-Both use flip / pad-crop / random-erasing augmentation (:mod:`reidmot.reid.transforms`). Every epoch writes,
+Both use flip / pad-crop / random-erasing augmentation (:mod:`reidmot.reid.transforms`).
+
+Honest model selection: ``val_fraction`` (default 0.1; at least 2 identities, none with fewer than 4 training
+identities) of the *training* identities are held out (:func:`holdout_validation`) as a validation
+query/gallery split; ``best.pt`` and the plateau schedule use its mAP. The test split (Market-1501's
+query/gallery, KITTI-ReID's evaluation sequences) is evaluated once, at the end, with ``best.pt`` (``last.pt``
+without validation) and written to ``test_metrics.json``. Every epoch writes,
 atomically, ``<out_dir>/last.pt`` (model, optimiser, schedule, scaler, history, RNG state), ``best.pt`` when the
-validation mAP improves, and ``metrics.csv`` (one row per epoch). ``resume=True`` (or a checkpoint path)
+validation mAP improves, and ``metrics.csv`` (one row per epoch, ``val_*`` columns). ``resume=True`` (or a checkpoint path)
 continues an interrupted run exactly where it stopped. ``amp=True`` trains with float16 autocast + gradient
 scaling on CUDA (bfloat16 autocast on CPU).
 
@@ -23,6 +29,7 @@ is N × batch_size), and only rank 0 evaluates and writes files.
 from __future__ import annotations
 
 import io
+import json
 import os
 import time
 from dataclasses import asdict, dataclass, fields
@@ -40,6 +47,7 @@ from reidmot.reid.losses import ReIDLoss
 from reidmot.reid.models import OSNET_MODELS, ReIDModel, build_model
 from reidmot.reid.samplers import PKBatchSampler
 from reidmot.reid.transforms import AugmentConfig, EvalTransform, TrainTransform
+from reidmot.reid.weights import load_weights
 
 PRESETS: dict[str, dict] = {
     "paper": dict(
@@ -71,7 +79,7 @@ PRESETS: dict[str, dict] = {
         label_smoothing=0.1,
     ),
 }
-CSV_COLUMNS = ("epoch", "lr", "loss", "ce", "triplet", "acc", "mAP", "rank1", "rank5", "rank10", "time_s")
+CSV_COLUMNS = ("epoch", "lr", "loss", "ce", "triplet", "acc", "val_mAP", "val_rank1", "val_rank5", "val_rank10", "time_s")
 
 
 @dataclass
@@ -115,6 +123,7 @@ class TrainConfig:
     train_sequences: tuple[str, ...] = ()
     eval_sequences: tuple[str, ...] = ()
     eval_fraction: float = 0.0
+    val_fraction: float = 0.1
     progress: bool = True
 
     @classmethod
@@ -142,6 +151,31 @@ class TrainConfig:
             if isinstance(v, tuple):
                 d[k] = list(v)
         return d
+
+
+def holdout_validation(train_samples, fraction: float, seed: int = 0, num_pseudo_cams: int = 2):
+    """Hold out ``fraction`` of the training identities (at least 2, leaving at least 2 for training; none when
+    ``fraction`` is 0 or there are fewer than 4 identities) as a validation query/gallery split.
+
+    Returns ``(train, val_query, val_gallery, val_pids)``: ``train`` relabelled ``0…C'-1``; validation samples keep
+    their (training) identity; identities seen by one camera get contiguous pseudo-camera segments so that the
+    Market protocol keeps temporally distant positives. Deterministic for a seed.
+    """
+    from reidmot.data.image_folder import query_gallery_split
+    from reidmot.data.market1501 import ReIDSample, relabel
+    from reidmot.reid.calibration import with_segment_cameras
+
+    pids = sorted({s.pid for s in train_samples})
+    n_val = 0
+    if fraction > 0 and len(pids) >= 4:
+        n_val = min(max(2, int(round(fraction * len(pids)))), len(pids) - 2)
+    rng = np.random.default_rng([int(seed), 7919])
+    val_pids = set(int(p) for p in rng.choice(pids, n_val, replace=False)) if n_val else set()
+    rest = [s for s in train_samples if s.pid not in val_pids]
+    val = [ReIDSample(s.path, s.pid + 1, s.camid) for s in train_samples if s.pid in val_pids]  # ids > 0
+    q, g = query_gallery_split(with_segment_cameras(val, num_pseudo_cams)) if val else ([], [])
+    train, _ = relabel(rest)
+    return train, q, g, sorted(val_pids)
 
 
 class LRSchedule:
@@ -202,7 +236,6 @@ def _write_csv(path: Path, history: list[dict]) -> None:
 def init_from(model: ReIDModel, path) -> None:
     """Initialise ``model`` from a reidmot checkpoint or a Torchreid OSNet checkpoint (classifier skipped)."""
     from reidmot.reid.osnet import load_torchreid_osnet
-    from reidmot.reid.weights import load_weights
 
     ck = load_weights(path)  # one-line error naming the file when unreadable
     if isinstance(ck, dict) and "model" in ck and "model_config" in ck:
@@ -222,7 +255,8 @@ def init_from(model: ReIDModel, path) -> None:
 
 
 def train(cfg: TrainConfig, resume=False) -> dict:
-    """Run training; returns ``{"history", "best_mAP", "last", "best", "metrics_csv"}`` (paths as strings)."""
+    """Run training; returns ``{"history", "best_mAP" (validation), "test" (test metrics of the selected
+    checkpoint, or ``None``), "last", "best", "metrics_csv", …}`` (paths as strings)."""
     world, rank, local_rank = _dist_info()
     distributed = world > 1
     if distributed:
@@ -254,7 +288,10 @@ def train(cfg: TrainConfig, resume=False) -> dict:
         torch.distributed.barrier()
     if not split.train:
         raise ValueError(f"{cfg.data}: no training images ({split.summary()})")
-    num_classes = split.num_train_pids
+    # model selection and the plateau schedule use identities held out of the TRAINING set; the test split
+    # (query/gallery) is evaluated once, at the end
+    train_samples, val_query, val_gallery, val_pids = holdout_validation(split.train, cfg.val_fraction, cfg.seed)
+    num_classes = len({s.pid for s in train_samples})
     model = build_model(
         cfg.model,
         cfg.embedding_dim,
@@ -286,8 +323,6 @@ def train(cfg: TrainConfig, resume=False) -> dict:
     if resume_path is not None:
         if not resume_path.is_file():
             raise FileNotFoundError(f"no checkpoint to resume from: {resume_path}")
-        from reidmot.reid.weights import load_weights
-
         ck = load_weights(resume_path)
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
@@ -300,11 +335,11 @@ def train(cfg: TrainConfig, resume=False) -> dict:
     if distributed:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if device.type == "cuda" else None)
     transform = TrainTransform(cfg.input_size, AugmentConfig() if cfg.augment else AugmentConfig(0, 0, 0))
-    dataset = ReIDImageDataset(split.train, transform if cfg.augment else EvalTransform(cfg.input_size), cfg.seed)
+    dataset = ReIDImageDataset(train_samples, transform if cfg.augment else EvalTransform(cfg.input_size), cfg.seed)
     sampler = PKBatchSampler(
-        [s.pid for s in split.train], cfg.batch_size, cfg.num_instances, cfg.seed, rank, world, cfg.max_batches_per_epoch
+        [s.pid for s in train_samples], cfg.batch_size, cfg.num_instances, cfg.seed, rank, world, cfg.max_batches_per_epoch
     )
-    has_eval = bool(split.query) and bool(split.gallery) and cfg.eval_every > 0
+    has_eval = bool(val_query) and bool(val_gallery) and cfg.eval_every > 0
     last_path, best_path, csv_path = out / "last.pt", out / "best.pt", out / "metrics.csv"
 
     for epoch in range(start_epoch, cfg.epochs):
@@ -343,9 +378,9 @@ def train(cfg: TrainConfig, resume=False) -> dict:
         mAP = None
         if has_eval and ((epoch + 1) % cfg.eval_every == 0 or epoch + 1 == cfg.epochs):
             if is_main:
-                m = evaluate_embedder(TorchEmbedder(model, device=str(device)), split.query, split.gallery, progress=cfg.progress)
+                m = evaluate_embedder(TorchEmbedder(model, device=str(device)), val_query, val_gallery, progress=cfg.progress)
                 mAP = m.mAP
-                row.update(mAP=m.mAP, rank1=m.rank(1), rank5=m.rank(5), rank10=m.rank(10))
+                row.update(val_mAP=m.mAP, val_rank1=m.rank(1), val_rank5=m.rank(5), val_rank10=m.rank(10))
             if distributed:
                 t = torch.tensor([mAP if mAP is not None else float("nan")], device=device)
                 torch.distributed.broadcast(t, 0)
@@ -375,15 +410,25 @@ def train(cfg: TrainConfig, resume=False) -> dict:
             _write_csv(csv_path, history)
             msg = f"epoch {epoch + 1}: loss {row['loss']:.4f} (ce {row['ce']:.3f}, tri {row['triplet']:.3f})"
             if mAP is not None:
-                msg += f", mAP {mAP:.4f}, rank-1 {row['rank1']:.4f}"
+                msg += f", val mAP {mAP:.4f}, val rank-1 {row['val_rank1']:.4f}"
             if cfg.progress:
                 tqdm.write(msg)
+    test = None
+    if is_main and split.query and split.gallery:  # the test split, once, with the selected model
+        sel = best_path if best_path.is_file() else last_path
+        model.load_state_dict(load_weights(sel)["model"])
+        m = evaluate_embedder(TorchEmbedder(model, device=str(device)), split.query, split.gallery, progress=False)
+        test = {"checkpoint": str(sel), "mAP": m.mAP, "rank1": m.rank(1), "rank5": m.rank(5), "rank10": m.rank(10),
+                "num_queries": m.num_queries}
+        atomic_write_bytes(out / "test_metrics.json", json.dumps(test, indent=1).encode())
     if distributed:
         torch.distributed.barrier()
         torch.distributed.destroy_process_group()
     return {
         "history": history,
         "best_mAP": best_map,
+        "test": test,
+        "val_identities": len(val_pids),
         "last": str(last_path),
         "best": str(best_path) if best_path.is_file() else None,
         "metrics_csv": str(csv_path),
