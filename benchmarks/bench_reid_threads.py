@@ -78,7 +78,7 @@ def main(argv=None) -> int:
                      "median_s": med, "all_s": times[c]})
     base = next(r for r in rows if (r["backend"], r["threads"], r["chunk"]) == ("torch", 1, args.chunks[0]))
     for r in rows:
-        r["vs_torch_1thread_chunk%d" % args.chunks[0]] = r["crops_per_s"] / base["crops_per_s"]
+        r[f"vs_torch_1thread_chunk{args.chunks[0]}"] = r["crops_per_s"] / base["crops_per_s"]
     meta = {"model": args.model, "weights": weights, "crops": args.crops, "rounds": args.rounds,
             "max_abs_diff_between_configs": max_diff, "machine": platform.machine(), "cpus": os.cpu_count(),
             "load_avg": os.getloadavg(), "torch": torch.__version__, "date": time.strftime("%Y-%m-%d %H:%M UTC",
@@ -92,8 +92,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench_reid_threads.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
-    key = "vs_torch_1thread_chunk%d" % args.chunks[0]
-    lines = ["| backend | threads | chunk | crops/s | × torch/1 thread/chunk %d (same run) |" % args.chunks[0],
+    key = f"vs_torch_1thread_chunk{args.chunks[0]}"
+    lines = [f"| backend | threads | chunk | crops/s | × torch/1 thread/chunk {args.chunks[0]} (same run) |",
              "|---|---|---|---|---|"]
     lines += [f"| {r['backend']} | {r['threads']} | {r['chunk']} | {r['crops_per_s']:.1f} | {r[key]:.2f} |"
               for r in rows]
