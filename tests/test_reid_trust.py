@@ -396,3 +396,31 @@ def test_emb_threshold_auto_resolved_from_calibration_in_run(small_dataset, synt
     saved = saved.get("tracker", saved)
     assert saved["emb_threshold"] == pytest.approx(t) and t != 0.9
     assert f"emb_threshold auto -> {t:.4f}" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ 6. timing labels: end to end with a detector
+def test_end_to_end_time_includes_the_detector(small_dataset, tmp_path):
+    import time as _time
+
+    from reidmot.data.detections import read_detections
+    from reidmot.online.run import RunSettings, track_run
+    from reidmot.study.grid import format_markdown
+    from reidmot.tracking.config import get_preset
+
+    root, det = small_dataset
+
+    class SlowDetector:
+        def detect_sequence(self, seq, frames):
+            _time.sleep(0.08)
+            return read_detections(det / f"{seq.name}.txt", classes=("Pedestrian",), max_frame=len(frames) - 1)
+
+    settings = RunSettings(kitti_root=str(root), detections=None, split="0000")
+    t = track_run(settings, get_preset("paper"), tmp_path / "d", detector=SlowDetector(), progress=False)
+    per_frame_detect = 1000 * 0.08 / t["frames"]
+    assert t["end_to_end_ms_per_frame"] >= t["total_ms_per_frame"] + per_frame_detect - 1e-6
+    assert t["ms_per_frame"]["detect"] >= per_frame_detect - 1e-6
+    f = track_run(RunSettings(kitti_root=str(root), detections=str(det), split="0000"), get_preset("paper"),
+                  tmp_path / "f", progress=False)
+    assert f["end_to_end_ms_per_frame"] is None
+    row = {"label": "x", "HOTA": 1, "DetA": 1, "AssA": 1, "MOTA": 1, "IDSW": 0, "IDF1": 1, "time_ms": 1}
+    assert "tracker + crops + ReID, no detector" in format_markdown([row])

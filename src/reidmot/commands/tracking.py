@@ -153,6 +153,9 @@ def _run_track(args) -> dict:
           f"(file I/O excluded)")
     stages = ", ".join(f"{k} {v:.3f}" for k, v in timing["ms_per_frame"].items())
     print(f"ms/frame: {stages}")
+    print(f"time per frame: {timing['total_ms_per_frame']:.2f} ms (tracker + projection/cropping + ReID embedding"
+          + (f"); end to end with the detector: {timing['end_to_end_ms_per_frame']:.2f} ms"
+             if timing.get("end_to_end_ms_per_frame") is not None else "; detections read from files)"))
     print(f"results: {args.out}/data/")
     return timing
 

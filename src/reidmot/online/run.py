@@ -191,8 +191,11 @@ def track_run(
         if name in done and done[name].get("inputs") == inputs and (out / "data" / f"{name}.txt").is_file():
             continue
         seq = kitti.sequence(name)
+        detect_seconds = None
         if detector is not None:
+            t_det = time.perf_counter()
             dets = detector.detect_sequence(seq, range(n))
+            detect_seconds = time.perf_counter() - t_det  # end-to-end timing includes the detector
         else:
             if settings.detections is None:
                 raise ValueError("no detections folder and no detector given")
@@ -216,6 +219,8 @@ def track_run(
         hook = frame_hook_factory(seq, dets, n) if frame_hook_factory is not None else None
         res = track_sequence(seq, dets, config, n, poses=poses, frame_hook=hook, progress=progress)
         stage_seconds = dict(res.stage_seconds)
+        if detect_seconds is not None:
+            stage_seconds["detect"] = detect_seconds
         extra_info = {}
         if hook is not None and hasattr(hook, "stage_seconds"):
             stage_seconds.update(hook.stage_seconds)
@@ -262,6 +267,10 @@ def summarise_timing(per_seq: dict) -> dict:
         # the paper's "Time" column: tracker + projection/cropping + embedding, per frame
         "total_ms_per_frame": 1000.0 * (secs + stages.get("project_crop", 0.0) + stages.get("embed", 0.0))
         / max(frames, 1),
+        # like with like against the paper's GIoU row (PointPillars included): detector + tracker + ReID, per frame;
+        # None when the detections were read from files
+        "end_to_end_ms_per_frame": (1000.0 * (secs + stages.get("project_crop", 0.0) + stages.get("embed", 0.0)
+                                              + stages["detect"]) / max(frames, 1)) if "detect" in stages else None,
         "sequences": per_seq,
     }
 

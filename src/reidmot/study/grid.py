@@ -17,6 +17,9 @@ from reidmot.online.run import RunSettings, evaluate_run, track_run
 from reidmot.tracking.config import TrackerConfig
 
 TABLE_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
+#: what the time column measures: detections come from files, so the detector is NOT included (the paper's
+#: 57 ms GIoU row includes PointPillars; `reidmot run --detector pointpillars` prints the end-to-end time)
+TIME_COLUMN = "Time (ms/frame: tracker + crops + ReID, no detector)"
 
 
 @dataclass(frozen=True)
@@ -67,7 +70,8 @@ def run_grid(rows: list[GridRow], settings: RunSettings, out_dir, appearance: Ap
 
 
 def format_markdown(results: list[dict], title: str | None = None) -> str:
-    head = "| Assoc. / memory | HOTA | DetA | AssA | MOTA | IDSW | IDF1 | Time (ms/frame) |\n|---|---|---|---|---|---|---|---|\n"
+    head = ("| Assoc. / memory | HOTA | DetA | AssA | MOTA | IDSW | IDF1 | " + TIME_COLUMN + " |\n"
+            "|---|---|---|---|---|---|---|---|\n")
     lines = [f"| {r['label']} | {r['HOTA']:.2f} | {r['DetA']:.2f} | {r['AssA']:.2f} | {r['MOTA']:.2f} | "
              f"{r['IDSW']} | {r['IDF1']:.2f} | {r['time_ms']:.2f} |" for r in results]
     return (f"**{title}**\n\n" if title else "") + head + "\n".join(lines) + "\n"
