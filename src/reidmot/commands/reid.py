@@ -1,4 +1,4 @@
-"""``reidmot reid {train,eval,export,bench}`` — thin command-line layer over :mod:`reidmot.reid`."""
+"""``reidmot reid {train,eval,calibrate,export,bench}`` — thin command-line layer over :mod:`reidmot.reid`."""
 
 from __future__ import annotations
 
@@ -89,6 +89,7 @@ def cmd_train(args) -> int:
         train_sequences=train_seqs,
         eval_sequences=eval_seqs,
         eval_fraction=args.eval_fraction,
+        val_fraction=args.val_fraction,
         augment=not args.no_augment,
         progress=not args.quiet,
     )
@@ -101,10 +102,14 @@ def cmd_train(args) -> int:
         return 0
     last = result["history"][-1] if result["history"] else {}
     print(f"{result['split']}")
+    test = result.get("test")
     print(
         f"trained {len(result['history'])} epochs; last loss {last.get('loss', float('nan')):.4f}; "
-        f"best mAP {result['best_mAP']:.4f}; checkpoint {result['last']}; metrics {result['metrics_csv']}"
+        f"best validation mAP {result['best_mAP']:.4f} ({result['val_identities']} held-out training ids); "
+        f"checkpoint {result['last']}; metrics {result['metrics_csv']}"
     )
+    if test:
+        print(f"test (once, {Path(test['checkpoint']).name}): mAP {test['mAP'] * 100:.2f}  rank-1 {test['rank1'] * 100:.2f}")
     return 0
 
 
@@ -141,10 +146,6 @@ def cmd_eval(args) -> int:
     from reidmot.reid.embedder import build_embedder
     from reidmot.reid.evaluation import evaluate_embedder
 
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
     if args.data_format == "kitti" and not args.kitti_cache:
         raise ValueError("--format kitti needs --kitti-cache DIR (where the crops are cut to)")
     _, eval_seqs = _kitti_seqs(args, False) if args.data_format == "kitti" else ((), ())
@@ -166,7 +167,7 @@ def cmd_eval(args) -> int:
         num_threads=args.threads,
         input_size=_size(args.input_size),
     )
-    m = evaluate_embedder(emb, split.query, split.gallery, batch_size=args.batch_size, progress=not args.quiet)
+    m = evaluate_embedder(emb, split.query, split.gallery, batch_size=args.batch_size or 64, progress=not args.quiet)
     res = {
         "model": getattr(emb, "name", args.model),
         "weights": args.weights,
@@ -190,6 +191,55 @@ def cmd_eval(args) -> int:
             Path(args.results_csv),
             {k: res[k] for k in ("model", "embedding_dim", "domain", "backend", "mAP", "rank1", "rank5", "rank10", "data")},
         )
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from reidmot.data.kitti import AB3DMOT_VAL
+    from reidmot.reid.calibration import calibrate_embedder, write_calibration
+    from reidmot.reid.datasets import load_reid_split
+    from reidmot.reid.embedder import build_embedder
+    from reidmot.reid.weights import check_trained
+
+    check_trained(args.model, args.weights, args.allow_untrained, warn=print)
+    seqs = ()
+    if args.data_format == "kitti":
+        if not args.kitti_cache:
+            raise ValueError("--format kitti needs --kitti-cache DIR (where the crops are cut to)")
+        from reidmot.data.kitti import AB3DMOT_TRAIN
+
+        seqs = tuple(args.seqs) if args.seqs else AB3DMOT_TRAIN
+        evaluated = sorted(set(seqs) & set(AB3DMOT_VAL))
+        if evaluated and not args.allow_val_seqs:
+            raise ValueError(f"--seqs {' '.join(evaluated)}: part of the AB3DMOT val split that tracking is evaluated "
+                             f"on; calibrate on other sequences (or --allow-val-seqs if you evaluate elsewhere)")
+    split = load_reid_split(args.data, args.data_format, cache_dir=args.kitti_cache, train_sequences=seqs,
+                            progress=not args.quiet)
+    samples = split.train + split.query + split.gallery  # a validation set: every labelled crop in it
+    if split.train and (split.query or split.gallery):
+        # training ids are relabelled 0..C-1; keep them apart from the query/gallery ids
+        off = max([s.pid for s in split.query + split.gallery] + [0]) + 1
+        from reidmot.data.market1501 import ReIDSample
+
+        samples = [ReIDSample(s.path, s.pid + off, s.camid) for s in split.train] + split.query + split.gallery
+    elif split.train:
+        from reidmot.data.market1501 import ReIDSample
+
+        samples = [ReIDSample(s.path, s.pid + 1, s.camid) for s in split.train]  # relabelled from 0: keep > 0
+    emb = build_embedder(args.model, weights=args.weights, backend=args.backend, device=args.device,
+                         embedding_dim=args.dim, num_threads=args.threads, input_size=_size(args.input_size))
+    rec = calibrate_embedder(emb, samples, args.false_match_rate, max_images=args.max_images,
+                             progress=not args.quiet)
+    rec.update(data=str(args.data), format=args.data_format, sequences=list(seqs))
+    path, png = write_calibration(rec, args.model, args.weights, output=args.output)
+    q = rec["same"]["quantiles"]
+    print(f"{rec['embedder']['name']} on {rec['num_images']} crops / {rec['num_identities']} ids: "
+          f"same-identity cosine median {q['0.5']:.3f} (5 % {q['0.05']:.3f}), different-identity median "
+          f"{rec['diff']['quantiles']['0.5']:.3f} (99 % {rec['diff']['quantiles']['0.99']:.3f})")
+    print(f"threshold {rec['threshold']:.4f} for false-match rate {rec['false_match_rate']:g} "
+          f"(reached {rec['false_match_rate_reached']:.4f}); true-match rate {rec['true_match_rate']:.3f} "
+          f"(at 0.9: {rec['true_match_rate_at_0.9']:.3f})")
+    print(f"wrote {path}" + (f" and {png}" if png else ""))
     return 0
 
 
@@ -307,7 +357,10 @@ def register(subparsers) -> None:
     t.add_argument("--seed", type=int, default=0, help="random seed")
     t.add_argument("--workers", type=int, default=0, help="data-loader worker processes")
     t.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
-    t.add_argument("--eval-every", type=int, default=1, help="evaluate every N epochs (0: never)")
+    t.add_argument("--eval-every", type=int, default=1, help="validate every N epochs (0: never)")
+    t.add_argument("--val-fraction", type=float, default=None,
+                   help="share of the TRAINING identities held out for model selection and the plateau schedule "
+                        "(default 0.1, at least 2 ids; 0: none); the test split is evaluated once, at the end")
     t.add_argument("--max-batches", type=int, default=None, help="cap on batches per epoch (quick runs)")
     t.add_argument(
         "--resume", nargs="?", const="auto", default=None, help="resume from <out>/last.pt, or from the given checkpoint"
@@ -321,12 +374,13 @@ def register(subparsers) -> None:
     e.add_argument("--model", required=True,
                    help=f"a zoo name ({model_list}), a reidmot checkpoint or an .onnx file")
     e.add_argument("--weights", help="checkpoint for a zoo name (reidmot, Torchreid OSNet, .onnx)")
-    e.add_argument("--backend", choices=("torch", "onnx"), default="torch", help="inference backend")
-    e.add_argument("--dim", type=int, default=512, help="d of an untrained BNNeck head")
+    e.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
+                   help="auto (default): onnxruntime on CPU when installed, else torch")
+    e.add_argument("--dim", type=int, default=None, help="d of an untrained BNNeck head (default 512)")
     e.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"), help="input size H W (default: the model's, 256 128)")
     e.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
-    e.add_argument("--batch-size", type=int, default=64, help="crops per forward pass")
-    e.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    e.add_argument("--batch-size", type=int, default=None, help="crops per chunk (default 8 on CPU, 64 on GPU)")
+    e.add_argument("--threads", type=int, default=1, help="CPU threads of torch / onnxruntime (default 1)")
     e.add_argument("--domain", help="label stored with the results, e.g. market-to-kitti (quote it if it holds '>')")
     e.add_argument("--output", help="write the metrics as JSON here")
     e.add_argument("--results-csv", help="append a row (model, embedding_dim, domain, mAP, …) to this CSV")
@@ -337,11 +391,35 @@ def register(subparsers) -> None:
     x.add_argument("--model", required=True, help="zoo name or reidmot checkpoint")
     x.add_argument("--weights", help="weights for a zoo name")
     x.add_argument("--onnx", required=True, help="output .onnx file")
-    x.add_argument("--dim", type=int, default=512, help="embedding size d of the BNNeck head")
+    x.add_argument("--dim", type=int, default=None, help="d of a new BNNeck head (refused when the weights fix d)")
     x.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"), help="input size H W (default: the model's, 256 128)")
     x.add_argument("--opset", type=int, default=17, help="ONNX opset version")
     x.add_argument("--no-check", action="store_true", help="skip the PyTorch/onnxruntime comparison")
     x.set_defaults(func=cmd_export)
+
+    c = sub.add_parser("calibrate", help="similarity threshold for a false-match rate, measured on validation crops")
+    c.add_argument("--model", required=True, help="zoo name, reidmot checkpoint, .onnx file or 'color_histogram'")
+    c.add_argument("--weights", help="weights for a zoo name; the calibration is written beside them")
+    c.add_argument("--data", required=True, help="VALIDATION crops with identities (never the data you evaluate on): "
+                                                 "Market layout, identity folders, or a KITTI tracking root")
+    c.add_argument("--format", dest="data_format", choices=("market", "folder", "kitti"), default="market",
+                   help="layout of --data (default: market)")
+    c.add_argument("--kitti-cache", help="format kitti: where the crops are cut to")
+    c.add_argument("--seqs", nargs="*", help="format kitti: sequences (default: the AB3DMOT train split)")
+    c.add_argument("--allow-val-seqs", action="store_true", help="format kitti: allow AB3DMOT val sequences")
+    c.add_argument("--false-match-rate", type=float, default=0.01,
+                   help="share of different-identity pairs accepted at the threshold (default 0.01)")
+    c.add_argument("--output", help="calibration JSON (default: <weights>.calibration.json; a PNG plot beside it)")
+    c.add_argument("--max-images", type=int, default=3000, help="random subset of at most this many crops")
+    c.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
+                   help="auto (default): onnxruntime on CPU when installed, else torch")
+    c.add_argument("--dim", type=int, default=None, help="d of an untrained BNNeck head")
+    c.add_argument("--input-size", nargs=2, type=int, metavar=("H", "W"), help="input size H W (default: the model's, 256 128)")
+    c.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    c.add_argument("--threads", type=int, default=1, help="CPU threads of torch / onnxruntime (default 1)")
+    c.add_argument("--allow-untrained", action="store_true", help="calibrate a model without trained weights")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(func=cmd_calibrate)
 
     b = sub.add_parser("bench", help="parameters and crops/s of every model × d, PyTorch vs onnxruntime")
     b.add_argument("--models", nargs="*", default=None, help="default: every zoo model")

@@ -73,6 +73,49 @@ def show_progress(args) -> bool:
     return not getattr(args, "no_progress", False) and sys.stderr.isatty()
 
 
+def emb_threshold_arg(text: str):
+    """``--emb-threshold``: a cosine similarity in [-1, 1] or ``auto`` (the embedder's calibrated threshold)."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [-1, 1] or 'auto', got {text!r}") from None
+    if not -1.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [-1, 1] or 'auto', got {text!r}")
+    return v
+
+
+def add_reid_arguments(a, threshold: bool = True) -> None:
+    """The ReID options shared by ``track``/``run`` and the ``study`` commands."""
+    if threshold:
+        a.add_argument("--emb-threshold", type=emb_threshold_arg,
+                       help="appearance similarity threshold, or 'auto': the ReID model's calibrated threshold "
+                            "('reidmot reid calibrate'; the paper presets keep 0.9)")
+    a.add_argument("--reid-model",
+                   help="ReID model: a zoo name (osnet_x0_25, resnet18, mobilenet_v2, mgn…; needs the reid extra), "
+                        "color_histogram (no torch), a checkpoint .pt or an .onnx file")
+    a.add_argument("--reid-weights", help="ReID weights file")
+    a.add_argument("--reid-backend", default="auto", choices=("auto", "torch", "onnx"),
+                   help="auto (default): onnxruntime on CPU when installed, else torch")
+    a.add_argument("--reid-dim", type=int, default=None, help="embedding size d of the ReID head")
+    a.add_argument("--reid-threads", type=int, default=1, help="CPU threads of the ReID network (default 1)")
+    a.add_argument("--reid-calibration", help="calibration JSON for emb_threshold auto (default: the sidecar "
+                                              "<weights>.calibration.json)")
+    a.add_argument("--allow-untrained", action="store_true",
+                   help="accept a ReID model without trained weights (random networks match almost anything: "
+                        "for timing runs only)")
+
+
+def appearance_settings_from_args(args, cache_dir: str):
+    from reidmot.online.appearance import AppearanceSettings
+
+    return AppearanceSettings(model=args.reid_model, weights=args.reid_weights, backend=args.reid_backend,
+                              embedding_dim=args.reid_dim, device=args.device, cache_dir=cache_dir,
+                              num_threads=args.reid_threads, allow_untrained=args.allow_untrained,
+                              calibration=args.reid_calibration)
+
+
 def add_track_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("data")
     g.add_argument("--kitti-root", required=True, help="KITTI tracking root (with training/) or a split folder")
@@ -110,13 +153,7 @@ def add_track_arguments(p: argparse.ArgumentParser) -> None:
     a.add_argument("--window", type=int, help="window gallery size N")
     a.add_argument("--ema-alpha", type=float, help="EMA memory: weight alpha of the new detection's embedding (paper 0.9)")
     a.add_argument("--wsum-weight", type=float, help="wsum: weight w of the geometric cost (paper 0.5)")
-    a.add_argument("--emb-threshold", type=float, help="accept an appearance match when the cosine similarity >= this")
-    a.add_argument("--reid-model",
-                   help="ReID model: a zoo name (osnet_x0_25, resnet18, mobilenet_v2, mgn…; needs the reid extra), "
-                        "color_histogram (no torch), a checkpoint .pt or an .onnx file")
-    a.add_argument("--reid-weights", help="ReID weights file")
-    a.add_argument("--reid-backend", default="torch", choices=("torch", "onnx"), help="inference backend")
-    a.add_argument("--reid-dim", type=int, default=None, help="embedding size d of the ReID head")
+    add_reid_arguments(a)
     a.add_argument("--embed-cache", help="folder for cached embeddings (default: <out>/../.embed-cache)")
     a.add_argument("--device", default="cpu", help="torch device for the ReID network and the detector (cpu, cuda)")
     d = p.add_argument_group("detector")
@@ -201,16 +238,21 @@ def _run_track(args, before_commit=None) -> dict:
                                       "score_format": args.detector_score_format}
     hook_factory = None
     if cfg.uses_appearance and args.reid_model:
-        if uses_torch:
-            from reidmot.commands.common import need_torch
-            need_torch(f"--reid-model {args.reid_model}")
-        from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
+        from reidmot.online.appearance import appearance_hook_factory, resolve_emb_threshold
 
-        app = AppearanceSettings(model=args.reid_model, weights=args.reid_weights, backend=args.reid_backend,
-                                 embedding_dim=args.reid_dim, device=args.device,
-                                 cache_dir=args.embed_cache or str(Path(args.out).parent / ".embed-cache"))
+        app = appearance_settings_from_args(args, args.embed_cache or str(Path(args.out).parent / ".embed-cache"))
+        hook_factory = appearance_hook_factory(app, settings)  # refuses an untrained model before any work
+        auto = cfg.emb_threshold == "auto"
+        cfg = resolve_emb_threshold(cfg, app)
         settings.extra["reid"] = app.describe()
-        hook_factory = appearance_hook_factory(app, settings)
+        if auto:
+            settings.extra["reid"]["emb_threshold_auto"] = cfg.emb_threshold
+            print(f"emb_threshold auto -> {cfg.emb_threshold:.4f} (calibrated)")
+    elif cfg.emb_threshold == "auto":
+        from reidmot.online.appearance import resolve_emb_threshold
+
+        # geometry-only association: the threshold is unused but still resolved (or refused) for the record
+        cfg = resolve_emb_threshold(cfg, appearance_settings_from_args(args, None) if args.reid_model else None)
     elif cfg.uses_appearance:
         print(f"note: association {cfg.association!r} without --reid-model: no embeddings, geometry decides")
     def commit(stage):  # the summary first, then (run) the evaluation, then the folder is swapped in
@@ -240,6 +282,9 @@ def _print_timing(timing: dict) -> None:
           f"tracker {timing['tracker_fps']:.0f} frames/s, {timing['detections_per_second']:.0f} detections/s "
           f"(file I/O excluded)")
     print("ms/frame: " + ", ".join(f"{k} {v:.3f}" for k, v in timing["ms_per_frame"].items()))
+    print(f"time per frame: {timing['total_ms_per_frame']:.2f} ms (tracker + projection/cropping + ReID embedding"
+          + (f"); end to end with the detector: {timing['end_to_end_ms_per_frame']:.2f} ms"
+             if timing.get("end_to_end_ms_per_frame") is not None else "; detections read from files)"))
 
 
 def _run_eval(results, kitti_root, split, classes, allow_missing=False, force_split=False, title=None) -> dict:

@@ -12,11 +12,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from reidmot.data.atomic import atomic_write_csv, atomic_write_json, atomic_write_text
-from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
+from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory, resolve_emb_threshold
 from reidmot.online.run import RunSettings, evaluate_run, track_run
 from reidmot.tracking.config import TrackerConfig
 
 TABLE_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
+#: what the time column measures: detections come from files, so the detector is NOT included (the paper's
+#: 57 ms GIoU row includes PointPillars; `reidmot run --detector pointpillars` prints the end-to-end time)
+TIME_COLUMN = "Time (ms/frame: tracker + crops + ReID, no detector)"
 
 
 @dataclass(frozen=True)
@@ -49,10 +52,13 @@ def run_grid(rows: list[GridRow], settings: RunSettings, out_dir, appearance: Ap
     out = Path(out_dir)
     results = []
     hook_factory = appearance_hook_factory(appearance, settings, embedder=embedder) if appearance else None
+    for row in rows:  # an unresolvable 'auto' threshold fails before the first run
+        resolve_emb_threshold(row.config, appearance, embedder)
     for i, row in enumerate(rows):
         run_dir = out / f"{i:02d}_{row.config.name}"
         hook = hook_factory if (row.config.uses_appearance and hook_factory is not None) else None
-        timing = track_run(settings, row.config, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
+        config = resolve_emb_threshold(row.config, appearance, embedder)  # emb_threshold: auto -> calibrated
+        timing = track_run(settings, config, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
         m = evaluate_run(run_dir, settings.kitti_root, settings.split)["pedestrian"]["COMBINED"]
         rec = {"label": row.label, **{k: m[k] for k in TABLE_KEYS}, "time_ms": timing["total_ms_per_frame"],
                "tracker_ms": 1000.0 * timing["tracker_seconds"] / max(timing["frames"], 1), "run": str(run_dir)}
@@ -64,7 +70,8 @@ def run_grid(rows: list[GridRow], settings: RunSettings, out_dir, appearance: Ap
 
 
 def format_markdown(results: list[dict], title: str | None = None) -> str:
-    head = "| Assoc. / memory | HOTA | DetA | AssA | MOTA | IDSW | IDF1 | Time (ms/frame) |\n|---|---|---|---|---|---|---|---|\n"
+    head = ("| Assoc. / memory | HOTA | DetA | AssA | MOTA | IDSW | IDF1 | " + TIME_COLUMN + " |\n"
+            "|---|---|---|---|---|---|---|---|\n")
     lines = [f"| {r['label']} | {r['HOTA']:.2f} | {r['DetA']:.2f} | {r['AssA']:.2f} | {r['MOTA']:.2f} | "
              f"{r['IDSW']} | {r['IDF1']:.2f} | {r['time_ms']:.2f} |" for r in results]
     return (f"**{title}**\n\n" if title else "") + head + "\n".join(lines) + "\n"
