@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-import warnings
+import logging
 
 import numpy as np
 import pytest
@@ -54,17 +54,16 @@ def dataset(tmp_path):
     return root, det
 
 
-def test_one_batched_call_per_frame_cache_and_warning(dataset, tmp_path):
+def test_one_batched_call_per_frame_cache_and_warning(dataset, tmp_path, caplog):
     root, det = dataset
     settings = RunSettings(kitti_root=str(root), detections=str(det), split="0000")
     app = AppearanceSettings(model="color_histogram", cache_dir=str(tmp_path / "cache"))
     emb = CountingEmbedder()
     cfg = get_preset("paper").replace(association="two_step", min_hits=1)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with caplog.at_level(logging.WARNING, logger="reidmot"):  # one line through the project's logger
         timing = track_run(settings, cfg, tmp_path / "a", frame_hook_factory=appearance_hook_factory(app, embedder=emb),
                            progress=False)
-    msgs = [str(w.message) for w in caught if "no readable image" in str(w.message)]
+    msgs = [r.getMessage() for r in caplog.records if "no readable image" in r.getMessage()]
     assert len(msgs) == 1 and "2 of 30" in msgs[0]  # one warning for the sequence
     assert emb.calls == 28  # one batched call per frame with an image and detections
     assert emb.crops > 50
@@ -80,16 +79,18 @@ def test_one_batched_call_per_frame_cache_and_warning(dataset, tmp_path):
     assert info["cached"] is True
 
 
-def test_appearance_without_images_equals_geometry(tmp_path):
+def test_appearance_without_images_equals_geometry(tmp_path, caplog):
     root, det = make_dataset(tmp_path / "kitti", frames=25, people=3, seed=1)
     settings = RunSettings(kitti_root=str(root), detections=str(det), split="0000")
     base = get_preset("paper").replace(min_hits=1)
     track_run(settings, base, tmp_path / "geo", progress=False)
     for assoc in ("emb", "wsum", "two_step"):
-        with pytest.warns(UserWarning, match="no readable image"):
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="reidmot"):
             track_run(settings, base.replace(association=assoc), tmp_path / assoc,
                       frame_hook_factory=appearance_hook_factory(AppearanceSettings(model="color_histogram")),
                       progress=False)
+        assert any("no readable image" in r.getMessage() for r in caplog.records)
         assert (tmp_path / assoc / "data" / "0000.txt").read_bytes() == (tmp_path / "geo" / "data" / "0000.txt").read_bytes()
 
 

@@ -50,15 +50,13 @@ def setup_cli_logging(level: int = logging.INFO) -> logging.Logger:
         h = _TqdmHandler()
         h.setFormatter(_LevelPrefix())
         logger.addHandler(h)
-    logger.setLevel(level)
-    logger.propagate = False
+    logger.setLevel(level)  # records still propagate: the root logger has no handler in the CLI (no duplicates)
     logging.captureWarnings(True)
     wlog = logging.getLogger("py.warnings")
     if not any(isinstance(h, _TqdmHandler) for h in wlog.handlers):
         h = _TqdmHandler()
         h.setFormatter(_WarningsFormatter())
         wlog.addHandler(h)
-        wlog.propagate = False
     return logger
 
 

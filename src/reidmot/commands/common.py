@@ -75,7 +75,7 @@ def check_weights(path, what: str = "weights") -> None:
 
     p = Path(path)
     if not p.is_file():
-        raise FileNotFoundError(f"{what} file not found: {p}")
+        raise FileNotFoundError(f"{what} not found: {p}")
     if p.suffix == ".onnx":
         return
     need_torch(f"{what} {p}")
