@@ -387,3 +387,26 @@ def test_video_has_a_title_and_legend_band(synth, tmp_path):
         assert a.size[0] == b.size[0] and a.size[1] == b.size[1] + 20  # one more text line: the title
         band = np.asarray(a.convert("RGB"))[: a.size[1] - b.size[1] + 28]
     assert (band.max(axis=2) > 240).sum() > 200  # white title text is drawn at the output size
+
+
+def test_warn_once_per_condition(caplog):
+    import logging
+
+    from reidmot.log import WarnOnce, get_logger
+
+    warn = WarnOnce(get_logger("test"))
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
+        assert warn("a", "first") and not warn("a", "again") and warn("b", "other")
+    assert [r.getMessage() for r in caplog.records] == ["first", "other"]
+
+
+def test_cli_warnings_are_one_line_without_source():
+    import subprocess
+    import sys
+
+    code = ("import warnings\nfrom reidmot.log import get_logger, setup_cli_logging\nsetup_cli_logging()\n"
+            "get_logger('x').warning('a condition\\nspread over two lines')\n"
+            "warnings.warn('a library warning', UserWarning, stacklevel=1)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    err = res.stderr.splitlines()
+    assert err == ["warning: a condition spread over two lines", "warning: a library warning"], res.stderr

@@ -21,7 +21,7 @@ from reidmot.online.run import RunSettings, check_inputs, sequence_lengths, trac
 from reidmot.tracking.config import TrackerConfig
 
 TUNABLE = ("output_min_score", "birth_min_score", "post_min_mean_score")
-_QUANTILES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+_QUANTILES = (0.2, 0.4, 0.6, 0.7, 0.8, 0.85, 0.9, 0.925, 0.95, 0.975)  # finer where the output threshold lies
 
 
 def tuned_sequences(path) -> list[str]:
@@ -35,7 +35,7 @@ def tuned_sequences(path) -> list[str]:
 
 
 def candidate_values(detections: dict) -> list[float | None]:
-    """``None`` (no filter) and the 10 %, 20 %, … 90 % quantiles of all detection scores (logits)."""
+    """``None`` (no filter) and quantiles (:data:`_QUANTILES`) of all detection scores (logits): a scale-free grid."""
     scores = np.concatenate([d.scores for sd in detections.values() for d in sd.frames.values() if len(d)] or [[]])
     if scores.size == 0:
         return [None]
