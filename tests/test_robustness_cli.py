@@ -410,3 +410,39 @@ def test_cli_warnings_are_one_line_without_source():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     err = res.stderr.splitlines()
     assert err == ["warning: a condition spread over two lines", "warning: a library warning"], res.stderr
+
+
+def _interrupt(argv, after_s: float, cwd=None):
+    """Run ``reidmot argv`` in its own process group and press Ctrl-C (SIGINT to the group) after ``after_s``."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "reidmot.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True, cwd=cwd,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    time.sleep(after_s)
+    os.killpg(p.pid, signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    return p.returncode, out, err
+
+
+def test_real_ctrl_c_in_the_simulator_is_one_line(tmp_path):
+    rc, _, err = _interrupt(["sim", "--frames", "200", "--out", str(tmp_path / "s"), "--quiet", "--workers", "2"], 6.0)
+    assert rc == 130, err
+    assert err.strip().splitlines() == ["reidmot sim: interrupted"]  # no worker tracebacks
+
+
+@pytest.mark.shared
+def test_real_ctrl_c_during_a_kitti_run_then_resume(shared_data, tmp_path):
+    args = ["run", "--kitti-root", str(shared_data / "kitti" / "tracking"),
+            "--detections", str(shared_data / "kitti" / "detections" / "pointrcnn_Pedestrian"),
+            "--split", "val", "--preset", "ab3dmot", "--out", str(tmp_path / "res")]
+    rc, _, err = _interrupt(args, 5.0)
+    assert rc == 130, err
+    assert err.strip().splitlines() == ["reidmot run: interrupted; rerun with --resume to continue"]
+    assert not (tmp_path / "res").exists()  # nothing half-written where the results go
+    assert main([*args, "--resume", "--no-progress"]) == 0
+    assert _combined(tmp_path / "res")["IDSW"] == 194  # the pinned ab3dmot number, after the interruption

@@ -88,7 +88,8 @@ def main(argv=None) -> int:
         print(f"reidmot {args.command}: needs '{err.name}', which is not installed: {INSTALL_HINT}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"reidmot {args.command}: interrupted; rerun with --resume to continue", file=sys.stderr)
+        hint = "; rerun with --resume to continue" if hasattr(args, "resume") else ""
+        print(f"reidmot {args.command}: interrupted{hint}", file=sys.stderr)
         return 130
     except (OSError, ValueError) as err:  # FileNotFoundError, DataFormatError, UsageError, config errors…
         print(f"reidmot {args.command}: error: {_one_line(err)}", file=sys.stderr)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -48,7 +49,7 @@ def run(args) -> int:
     cfg = SimConfig(image_width=args.width, image_height=args.height, lidar_azimuth_res=args.azimuth_res)
     t0 = time.perf_counter()
     res = simulate(args.scenario, args.frames, args.seed, args.out, seq_name=args.seq, images=not args.no_images,
-                   lidar=not args.no_lidar, progress=not args.quiet, config=cfg, workers=args.workers)
+                   lidar=not args.no_lidar, progress=not args.quiet and sys.stderr.isatty(), config=cfg, workers=args.workers)
     dt = time.perf_counter() - t0
     print(f"simulated {args.scenario!r} seed {args.seed}: {args.frames} frames in {dt:.1f} s "
           f"({dt / args.frames * 1000:.0f} ms/frame)")

@@ -260,6 +260,13 @@ def _frame(job: _Job, f: int) -> tuple[int, list[str], list[str], object]:
     return f, label_lines, object_lines, det
 
 
+def _ignore_sigint() -> None:
+    """Workers leave Ctrl-C to the parent, which stops the pool and reports it in one line."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _frame_in_worker(f: int):
     return _frame(_JOB, f)
 
@@ -332,7 +339,7 @@ def simulate(
     if ctx is not None:
         _JOB = job
         try:
-            with ctx.Pool(min(workers, num_frames)) as pool:
+            with ctx.Pool(min(workers, num_frames), initializer=_ignore_sigint) as pool:
                 for r in pool.imap(_frame_in_worker, range(num_frames), chunksize=2):
                     results.append(r)
                     if bar is not None:
