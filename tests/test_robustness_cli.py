@@ -446,3 +446,24 @@ def test_real_ctrl_c_during_a_kitti_run_then_resume(shared_data, tmp_path):
     assert not (tmp_path / "res").exists()  # nothing half-written where the results go
     assert main([*args, "--resume", "--no-progress"]) == 0
     assert _combined(tmp_path / "res")["IDSW"] == 194  # the pinned ab3dmot number, after the interruption
+
+
+def test_api_warns_when_probabilities_are_passed_as_logits(caplog):
+    import logging
+
+    from helpers_synth import P2
+
+    from reidmot.data import Detections3D
+    from reidmot.tracking import Tracker, get_preset
+    from reidmot.tracking.tracker import SCORE_WATCH_FRAMES
+
+    boxes = np.array([[0.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75]])
+    for scale, expect in (("logit", 1), ("probability", 0)):
+        tracker = Tracker(get_preset("default"), P2=P2, image_size=(1242, 375))
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="reidmot"):
+            for _ in range(SCORE_WATCH_FRAMES + 5):
+                out = tracker.update(Detections3D(boxes, scores=[0.97], score_scale=scale))
+        hits = [r for r in caplog.records if "reaches output_min_score=2.0" in r.getMessage()]
+        assert len(hits) == expect, scale  # once, and only when nothing can ever be reported
+        assert (len(out) == 0) == (scale == "logit")

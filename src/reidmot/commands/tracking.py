@@ -165,6 +165,11 @@ def _run_track(args, before_commit=None) -> dict:
         hook_factory = appearance_hook_factory(app, settings)
     elif cfg.uses_appearance:
         print(f"note: association {cfg.association!r} without --reid-model: no embeddings, geometry decides")
+    elif args.reid_model:
+        from reidmot.log import get_logger
+
+        get_logger(__name__).warning(f"--reid-model {args.reid_model} is not used: association {cfg.association!r} "
+                                     "is geometry only (choose --assoc emb, wsum or two_step)")
     def commit(stage):  # the summary first, then (run) the evaluation, then the folder is swapped in
         import json
 

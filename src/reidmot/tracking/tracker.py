@@ -37,6 +37,7 @@ from reidmot.tracking.kalman import CompactKalman, KalmanModel, compact_to_full,
 from reidmot.tracking.memory import build_memory
 
 TENTATIVE, CONFIRMED, COASTING = "tentative", "confirmed", "coasting"
+SCORE_WATCH_FRAMES = 20  # frames with detections after which scores that never reach output_min_score are reported
 
 # Columns of the track table. Counters and IDs are stored as floats (exact below 2**53).
 _X = slice(0, 10)  # Kalman state (x, y, z, ry, l, w, h, vx, vy, vz): metres, radians, metres/frame
@@ -113,6 +114,25 @@ class Tracker:
         self._new_row = np.zeros(_NUM_COLUMNS)
         self._new_row[_COV] = self.kf.cov0
         self._new_row[_HITS_STREAK] = 1.0
+        #: [highest score, frames with detections] until SCORE_WATCH_FRAMES frames were seen (then None)
+        self._score_watch = [-np.inf, 0] if config.output_min_score is not None else None
+
+    def _watch_scores(self, scores: np.ndarray) -> None:
+        """Warn once when the first :data:`SCORE_WATCH_FRAMES` frames with detections never reach the output
+        threshold (e.g. probabilities passed as logits): otherwise nothing would be reported, silently."""
+        w = self._score_watch
+        w[0] = max(w[0], float(scores.max()))
+        w[1] += 1
+        if w[1] == SCORE_WATCH_FRAMES:
+            thr = self.config.output_min_score
+            if w[0] < thr:
+                from reidmot.log import get_logger
+
+                get_logger(__name__).warning(
+                    f"no detection score of the first {SCORE_WATCH_FRAMES} frames with detections reaches "
+                    f"output_min_score={thr} (the highest is {w[0]:.3g}; thresholds are logits): nothing is "
+                    "reported; scores in [0, 1] are passed with Detections3D(..., score_scale='probability')")
+            self._score_watch = None
 
     def _refuse_unscored(self) -> None:
         """Detections built without ``scores`` cannot pass a score threshold meaningfully: say so."""
@@ -213,6 +233,8 @@ class Tracker:
         n_det = 0 if detections is None else len(detections)
         if n_det and detections.score_scale == "none":
             self._refuse_unscored()
+        if n_det and self._score_watch is not None:
+            self._watch_scores(detections.scores)
         det_boxes = detections.boxes if n_det else None
         world_from_cam = None
         if cfg.ego_motion:
