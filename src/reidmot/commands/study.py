@@ -11,6 +11,12 @@ def cmd_grid(args) -> int:
 
     settings = RunSettings(kitti_root=args.kitti_root, detections=args.detections, split=args.split, poses=args.poses)
     app = None
+    if args.reid_model and args.reid_model != "color_histogram":
+        from reidmot.commands.common import check_device, check_weights, need_torch
+
+        need_torch(f"--reid-model {args.reid_model}")
+        check_device(args.device)
+        check_weights(args.reid_weights, "ReID weights")
     if args.reid_model:
         app = AppearanceSettings(model=args.reid_model, weights=args.reid_weights, backend=args.reid_backend,
                                  embedding_dim=args.reid_dim, device=args.device,
@@ -46,6 +52,12 @@ def cmd_paper_table(args) -> int:
             raise ValueError(f"--weights expects MODEL=PATH (mgn, mobilenet_v2, resnet18), got {item!r}")
         k, v = item.split("=", 1)
         weights[k.strip()] = v.strip()
+    from reidmot.commands.common import check_device, check_weights, need_torch
+
+    need_torch("study paper-table")
+    check_device(args.device)
+    for path in weights.values():
+        check_weights(path, "ReID weights")
     settings = RunSettings(kitti_root=args.kitti_root, detections=args.detections, split=args.split)
     results = run_paper_table(args.table, settings, args.out, weights, device=args.device)
     print(format_markdown(results, title=f"Table {'I' if args.table == 1 else 'II'}"))

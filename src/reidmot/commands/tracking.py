@@ -292,6 +292,11 @@ def register(sub) -> None:
     p = sub.add_parser("tune", help="choose score thresholds on a split with ground truth → a preset YAML")
     add_track_arguments(p)
     p.set_defaults(split="train")
+    for action in p._actions:
+        if action.dest == "split":
+            action.help = "the split with ground truth to tune on (default: train; never the evaluated split)"
+        elif action.dest == "out":
+            action.help = "output folder: preset.yaml and one results folder per candidate under runs/"
     p.add_argument("--field", default="output_min_score",
                    help="threshold to tune: output_min_score (default), birth_min_score or post_min_mean_score")
     p.add_argument("--values", help="comma-separated candidates (in logits; default: quantiles of the detection scores)")
