@@ -467,3 +467,22 @@ def test_api_warns_when_probabilities_are_passed_as_logits(caplog):
         hits = [r for r in caplog.records if "reaches output_min_score=2.0" in r.getMessage()]
         assert len(hits) == expect, scale  # once, and only when nothing can ever be reported
         assert (len(out) == 0) == (scale == "logit")
+
+
+def test_a_declared_score_scale_is_read_from_the_files(synth, tmp_path, capsys):
+    from reidmot.data.detections import read_detections, read_score_scale_header, write_ab3dmot_detections
+
+    root, det = synth
+    prob = _probability_copy(det, tmp_path / "prob")
+    for f in prob.glob("*.txt"):  # what `reidmot detect run --score-format probability` writes
+        write_ab3dmot_detections(f, read_detections(f, classes=None), score_scale="probability")
+    assert read_score_scale_header(prob / "0000.txt") == "probability"
+    base = ["run", "--kitti-root", str(root), "--split", "0000,0001", "--preset", "default", "--no-progress",
+            "--set", "output_min_score=5.0"]
+    assert main([*base, "--detections", str(det), "--out", str(tmp_path / "logit")]) == 0
+    assert main([*base, "--detections", str(prob), "--out", str(tmp_path / "p")]) == 0  # no --score-scale needed
+    assert "scores read as probability" in capsys.readouterr().out
+    # the writer keeps 6 decimals: near p = 1 a few mean scores land on the other side of 5.0
+    assert _combined(tmp_path / "p")["HOTA"] == pytest.approx(_combined(tmp_path / "logit")["HOTA"], abs=1.5)
+    assert main([*base, "--detections", str(prob), "--out", str(tmp_path / "q"), "--score-scale", "logit"]) == 2
+    _one_line_error(capsys, "declares '# score_scale: probability'")

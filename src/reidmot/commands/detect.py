@@ -85,7 +85,7 @@ def _cmd_run(args) -> int:
         if frames is not None:
             avail = [f for f in avail if f in set(frames)]
         dets = det.detect_sequence(seq, frames=avail, progress=not args.quiet)
-        write_ab3dmot_detections(out / f"{seq.name}.txt", dets)
+        write_ab3dmot_detections(out / f"{seq.name}.txt", dets, score_scale=args.score_format)
         written += 1
         print(f"detect run: {seq.name}: {len(dets)} detections in {len(avail)} scans → {out / (seq.name + '.txt')}")
     times = det.times.ms_per_scan()

@@ -293,12 +293,37 @@ def read_detections(path, **kwargs) -> SequenceDetections:
     return SequenceDetections({}, str(path))
 
 
-def write_ab3dmot_detections(path, detections: SequenceDetections | dict[int, Detections3D]) -> None:
-    """Write detections in AB3DMOT's 15-column format, atomically."""
+SCORE_SCALE_HEADER = "# score_scale:"
+
+
+def read_score_scale_header(path) -> str | None:
+    """The scale a detection file declares in a leading ``# score_scale: logit|probability`` line, else ``None``."""
+    with open(path) as fh:
+        for lineno, line in enumerate(fh, 1):
+            text = line.strip()
+            if not text:
+                continue
+            if not text.startswith("#"):
+                return None
+            if text.startswith(SCORE_SCALE_HEADER):
+                value = text[len(SCORE_SCALE_HEADER):].strip()
+                if value not in ("logit", "probability"):
+                    raise DataFormatError(path, lineno, "score_scale", f"expected logit or probability, got {value!r}")
+                return value
+    return None
+
+
+def write_ab3dmot_detections(path, detections: SequenceDetections | dict[int, Detections3D],
+                             score_scale: str | None = None) -> None:
+    """Write detections in AB3DMOT's 15-column format, atomically. ``score_scale`` (``logit`` / ``probability``:
+    what the written scores are) is declared in a leading ``# score_scale:`` comment line that the readers skip and
+    ``reidmot run`` reads."""
     from reidmot.data.atomic import atomic_write_text
 
     frames = detections.frames if isinstance(detections, SequenceDetections) else detections
-    lines = []
+    lines = [] if score_scale is None else [f"{SCORE_SCALE_HEADER} {score_scale}"]
+    if score_scale not in (None, "logit", "probability"):
+        raise ValueError(f"score_scale={score_scale!r}: expected logit or probability")
     for f in sorted(frames):
         d = frames[f]
         for i in range(len(d)):

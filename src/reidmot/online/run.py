@@ -27,7 +27,13 @@ import numpy as np
 import yaml
 
 from reidmot.data.atomic import atomic_write_json, atomic_write_text
-from reidmot.data.detections import Detections3D, SequenceDetections, logit, read_detections
+from reidmot.data.detections import (
+    Detections3D,
+    SequenceDetections,
+    logit,
+    read_detections,
+    read_score_scale_header,
+)
 from reidmot.data.kitti import KittiTracking, Sequence, read_poses, read_seqmap
 from reidmot.data.results import (
     drop_rows_without_box2d,
@@ -176,13 +182,22 @@ class CheckedInputs:
     warnings: list = field(default_factory=list)
 
 
-def _resolve_score_scale(requested: str, detections: dict, where: str) -> str:
-    """``logit`` / ``probability``: ``requested`` unless ``auto``; with ``auto`` any score outside [0, 1]
-    means logits, and scores that all lie in [0, 1] are ambiguous (an error that says what to state)."""
+def _resolve_score_scale(requested: str, detections: dict, where: str, declared: dict | None = None) -> str:
+    """``logit`` / ``probability``: ``requested`` unless ``auto``. With ``auto``: the scale the files declare
+    (``# score_scale:`` header, e.g. ``reidmot detect run``), else logits when any score lies outside [0, 1];
+    scores that all lie in [0, 1] are ambiguous (an error that says what to state)."""
     if requested not in SCORE_SCALES:
         raise RunInputError(f"score scale {requested!r}: expected one of {', '.join(SCORE_SCALES)}")
+    kinds = sorted(set((declared or {}).values()))
+    if len(kinds) > 1:
+        raise RunInputError(f"{where}: the detection files declare different score scales ({', '.join(kinds)})")
+    if kinds and requested not in ("auto", kinds[0]):
+        f = next(iter(declared))
+        raise RunInputError(f"{f}: declares '# score_scale: {kinds[0]}' but --score-scale {requested} was given")
     if requested != "auto":
         return requested
+    if kinds:
+        return kinds[0]
     lo, hi, n = np.inf, -np.inf, 0
     for sd in detections.values():
         for d in sd.frames.values():
@@ -240,7 +255,14 @@ def check_inputs(settings: RunSettings, config: TrackerConfig, kitti: KittiTrack
         for n, num in lengths.items():
             detections[n] = read_detections(Path(settings.detections) / f"{n}.txt", classes=settings.classes,
                                             min_score=None, max_frame=num - 1)
-    scale = _resolve_score_scale(settings.score_scale, detections, str(settings.detections))
+    declared = {}
+    if detector is None:
+        for n in lengths:
+            p = Path(settings.detections) / f"{n}.txt"
+            head = read_score_scale_header(p)
+            if head is not None:
+                declared[str(p)] = head
+    scale = _resolve_score_scale(settings.score_scale, detections, str(settings.detections), declared)
     max_score = None
     for n, sd in detections.items():
         sd = to_logit_scale(sd, scale)
@@ -419,8 +441,8 @@ def track_run(
         if name in skipped:
             continue
         seq = kitti.sequence(name)
-        if detector is not None:
-            dets = detector.detect_sequence(seq, range(n))
+        if detector is not None:  # its scores are in the scale the run settings state (e.g. probabilities)
+            dets = to_logit_scale(detector.detect_sequence(seq, range(n)), checked.score_scale)
         else:
             dets = checked.detections[name]
         poses = checked.poses.get(name) if config.ego_motion else None
