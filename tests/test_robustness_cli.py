@@ -412,8 +412,9 @@ def test_cli_warnings_are_one_line_without_source():
     assert err == ["warning: a condition spread over two lines", "warning: a library warning"], res.stderr
 
 
-def _interrupt(argv, after_s: float, cwd=None):
-    """Run ``reidmot argv`` in its own process group and press Ctrl-C (SIGINT to the group) after ``after_s``."""
+def _interrupt(argv, after_s: float, wait_for: str | None = None):
+    """Run ``reidmot argv`` in its own process group and press Ctrl-C (SIGINT to the group) ``after_s`` seconds
+    after it started (or after it printed a line containing ``wait_for``)."""
     import os
     import signal
     import subprocess
@@ -421,12 +422,18 @@ def _interrupt(argv, after_s: float, cwd=None):
     import time
 
     p = subprocess.Popen([sys.executable, "-m", "reidmot.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, start_new_session=True, cwd=cwd,
+                         text=True, start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"),
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    seen = []
+    if wait_for is not None:
+        for line in p.stdout:
+            seen.append(line)
+            if wait_for in line:
+                break
     time.sleep(after_s)
     os.killpg(p.pid, signal.SIGINT)
     out, err = p.communicate(timeout=120)
-    return p.returncode, out, err
+    return p.returncode, "".join(seen) + out, err
 
 
 def test_real_ctrl_c_in_the_simulator_is_one_line(tmp_path):
@@ -440,7 +447,7 @@ def test_real_ctrl_c_during_a_kitti_run_then_resume(shared_data, tmp_path):
     args = ["run", "--kitti-root", str(shared_data / "kitti" / "tracking"),
             "--detections", str(shared_data / "kitti" / "detections" / "pointrcnn_Pedestrian"),
             "--split", "val", "--preset", "ab3dmot", "--out", str(tmp_path / "res")]
-    rc, _, err = _interrupt(args, 5.0)
+    rc, _, err = _interrupt(args, 0.5, wait_for="tracker preset")  # printed once the inputs passed their checks
     assert rc == 130, err
     assert err.strip().splitlines() == ["reidmot run: interrupted; rerun with --resume to continue"]
     assert not (tmp_path / "res").exists()  # nothing half-written where the results go
