@@ -116,8 +116,26 @@ def _print_config(cfg: TrackerConfig, checked) -> None:
           + "\n".join(f"  {k}: {v}" for k, v in cfg.to_dict().items()))
 
 
+def _check_torch_inputs(args, cfg: TrackerConfig) -> None:
+    """torch installed, the device usable, weights and checkpoints readable: before any input is read."""
+    from reidmot.commands.common import check_device, check_weights, need_torch
+
+    reid = bool(cfg.uses_appearance and args.reid_model and args.reid_model not in ("color_histogram", "colorhist"))
+    if args.detector == "pointpillars":
+        need_torch("--detector pointpillars")
+    if reid and not str(args.reid_model).endswith(".onnx"):
+        need_torch(f"--reid-model {args.reid_model}")
+    if args.detector == "pointpillars" or (reid and args.reid_backend == "torch"):
+        check_device(args.device)
+    if reid:
+        check_weights(args.reid_weights, "ReID weights")
+        if Path(args.reid_model).is_file():
+            check_weights(args.reid_model, "ReID model")
+    if args.detector == "pointpillars":
+        check_weights(args.checkpoint, "detector checkpoint")
+
+
 def _run_track(args, before_commit=None) -> dict:
-    from reidmot.commands.common import check_device
     from reidmot.online.run import RunSettings, track_run
 
     cfg = config_from_args(args)
@@ -130,21 +148,8 @@ def _run_track(args, before_commit=None) -> dict:
         score_scale=args.detector_score_format if args.detector == "pointpillars" else args.score_scale,
     )
     detector = None
-    uses_torch = args.detector == "pointpillars" or (cfg.uses_appearance and args.reid_model
-                                                     and args.reid_model not in ("color_histogram", "colorhist"))
-    if uses_torch:
-        from reidmot.commands.common import check_weights, need_torch
-
-        need_torch(f"--reid-model {args.reid_model}" if args.detector == "file" else "--detector pointpillars")
-        check_device(args.device)
-        check_weights(args.reid_weights if cfg.uses_appearance and args.reid_model else None, "ReID weights")
-        if args.reid_model and Path(args.reid_model).is_file():
-            check_weights(args.reid_model, "ReID model")
-        if args.detector == "pointpillars":
-            check_weights(args.checkpoint, "detector checkpoint")
+    _check_torch_inputs(args, cfg)
     if args.detector == "pointpillars":
-        from reidmot.commands.common import need_torch
-        need_torch("run --detector pointpillars")
         from reidmot.detection.detector import PointPillarsDetector
 
         detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device,
@@ -153,9 +158,6 @@ def _run_track(args, before_commit=None) -> dict:
                                       "score_format": args.detector_score_format}
     hook_factory = None
     if cfg.uses_appearance and args.reid_model:
-        if uses_torch:
-            from reidmot.commands.common import need_torch
-            need_torch(f"--reid-model {args.reid_model}")
         from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
 
         app = AppearanceSettings(model=args.reid_model, weights=args.reid_weights, backend=args.reid_backend,
@@ -170,6 +172,7 @@ def _run_track(args, before_commit=None) -> dict:
 
         get_logger(__name__).warning(f"--reid-model {args.reid_model} is not used: association {cfg.association!r} "
                                      "is geometry only (choose --assoc emb, wsum or two_step)")
+
     def commit(stage):  # the summary first, then (run) the evaluation, then the folder is swapped in
         import json
 
