@@ -493,3 +493,23 @@ def test_a_declared_score_scale_is_read_from_the_files(synth, tmp_path, capsys):
     assert _combined(tmp_path / "p")["HOTA"] == pytest.approx(_combined(tmp_path / "logit")["HOTA"], abs=1.5)
     assert main([*base, "--detections", str(prob), "--out", str(tmp_path / "q"), "--score-scale", "logit"]) == 2
     _one_line_error(capsys, "declares '# score_scale: probability'")
+
+
+def test_no_progress_bar_escapes_when_not_a_terminal(synth, tmp_path, capfd):
+    root, det = synth
+    assert main(["run", "--kitti-root", str(root), "--detections", str(det), "--split", "0000,0001",
+                 "--preset", "paper", "--out", str(tmp_path / "o")]) == 0  # no --no-progress: stderr is a pipe here
+    cap = capfd.readouterr()
+    assert "\r" not in cap.err and "\x1b" not in cap.err and "\x1b" not in cap.out
+    # the config is printed once the inputs passed their checks, before the summary
+    assert cap.out.index("tracker preset: paper") < cap.out.index("tracked 60 frames")
+
+
+def test_eval_of_a_folder_without_config_needs_a_split(synth, tmp_path, capsys):
+    out = tmp_path / "res"
+    assert _run(synth, out, cmd="track") == 0
+    (out / "config.yaml").unlink()
+    root, _ = synth
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root)]) == 2
+    _one_line_error(capsys, "no config.yaml", "--split")
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root), "--split", "0000,0001"]) == 0
