@@ -220,6 +220,9 @@ def cmd_export(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    from reidmot.commands.common import check_device
+
+    check_device(args.device)
     from reidmot.reid.bench import (
         bench_models,
         plot_fps_vs_map,
