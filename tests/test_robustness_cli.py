@@ -387,3 +387,129 @@ def test_video_has_a_title_and_legend_band(synth, tmp_path):
         assert a.size[0] == b.size[0] and a.size[1] == b.size[1] + 20  # one more text line: the title
         band = np.asarray(a.convert("RGB"))[: a.size[1] - b.size[1] + 28]
     assert (band.max(axis=2) > 240).sum() > 200  # white title text is drawn at the output size
+
+
+def test_warn_once_per_condition(caplog):
+    import logging
+
+    from reidmot.log import WarnOnce, get_logger
+
+    warn = WarnOnce(get_logger("test"))
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
+        assert warn("a", "first") and not warn("a", "again") and warn("b", "other")
+    assert [r.getMessage() for r in caplog.records] == ["first", "other"]
+
+
+def test_cli_warnings_are_one_line_without_source():
+    import subprocess
+    import sys
+
+    code = ("import warnings\nfrom reidmot.log import get_logger, setup_cli_logging\nsetup_cli_logging()\n"
+            "get_logger('x').warning('a condition\\nspread over two lines')\n"
+            "warnings.warn('a library warning', UserWarning, stacklevel=1)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    err = res.stderr.splitlines()
+    assert err == ["warning: a condition spread over two lines", "warning: a library warning"], res.stderr
+
+
+def _interrupt(argv, after_s: float, wait_for: str | None = None):
+    """Run ``reidmot argv`` in its own process group and press Ctrl-C (SIGINT to the group) ``after_s`` seconds
+    after it started (or after it printed a line containing ``wait_for``)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "reidmot.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    seen = []
+    if wait_for is not None:
+        for line in p.stdout:
+            seen.append(line)
+            if wait_for in line:
+                break
+    time.sleep(after_s)
+    os.killpg(p.pid, signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    return p.returncode, "".join(seen) + out, err
+
+
+def test_real_ctrl_c_in_the_simulator_is_one_line(tmp_path):
+    rc, _, err = _interrupt(["sim", "--frames", "200", "--out", str(tmp_path / "s"), "--quiet", "--workers", "2"], 6.0)
+    assert rc == 130, err
+    assert err.strip().splitlines() == ["reidmot sim: interrupted"]  # no worker tracebacks
+
+
+@pytest.mark.shared
+def test_real_ctrl_c_during_a_kitti_run_then_resume(shared_data, tmp_path):
+    args = ["run", "--kitti-root", str(shared_data / "kitti" / "tracking"),
+            "--detections", str(shared_data / "kitti" / "detections" / "pointrcnn_Pedestrian"),
+            "--split", "val", "--preset", "ab3dmot", "--out", str(tmp_path / "res")]
+    rc, _, err = _interrupt(args, 0.5, wait_for="tracker preset")  # printed once the inputs passed their checks
+    assert rc == 130, err
+    assert err.strip().splitlines() == ["reidmot run: interrupted; rerun with --resume to continue"]
+    assert not (tmp_path / "res").exists()  # nothing half-written where the results go
+    assert main([*args, "--resume", "--no-progress"]) == 0
+    assert _combined(tmp_path / "res")["IDSW"] == 194  # the pinned ab3dmot number, after the interruption
+
+
+def test_api_warns_when_probabilities_are_passed_as_logits(caplog):
+    import logging
+
+    from helpers_synth import P2
+
+    from reidmot.data import Detections3D
+    from reidmot.tracking import Tracker, get_preset
+    from reidmot.tracking.tracker import SCORE_WATCH_FRAMES
+
+    boxes = np.array([[0.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75]])
+    for scale, expect in (("logit", 1), ("probability", 0)):
+        tracker = Tracker(get_preset("default"), P2=P2, image_size=(1242, 375))
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="reidmot"):
+            for _ in range(SCORE_WATCH_FRAMES + 5):
+                out = tracker.update(Detections3D(boxes, scores=[0.97], score_scale=scale))
+        hits = [r for r in caplog.records if "reaches output_min_score=2.0" in r.getMessage()]
+        assert len(hits) == expect, scale  # once, and only when nothing can ever be reported
+        assert (len(out) == 0) == (scale == "logit")
+
+
+def test_a_declared_score_scale_is_read_from_the_files(synth, tmp_path, capsys):
+    from reidmot.data.detections import read_detections, read_score_scale_header, write_ab3dmot_detections
+
+    root, det = synth
+    prob = _probability_copy(det, tmp_path / "prob")
+    for f in prob.glob("*.txt"):  # what `reidmot detect run --score-format probability` writes
+        write_ab3dmot_detections(f, read_detections(f, classes=None), score_scale="probability")
+    assert read_score_scale_header(prob / "0000.txt") == "probability"
+    base = ["run", "--kitti-root", str(root), "--split", "0000,0001", "--preset", "default", "--no-progress",
+            "--set", "output_min_score=5.0"]
+    assert main([*base, "--detections", str(det), "--out", str(tmp_path / "logit")]) == 0
+    assert main([*base, "--detections", str(prob), "--out", str(tmp_path / "p")]) == 0  # no --score-scale needed
+    assert "scores read as probability" in capsys.readouterr().out
+    # the writer keeps 6 decimals: near p = 1 a few mean scores land on the other side of 5.0
+    assert _combined(tmp_path / "p")["HOTA"] == pytest.approx(_combined(tmp_path / "logit")["HOTA"], abs=1.5)
+    assert main([*base, "--detections", str(prob), "--out", str(tmp_path / "q"), "--score-scale", "logit"]) == 2
+    _one_line_error(capsys, "declares '# score_scale: probability'")
+
+
+def test_no_progress_bar_escapes_when_not_a_terminal(synth, tmp_path, capfd):
+    root, det = synth
+    assert main(["run", "--kitti-root", str(root), "--detections", str(det), "--split", "0000,0001",
+                 "--preset", "paper", "--out", str(tmp_path / "o")]) == 0  # no --no-progress: stderr is a pipe here
+    cap = capfd.readouterr()
+    assert "\r" not in cap.err and "\x1b" not in cap.err and "\x1b" not in cap.out
+    # the config is printed once the inputs passed their checks, before the summary
+    assert cap.out.index("tracker preset: paper") < cap.out.index("tracked 60 frames")
+
+
+def test_eval_of_a_folder_without_config_needs_a_split(synth, tmp_path, capsys):
+    out = tmp_path / "res"
+    assert _run(synth, out, cmd="track") == 0
+    (out / "config.yaml").unlink()
+    root, _ = synth
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root)]) == 2
+    _one_line_error(capsys, "no config.yaml", "--split")
+    assert main(["eval", "--results", str(out), "--kitti-root", str(root), "--split", "0000,0001"]) == 0

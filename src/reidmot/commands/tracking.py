@@ -197,8 +197,26 @@ def _print_config(cfg: TrackerConfig, checked, classes=None) -> None:
     print(f"detection scores read as {checked.score_scale}\n" + describe_config(cfg, classes))
 
 
+def _check_torch_inputs(args, cfg: TrackerConfig) -> None:
+    """torch installed, the device usable, weights and checkpoints readable: before any input is read."""
+    from reidmot.commands.common import check_device, check_weights, need_torch
+
+    reid = bool(cfg.uses_appearance and args.reid_model and args.reid_model not in ("color_histogram", "colorhist"))
+    if args.detector == "pointpillars":
+        need_torch("--detector pointpillars")
+    if reid and not str(args.reid_model).endswith(".onnx"):
+        need_torch(f"--reid-model {args.reid_model}")
+    if args.detector == "pointpillars" or (reid and args.reid_backend == "torch"):
+        check_device(args.device)
+    if reid:
+        check_weights(args.reid_weights, "ReID weights")
+        if Path(args.reid_model).is_file():
+            check_weights(args.reid_model, "ReID model")
+    if args.detector == "pointpillars":
+        check_weights(args.checkpoint, "detector checkpoint")
+
+
 def _run_track(args, before_commit=None) -> dict:
-    from reidmot.commands.common import check_device
     from reidmot.online.run import RunSettings, track_run
 
     cfg = config_from_args(args)
@@ -215,21 +233,8 @@ def _run_track(args, before_commit=None) -> dict:
 
         detection_folders(settings.detections, settings.classes)  # a missing class folder fails before any work
     detector = None
-    uses_torch = args.detector == "pointpillars" or (cfg.uses_appearance and args.reid_model
-                                                     and args.reid_model not in ("color_histogram", "colorhist"))
-    if uses_torch:
-        from reidmot.commands.common import check_weights, need_torch
-
-        need_torch(f"--reid-model {args.reid_model}" if args.detector == "file" else "--detector pointpillars")
-        check_device(args.device)
-        check_weights(args.reid_weights if cfg.uses_appearance and args.reid_model else None, "ReID weights")
-        if args.reid_model and Path(args.reid_model).is_file():
-            check_weights(args.reid_model, "ReID model")
-        if args.detector == "pointpillars":
-            check_weights(args.checkpoint, "detector checkpoint")
+    _check_torch_inputs(args, cfg)
     if args.detector == "pointpillars":
-        from reidmot.commands.common import need_torch
-        need_torch("run --detector pointpillars")
         from reidmot.detection.detector import PointPillarsDetector
 
         detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device,
@@ -255,6 +260,12 @@ def _run_track(args, before_commit=None) -> dict:
         cfg = resolve_emb_threshold(cfg, appearance_settings_from_args(args, None) if args.reid_model else None)
     elif cfg.uses_appearance:
         print(f"note: association {cfg.association!r} without --reid-model: no embeddings, geometry decides")
+    elif args.reid_model:
+        from reidmot.log import get_logger
+
+        get_logger(__name__).warning(f"--reid-model {args.reid_model} is not used: association {cfg.association!r} "
+                                     "is geometry only (choose --assoc emb, wsum or two_step)")
+
     def commit(stage):  # the summary first, then (run) the evaluation, then the folder is swapped in
         import json
 
@@ -403,6 +414,11 @@ def register(sub) -> None:
     p = sub.add_parser("tune", help="choose score thresholds on a split with ground truth → a preset YAML")
     add_track_arguments(p)
     p.set_defaults(split="train")
+    for action in p._actions:
+        if action.dest == "split":
+            action.help = "the split with ground truth to tune on (default: train; never the evaluated split)"
+        elif action.dest == "out":
+            action.help = "output folder: preset.yaml and one results folder per candidate under runs/"
     p.add_argument("--field", default="output_min_score",
                    help="threshold to tune: output_min_score (default), birth_min_score or post_min_mean_score")
     p.add_argument("--values", help="comma-separated candidates (in logits; default: quantiles of the detection scores)")

@@ -35,6 +35,7 @@ from reidmot.data.detections import (
     logit,
     merge_sequence_detections,
     read_detections,
+    read_score_scale_header,
 )
 from reidmot.data.kitti import KittiTracking, Sequence, read_poses, read_seqmap
 from reidmot.data.results import (
@@ -213,13 +214,22 @@ class CheckedInputs:
     warnings: list = field(default_factory=list)
 
 
-def _resolve_score_scale(requested: str, detections: dict, where: str) -> str:
-    """``logit`` / ``probability``: ``requested`` unless ``auto``; with ``auto`` any score outside [0, 1]
-    means logits, and scores that all lie in [0, 1] are ambiguous (an error that says what to state)."""
+def _resolve_score_scale(requested: str, detections: dict, where: str, declared: dict | None = None) -> str:
+    """``logit`` / ``probability``: ``requested`` unless ``auto``. With ``auto``: the scale the files declare
+    (``# score_scale:`` header, e.g. ``reidmot detect run``), else logits when any score lies outside [0, 1];
+    scores that all lie in [0, 1] are ambiguous (an error that says what to state)."""
     if requested not in SCORE_SCALES:
         raise RunInputError(f"score scale {requested!r}: expected one of {', '.join(SCORE_SCALES)}")
+    kinds = sorted(set((declared or {}).values()))
+    if len(kinds) > 1:
+        raise RunInputError(f"{where}: the detection files declare different score scales ({', '.join(kinds)})")
+    if kinds and requested not in ("auto", kinds[0]):
+        f = next(iter(declared))
+        raise RunInputError(f"{f}: declares '# score_scale: {kinds[0]}' but --score-scale {requested} was given")
     if requested != "auto":
         return requested
+    if kinds:
+        return kinds[0]
     lo, hi, n = np.inf, -np.inf, 0
     for sd in detections.values():
         for d in sd.frames.values():
@@ -277,7 +287,15 @@ def check_inputs(settings: RunSettings, config: TrackerConfig, kitti: KittiTrack
             detections[n] = merge_sequence_detections(
                 [read_detections(d / f"{n}.txt", classes=keep, min_score=None, max_frame=num - 1)
                  for d, keep in folders.items()])
-    scale = _resolve_score_scale(settings.score_scale, detections, str(settings.detections))
+    declared = {}
+    if detector is None:
+        for d in folders:
+            for n in lengths:
+                p = d / f"{n}.txt"
+                head = read_score_scale_header(p)
+                if head is not None:
+                    declared[str(p)] = head
+    scale = _resolve_score_scale(settings.score_scale, detections, str(settings.detections), declared)
     max_score = None
     for n, sd in detections.items():
         sd = to_logit_scale(sd, scale)
@@ -462,9 +480,9 @@ def track_run(
             continue
         seq = kitti.sequence(name)
         detect_seconds = None
-        if detector is not None:
+        if detector is not None:  # its scores are in the scale the run settings state (e.g. probabilities)
             t_det = time.perf_counter()
-            dets = detector.detect_sequence(seq, range(n))
+            dets = to_logit_scale(detector.detect_sequence(seq, range(n)), checked.score_scale)
             detect_seconds = time.perf_counter() - t_det  # end-to-end timing includes the detector
         else:
             dets = checked.detections[name]
