@@ -1,15 +1,24 @@
-"""Geometry-only tracker throughput on the real KITTI val Pedestrian sequences (PointRCNN detections).
+"""Geometry-only tracker throughput on real KITTI detections: compiled (numba) vs NumPy overlap engine, one run.
 
 Detections are read once (file reading excluded); the timed part is ``Tracker.update`` only, one
-fresh tracker per sequence, over all frames of the 11 val sequences (3908 frames, 16814
-detections). Each preset is run ``--repeats`` times; the best and the median are reported as
-frames/s and detections/s, in wall clock and in process CPU time (a loaded machine inflates the
-first), with the ratio to AB3DMOT's own throughput measured on the same machine (342 frames/s with
-its Pedestrian defaults, 199 frames/s with the paper's settings; see issue 2).
+fresh tracker per sequence, over all frames of the chosen split (KITTI val: 11 sequences, 3908
+frames; 16814 PointRCNN Pedestrian detections). For each preset the two engines are run
+``--repeats`` times **interleaved** (numba, numpy, numba, numpy, ...) after one warm-up each, so that
+the load of a shared machine hits both alike; the best and the median are reported as frames/s and
+detections/s in process CPU time and wall clock, and the only ratio printed is numba / NumPy of this
+run. The engine is switched with ``REIDMOT_NO_NUMBA`` (read on every overlap call).
 
-    .venv/bin/python benchmarks/bench_tracker.py [--presets ab3dmot,paper] [--repeats 5] [--json out.json]
+AB3DMOT's own throughput is **not** measured here (its code is not installed; see
+``docs/benchmarks-tracker.md``): the figures of issue 2 are printed as a labelled reference, never
+as a ratio.
 
-Skips with a message when the shared data (``reidmot.data.shared.shared_data_dir()``) is absent.
+``--jit`` also measures the first call's cost in fresh processes: numba import + compile with an
+empty cache (``NUMBA_CACHE_DIR`` a new folder), then import + load from that cache.
+
+    .venv/bin/python benchmarks/bench_tracker.py [--presets ab3dmot,paper] [--repeats 5] [--jit]
+        [--detections DIR] [--kitti-root DIR] [--split val] [--json out.json]
+
+Skips with a message when the data (by default ``reidmot.data.shared.shared_data_dir()``) is absent.
 """
 
 from __future__ import annotations
@@ -17,9 +26,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -27,33 +40,42 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from reidmot.data.detections import read_detections  # noqa: E402
 from reidmot.data.kitti import KittiTracking  # noqa: E402
 from reidmot.data.shared import shared_data_dir  # noqa: E402
+from reidmot.geometry.iou import NO_NUMBA_ENV, numba_enabled  # noqa: E402
 from reidmot.online.run import sequence_lengths  # noqa: E402
 from reidmot.tracking.config import get_preset  # noqa: E402
 from reidmot.tracking.tracker import Tracker  # noqa: E402
 
-#: AB3DMOT's tracker frames/s on this machine (issue 2's reference table)
-AB3DMOT_FPS = {"ab3dmot": 342.0, "paper": 199.0}
+#: AB3DMOT's tracker frames/s, measured on this machine for issue 2 (an earlier date, not in this run):
+#: a reference figure only, never divided into a ratio here
+AB3DMOT_REFERENCE_FPS = {"ab3dmot": 342.0, "paper": 199.0}
 
 
-def load_frames(shared) -> list[list]:
+def load_frames(det_dir: Path, kitti_root: Path, split: str = "val", classes=("Pedestrian",)) -> list[list]:
     """Per sequence, the list of per-frame ``Detections3D`` (``None`` for frames without any)."""
-    kitti = KittiTracking(shared / "kitti" / "tracking")
-    det_dir = shared / "kitti" / "detections" / "pointrcnn_Pedestrian"
+    kitti = KittiTracking(kitti_root)
     sequences = []
-    for name, n in sequence_lengths(kitti, "val").items():
-        dets = read_detections(det_dir / f"{name}.txt", classes=("Pedestrian",), max_frame=n - 1)
+    for name, n in sequence_lengths(kitti, split).items():
+        dets = read_detections(det_dir / f"{name}.txt", classes=tuple(classes), max_frame=n - 1)
         sequences.append([dets[f] if len(dets[f]) else None for f in range(n)])
     return sequences
 
 
-def val_frames_or_none():
-    """The KITTI val Pedestrian frames of :func:`load_frames`, or ``None`` (with a message) when the
-    shared data is absent."""
+def val_frames_or_none(det_dir=None, kitti_root=None, split: str = "val"):
+    """The frames of :func:`load_frames` (by default the shared KITTI val PointRCNN Pedestrian ones), or
+    ``None`` (with a message) when the data is absent."""
     shared = shared_data_dir()
-    if shared is None or not (shared / "kitti" / "detections" / "pointrcnn_Pedestrian").is_dir():
-        print("skipped: the shared KITTI data (../shared/data or $REIDMOT_SHARED_DATA) is not available")
-        return None
-    return load_frames(shared)
+    if det_dir is None or kitti_root is None:
+        if shared is None:
+            print("skipped: the shared KITTI data (../shared/data or $REIDMOT_SHARED_DATA) is not available")
+            return None
+        det_dir = det_dir or shared / "kitti" / "detections" / "pointrcnn_Pedestrian"
+        kitti_root = kitti_root or shared / "kitti" / "tracking"
+    det_dir, kitti_root = Path(det_dir), Path(kitti_root)
+    for p in (det_dir, kitti_root):
+        if not p.is_dir():
+            print(f"skipped: {p} is not a folder")
+            return None
+    return load_frames(det_dir, kitti_root, split)
 
 
 def run_once(sequences, preset: str) -> tuple[float, float]:
@@ -71,34 +93,105 @@ def run_once(sequences, preset: str) -> tuple[float, float]:
     return wall, cpu
 
 
+def run_engine(sequences, preset: str, engine: str) -> tuple[float, float]:
+    """:func:`run_once` with the overlap engine ``"numba"`` or ``"numpy"``."""
+    old = os.environ.get(NO_NUMBA_ENV)
+    os.environ[NO_NUMBA_ENV] = "1" if engine == "numpy" else "0"
+    try:
+        return run_once(sequences, preset)
+    finally:
+        if old is None:
+            del os.environ[NO_NUMBA_ENV]
+        else:
+            os.environ[NO_NUMBA_ENV] = old
+
+
+_FIRST_CALL = """
+import time
+t0 = time.perf_counter()
+import numpy as np
+from reidmot.geometry.iou import box3d_giou
+box3d_giou(np.ones((2, 7)), np.ones((3, 7)))
+print(time.perf_counter() - t0)
+"""
+
+
+def jit_cost() -> dict:
+    """Seconds of import + first ``box3d_giou`` call in a fresh process: empty numba cache, then cached;
+    and with the NumPy engine (``REIDMOT_NO_NUMBA=1``, no numba import)."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        env.pop(NO_NUMBA_ENV, None)
+        for key in ("cold", "cached"):
+            res = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, capture_output=True, text=True, check=True)
+            out[key] = float(res.stdout.split()[-1])
+        res = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=dict(env, **{NO_NUMBA_ENV: "1"}),
+                             capture_output=True, text=True, check=True)
+        out["numpy_engine"] = float(res.stdout.split()[-1])
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--presets", default="ab3dmot,paper")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--detections", help="folder of per-sequence detection files (default: shared PointRCNN Pedestrian)")
+    ap.add_argument("--kitti-root", help="KITTI tracking root (default: the shared one)")
+    ap.add_argument("--split", default="val")
+    ap.add_argument("--jit", action="store_true", help="also measure the first call's JIT cost (cold / cached)")
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args(argv)
-    sequences = val_frames_or_none()
+    sequences = val_frames_or_none(args.detections, args.kitti_root, args.split)
     if sequences is None:
         return 0
+    engines = ["numba", "numpy"] if numba_enabled() else ["numpy"]
+    if engines == ["numpy"]:
+        print(f"numba not available (or {NO_NUMBA_ENV} set): NumPy engine only")
     n_frames = sum(len(s) for s in sequences)
     n_dets = sum(len(d) for s in sequences for d in s if d is not None)
-    print(f"KITTI val Pedestrian: {len(sequences)} sequences, {n_frames} frames, {n_dets} detections")
-    print(f"{'preset':<10} {'clock':<5} {'best fps':>9} {'median fps':>11} {'best det/s':>11} {'× AB3DMOT':>10}")
-    results = {}
+    load0 = os.getloadavg()
+    print(f"{platform.node()} {platform.machine()} {os.cpu_count()} CPUs, Python {platform.python_version()}, "
+          f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average {load0[0]:.2f}")
+    print(f"{args.split}: {len(sequences)} sequences, {n_frames} frames, {n_dets} detections")
+    results = {"frames": n_frames, "detections": n_dets, "load_before": load0, "presets": {}}
+    header = f"{'preset':<10} {'engine':<6} {'clock':<5} {'best fps':>9} {'median fps':>11} {'best det/s':>11} {'µs/frame':>9}"
+    print(header)
     for preset in args.presets.split(","):
-        run_once(sequences, preset)  # warm-up
-        runs = [run_once(sequences, preset) for _ in range(args.repeats)]
-        res = {"frames": n_frames, "detections": n_dets}
-        for clock, k in (("wall", 0), ("cpu", 1)):
-            secs = [r[k] for r in runs]
-            best, med = min(secs), statistics.median(secs)
-            res[clock] = {"best_fps": n_frames / best, "median_fps": n_frames / med, "best_dets_per_s": n_dets / best,
-                          "median_dets_per_s": n_dets / med, "seconds": secs}
-            ratio = res[clock]["best_fps"] / AB3DMOT_FPS[preset] if preset in AB3DMOT_FPS else float("nan")
-            res[clock]["ratio_vs_ab3dmot"] = ratio
-            print(f"{preset:<10} {clock:<5} {n_frames / best:>9.0f} {n_frames / med:>11.0f} {n_dets / best:>11.0f} "
-                  f"{ratio:>9.1f}×")
-        results[preset] = res
+        runs = {e: [] for e in engines}
+        for e in engines:
+            run_engine(sequences, preset, e)  # warm-up (and the JIT / cache load)
+        for _ in range(args.repeats):
+            for e in engines:
+                runs[e].append(run_engine(sequences, preset, e))
+        res = {}
+        for e in engines:
+            res[e] = {}
+            for clock, k in (("cpu", 1), ("wall", 0)):
+                secs = [r[k] for r in runs[e]]
+                best, med = min(secs), statistics.median(secs)
+                res[e][clock] = {"best_fps": n_frames / best, "median_fps": n_frames / med,
+                                 "best_dets_per_s": n_dets / best, "best_us_per_frame": best / n_frames * 1e6,
+                                 "seconds": secs}
+                print(f"{preset:<10} {e:<6} {clock:<5} {n_frames / best:>9.0f} {n_frames / med:>11.0f} "
+                      f"{n_dets / best:>11.0f} {best / n_frames * 1e6:>9.1f}")
+        if len(engines) == 2:
+            for clock in ("cpu", "wall"):
+                r = res["numba"][clock]["best_fps"] / res["numpy"][clock]["best_fps"]
+                rm = res["numba"][clock]["median_fps"] / res["numpy"][clock]["median_fps"]
+                res[f"numba_over_numpy_{clock}"] = {"best": r, "median": rm}
+                print(f"{preset:<10} numba / numpy ({clock}, this run): best {r:.2f}×, median {rm:.2f}×")
+        if preset in AB3DMOT_REFERENCE_FPS:
+            print(f"{preset:<10} reference, not measured in this run: AB3DMOT {AB3DMOT_REFERENCE_FPS[preset]:.0f} "
+                  "frames/s (issue 2, same machine, earlier date)")
+        results["presets"][preset] = res
+    results["load_after"] = os.getloadavg()
+    print(f"load average after: {results['load_after'][0]:.2f}")
+    if args.jit and "numba" in engines:
+        jit = jit_cost()
+        results["first_call_seconds"] = jit
+        print(f"first box3d_giou call in a fresh process (import + JIT): empty cache {jit['cold']:.2f} s, "
+              f"cached {jit['cached']:.2f} s; NumPy engine {jit['numpy_engine']:.2f} s")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)

@@ -1,4 +1,4 @@
-"""Boxes, frames, 3D IoU/GIoU and projection (NumPy only)."""
+"""Boxes, frames, 3D IoU/GIoU and projection (NumPy; the box overlaps also have numba kernels)."""
 
 from reidmot.geometry.boxes import (
     BOX_FIELDS,

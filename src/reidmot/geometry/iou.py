@@ -49,9 +49,16 @@ zero takes the sign it would have if B were moved by an infinitesimal translatio
 
 from __future__ import annotations
 
+import functools
+import os
+import warnings
+
 import numpy as np
 
 from reidmot.geometry.boxes import _shoelace, as_boxes
+
+#: set to a non-empty value other than ``0`` to use the NumPy engine even when numba is installed
+NO_NUMBA_ENV = "REIDMOT_NO_NUMBA"
 
 _EPS = 1e-9
 #: B is moved by this translation (metres, a generic direction) before anything is evaluated:
@@ -457,21 +464,68 @@ def _bev_terms(a: np.ndarray, b: np.ndarray, hull: bool):
     return inter, hull_area
 
 
-def bev_iou(boxes_a, boxes_b) -> np.ndarray:
-    """Pairwise IoU of the rotated bird's-eye-view footprints, ``(n, m)``."""
+# ---------------------------------------------------------------------------------------------
+# engines: compiled (numba) when available, this module's NumPy code as the reference and fallback
+# ---------------------------------------------------------------------------------------------
+@functools.cache
+def _import_numba_overlaps():
+    """The compiled kernel :func:`reidmot.geometry._iou_numba.overlaps`, or ``None`` when numba is absent
+    (imported on first use: importing numba costs a few hundred ms)."""
+    try:
+        from reidmot.geometry._iou_numba import overlaps
+    except ModuleNotFoundError:
+        return None
+    except ImportError as exc:  # installed but unusable (e.g. built for another NumPy)
+        warnings.warn(f"numba is installed but cannot be imported ({exc}); using the NumPy overlap engine",
+                      RuntimeWarning, stacklevel=4)
+        return None
+    return overlaps
+
+
+def numba_enabled() -> bool:
+    """Whether the compiled kernels are used: numba importable and ``REIDMOT_NO_NUMBA`` unset (or ``0``).
+
+    The variable is read on every call, so that a process can compare both engines."""
+    return os.environ.get(NO_NUMBA_ENV, "") in ("", "0") and _import_numba_overlaps() is not None
+
+
+def _numba_overlaps():
+    return _import_numba_overlaps() if os.environ.get(NO_NUMBA_ENV, "") in ("", "0") else None
+
+
+def overlap_engine() -> str:
+    """``"numba"`` or ``"numpy"``: the engine the box overlap functions use by default."""
+    return "numba" if numba_enabled() else "numpy"
+
+
+_MODES = {"bev": 0, "iou": 1, "giou": 2}
+
+
+def _dispatch(boxes_a, boxes_b, kind: str, engine: str | None) -> np.ndarray:
+    if engine not in (None, "numba", "numpy"):
+        raise ValueError(f"engine must be 'numba', 'numpy' or None, got {engine!r}")
     a, b = as_boxes(boxes_a), as_boxes(boxes_b)
     if len(a) == 0 or len(b) == 0:
         return np.zeros((len(a), len(b)))
+    kernel = None if engine == "numpy" else _numba_overlaps()
+    if kernel is None:
+        if engine == "numba":
+            raise ImportError(f"engine='numba' needs numba installed and {NO_NUMBA_ENV} unset")
+        if kind == "bev":
+            return _bev_iou_numpy(a, b)
+        return _overlaps(a, b, generalized=kind == "giou")
+    return kernel(np.ascontiguousarray(a), np.ascontiguousarray(b), _MODES[kind], float(_SHIFT[0]), float(_SHIFT[1]))
+
+
+def _bev_iou_numpy(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     inter = _bev_terms(a, b, hull=False)[0]
     area_a = (a[:, 4] * a[:, 5])[:, None]
     area_b = b[:, 4] * b[:, 5]
     return inter / np.maximum(area_a + area_b - inter, _EPS)
 
 
-def _overlaps(boxes_a, boxes_b, generalized: bool) -> np.ndarray:
-    a, b = as_boxes(boxes_a), as_boxes(boxes_b)
-    if len(a) == 0 or len(b) == 0:
-        return np.zeros((len(a), len(b)))
+def _overlaps(a: np.ndarray, b: np.ndarray, generalized: bool) -> np.ndarray:
+    """The NumPy engine's 3D IoU / GIoU of non-empty box arrays ``(n, 7)``, ``(m, 7)``."""
     inter_bev, hull_bev = _bev_terms(a, b, hull=generalized)
     # height intervals [y - h, y] (y down): overlap = min(bottoms) - max(tops) (negative when apart);
     # the union of the two intervals then spans h_a + h_b - overlap
@@ -486,14 +540,22 @@ def _overlaps(boxes_a, boxes_b, generalized: bool) -> np.ndarray:
     return iou + union / np.maximum(enclose, _EPS) - 1.0
 
 
-def box3d_iou(boxes_a, boxes_b) -> np.ndarray:
+def bev_iou(boxes_a, boxes_b, engine: str | None = None) -> np.ndarray:
+    """Pairwise IoU of the rotated bird's-eye-view footprints, ``(n, m)``.
+
+    ``engine``: ``None`` (numba when available, else NumPy), ``"numba"`` or ``"numpy"`` (the reference);
+    the same for :func:`box3d_iou` and :func:`box3d_giou`."""
+    return _dispatch(boxes_a, boxes_b, "bev", engine)
+
+
+def box3d_iou(boxes_a, boxes_b, engine: str | None = None) -> np.ndarray:
     """Pairwise 3D IoU of yaw-rotated boxes, ``(n, m)`` in ``[0, 1]``."""
-    return _overlaps(boxes_a, boxes_b, generalized=False)
+    return _dispatch(boxes_a, boxes_b, "iou", engine)
 
 
-def box3d_giou(boxes_a, boxes_b) -> np.ndarray:
+def box3d_giou(boxes_a, boxes_b, engine: str | None = None) -> np.ndarray:
     """Pairwise 3D generalized IoU (AB3DMOT's ``giou_3d``), ``(n, m)`` in ``(-1, 1]``."""
-    return _overlaps(boxes_a, boxes_b, generalized=True)
+    return _dispatch(boxes_a, boxes_b, "giou", engine)
 
 
 def center_distance(boxes_a, boxes_b) -> np.ndarray:
@@ -512,6 +574,8 @@ __all__ = [
     "bev_iou",
     "center_distance",
     "convex_hull_area",
+    "numba_enabled",
+    "overlap_engine",
     "polygon_intersection_area",
     "_shoelace",
 ]
