@@ -110,11 +110,12 @@ def load_weights(model: torch.nn.Module, state_or_path, source: str | None = Non
 
 
 def config_from_checkpoint(ckpt: Mapping) -> PointPillarsConfig:
-    """The model configuration stored by reidmot training, else OpenPCDet's KITTI default."""
+    """The model configuration stored by reidmot training, else OpenPCDet's KITTI default with OpenPCDet's
+    own NMS overlap (``nms_overlap="openpcdet"``), so that its checkpoints give its boxes."""
     meta = ckpt.get("reidmot")
     if isinstance(meta, Mapping) and "config" in meta:
         return PointPillarsConfig.from_dict(dict(meta["config"]))
-    return PointPillarsConfig()
+    return PointPillarsConfig(nms_overlap="openpcdet")
 
 
 def save_training_checkpoint(

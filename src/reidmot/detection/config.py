@@ -59,7 +59,11 @@ class PointPillarsConfig:
         nms_thresh / nms_pre_max / nms_post_max: class-agnostic rotated BEV NMS.
         cls_weight / loc_weight / dir_weight: loss weights; ``code_weights`` per box residual.
         focal_alpha / focal_gamma: sigmoid focal loss; ``smooth_l1_beta``: box loss.
-        fov_points_only: keep only points that project into the image (OpenPCDet's KITTI setting).
+        fov_points_only: keep only points that project into the image (OpenPCDet's KITTI setting, with its
+            projection rule: see :func:`reidmot.detection.detector.fov_mask`).
+        nms_overlap: the NMS overlap measure, ``"exact"`` or ``"openpcdet"`` (OpenPCDet's float32 routine that
+            counts corners up to 1 cm outside a box as inside; the default when an OpenPCDet checkpoint is
+            loaded, see :func:`reidmot.detection.checkpoint.config_from_checkpoint`).
     """
 
     point_cloud_range: tuple[float, float, float, float, float, float] = (
@@ -97,6 +101,7 @@ class PointPillarsConfig:
     focal_gamma: float = 2.0
     smooth_l1_beta: float = 1.0 / 9.0
     fov_points_only: bool = True
+    nms_overlap: str = "exact"
     class_names: tuple[str, ...] = field(init=False)
 
     def __post_init__(self):
@@ -114,6 +119,8 @@ class PointPillarsConfig:
             raise ValueError("upsample_strides and num_upsample_filters must match the number of blocks")
         if len(self.code_weights) != 7:
             raise ValueError("code_weights needs 7 entries (x, y, z, dx, dy, dz, heading)")
+        if self.nms_overlap not in ("exact", "openpcdet"):
+            raise ValueError(f"nms_overlap must be 'exact' or 'openpcdet', got {self.nms_overlap!r}")
         if not self.anchors:
             raise ValueError("at least one anchor class is required")
         nz = self.grid_size[2]

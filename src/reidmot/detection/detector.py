@@ -2,7 +2,8 @@
 
 Per scan (``detect_scan``):
 
-1. (``fov_points_only``) keep the points that project into the image, as OpenPCDet does on KITTI;
+1. (``fov_points_only``) keep the points that project into the image, with OpenPCDet's rule
+   (:func:`fov_mask`);
 2. pillarise (torch), run the network, decode boxes in the LiDAR frame
    (``[x, y, z, dx, dy, dz, heading]``, gravity centre);
 3. post-process like OpenPCDet (sigmoid, best class per anchor, score ≥ ``score_thresh``,
@@ -64,11 +65,30 @@ class StageTimes:
 
 
 def fov_mask(points: np.ndarray, calib: Calibration, image_size: tuple[int, int]) -> np.ndarray:
-    """Points (LiDAR frame) that project inside the ``(width, height)`` image with depth ≥ 0."""
-    rect = calib.lidar_to_rect(points[:, :3])
-    uv, depth = calib.rect_to_image(rect)
+    """Points (LiDAR frame) in the ``(width, height)`` image by OpenPCDet's rule (``get_fov_flag``).
+
+    OpenPCDet's KITTI pipeline (``calibration_kitti.py`` ``lidar_to_rect`` and ``rect_to_img``, used by
+    ``kitti_dataset.py`` ``get_fov_flag``) works in float32 and, for ``q = P2 · [x, y, z, 1]`` of a rectified
+    point, takes the pixel as ``q[:2] / z`` (the **rectified z**) and the depth as ``q[2] - P2[2, 3]``
+    (``= z`` for KITTI's P2), and keeps ``0 ≤ u < w``, ``0 ≤ v < h``, ``depth ≥ 0``. The exact pinhole
+    projection (:meth:`Calibration.rect_to_image`, used everywhere else) divides by the projective depth
+    ``q[2] = z + P2[2, 3]``: KITTI's colour camera sits ``P2[2, 3]`` (2.7–5 mm) along the optical axis from
+    the rectified reference camera, so the two pixels differ by a factor ``(z + t) / z`` and points near
+    the image border (11–26 per scan on the real scans) fall on different sides of it. The network was
+    trained on OpenPCDet's filter, so the detector uses it; everything that projects boxes or points for
+    their own sake uses the exact projection.
+    """
+    f32 = np.float32
+    pts = np.asarray(points, dtype=f32)[:, :3]
+    hom = np.hstack((pts, np.ones((pts.shape[0], 1), dtype=f32)))
+    rect = np.dot(hom, np.dot(calib.Tr_velo_to_cam.astype(f32).T, calib.R0_rect.astype(f32).T))
+    p2 = calib.P2.astype(f32)
+    rect_hom = np.hstack((rect, np.ones((rect.shape[0], 1), dtype=f32)))
+    q = np.dot(rect_hom, p2.T)
     w, h = image_size
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):
+        uv = (q[:, 0:2].T / rect_hom[:, 2]).T
+        depth = q[:, 2] - p2.T[3, 2]
         return (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h) & (depth >= 0)
 
 
@@ -91,7 +111,8 @@ def postprocess(cls_logits: torch.Tensor, boxes: torch.Tensor, cfg: PointPillars
     top_boxes = boxes[top]
     finite = torch.isfinite(top_boxes).all(dim=1) & (top_boxes[:, 3:6] > 0).all(dim=1)
     idx = torch.nonzero(finite).squeeze(1)
-    sel = nms_rotated_bev(top_boxes[idx], top_scores[idx], cfg.nms_thresh, post_max=cfg.nms_post_max)
+    sel = nms_rotated_bev(top_boxes[idx], top_scores[idx], cfg.nms_thresh, post_max=cfg.nms_post_max,
+                          overlap=cfg.nms_overlap)
     chosen = top[idx[torch.as_tensor(sel, dtype=torch.long)]]
     return (
         boxes[chosen].detach().cpu().double().numpy(),
