@@ -72,7 +72,7 @@ def test_object_label_errors(tmp_path):
 def test_real_scans_end_to_end(kitti_object):
     torch.manual_seed(0)
     # random weights give scores ≈ sigmoid(-4.6); a zero threshold keeps 4096 boxes for NMS
-    det = PointPillarsDetector(checkpoint=None, classes=None, score_thresh=0.0)
+    det = PointPillarsDetector(checkpoint=None, classes=None, score_thresh=0.0, backend="torch")
     cfg: PointPillarsConfig = det.cfg
     r = cfg.point_cloud_range
     for f in kitti_object.frames():
@@ -128,11 +128,11 @@ def test_real_scans_end_to_end(kitti_object):
 
 def test_detect_scan_filters_classes(kitti_object):
     torch.manual_seed(1)
-    det = PointPillarsDetector(classes=("Pedestrian",), score_thresh=0.0)
+    det = PointPillarsDetector(classes=("Pedestrian",), score_thresh=0.0, backend="torch")
     d = det.detect_scan(kitti_object.velodyne(0), kitti_object.calibration(0), kitti_object.image_size(0))
     assert len(d) > 0 and set(d.labels) == {"Pedestrian"}
     torch.manual_seed(1)
-    logit = PointPillarsDetector(classes=("Pedestrian",), score_thresh=0.0, score_format="logit")
+    logit = PointPillarsDetector(classes=("Pedestrian",), score_thresh=0.0, score_format="logit", backend="torch")
     d2 = logit.detect_scan(kitti_object.velodyne(0), kitti_object.calibration(0), kitti_object.image_size(0))
     np.testing.assert_allclose(d2.boxes, d.boxes)
     np.testing.assert_allclose(d2.scores, np.log(d.scores / (1 - d.scores)), rtol=1e-6)

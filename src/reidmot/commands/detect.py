@@ -62,7 +62,8 @@ def _cmd_run(args) -> int:
     seqs = ds.split(args.split) if args.split else ds.sequences()
     det = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=_parse_list(args.classes),
                                score_thresh=args.score_thresh, default_image_size=(1242, 375),
-                               score_format=args.score_format)
+                               score_format=args.score_format, backend=args.detector_backend,
+                               nms_overlap=args.nms_overlap)
     out = Path(args.out)
     frames = _parse_frames(args.frames)
     written = 0
@@ -150,13 +151,23 @@ def _cmd_train(args) -> int:
     return 0
 
 
+def add_detector_runtime_args(p) -> None:
+    """``--detector-backend`` and ``--nms-overlap`` (PointPillars inference), shared with ``reidmot run``."""
+    p.add_argument("--detector-backend", choices=("auto", "torch", "onnxruntime", "openvino"), default="auto",
+                   help="runtime of the PointPillars network (auto: on the CPU the fastest installed, "
+                        "OpenVINO > ONNX Runtime > PyTorch; PyTorch on a GPU)")
+    p.add_argument("--nms-overlap", choices=("openpcdet", "exact"), default=None,
+                   help="NMS overlap (default: openpcdet for OpenPCDet checkpoints, else the checkpoint's)")
+
+
 def _cmd_eval(args) -> int:
     from reidmot.data.atomic import atomic_write_json
     from reidmot.detection.detector import PointPillarsDetector
     from reidmot.detection.train import evaluate
 
     det = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=None,
-                               score_thresh=args.score_thresh)
+                               score_thresh=args.score_thresh, backend=args.detector_backend,
+                               nms_overlap=args.nms_overlap)
     samples = _samples(args, _parse_sequences(args.sequences), _parse_frames(args.frames))
     if not samples:
         raise FileNotFoundError(f"no labelled scans under {args.data}")
@@ -202,6 +213,7 @@ def register(subparsers) -> None:
     r.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     r.add_argument("--score-format", choices=("probability", "logit"), default="probability",
                    help="write sigmoid probabilities (OpenPCDet) or logits (PointRCNN/AB3DMOT scale)")
+    add_detector_runtime_args(r)
     r.set_defaults(func=_cmd_run)
 
     t = sub.add_parser("train", help="train PointPillars (KITTI object or tracking layout)")
@@ -245,6 +257,7 @@ def register(subparsers) -> None:
     e.add_argument("--min-points", type=int, default=0,
                    help="ground truth with fewer LiDAR points inside is 'don't care'")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
+    add_detector_runtime_args(e)
     e.set_defaults(func=_cmd_eval)
 
     s = sub.add_parser("synth", help="write small synthetic LiDAR sequences (KITTI tracking layout)")

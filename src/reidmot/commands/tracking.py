@@ -69,6 +69,9 @@ def add_track_arguments(p: argparse.ArgumentParser) -> None:
     d.add_argument("--detector-score-format", default="logit", choices=("logit", "probability"),
                    help="scores of the detector's output: logit (default; the scale of PointRCNN's scores that the "
                         "presets' score thresholds use) or probability")
+    from reidmot.commands.detect import add_detector_runtime_args  # --detector-backend, --nms-overlap
+
+    add_detector_runtime_args(d)
 
 
 def _run_track(args) -> dict:
@@ -86,7 +89,8 @@ def _run_track(args) -> dict:
         from reidmot.detection.detector import PointPillarsDetector
 
         detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device,
-                                        score_format=args.detector_score_format)
+                                        score_format=args.detector_score_format, backend=args.detector_backend,
+                                        nms_overlap=args.nms_overlap)
         settings.extra["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint,
                                       "score_format": args.detector_score_format}
     hook_factory = None

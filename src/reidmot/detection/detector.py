@@ -160,6 +160,28 @@ def lidar_boxes_to_detections(
     )
 
 
+def resolve_backend(backend: str, device) -> str:
+    """The network runtime for ``backend`` (``"auto"``: the fastest installed one on the CPU, see
+    ``docs/benchmarks-detection.md``; PyTorch on other devices)."""
+    from reidmot.detection.runtime import BACKENDS
+
+    if backend not in (*BACKENDS, "auto"):
+        raise ValueError(f"detector backend must be one of {('auto', *BACKENDS)}, got {backend!r}")
+    device = torch.device(device)
+    if backend == "auto":
+        if device.type != "cpu":
+            return "torch"
+        import importlib.util
+
+        for name in ("openvino", "onnxruntime"):
+            if importlib.util.find_spec(name) is not None:
+                return name
+        return "torch"
+    if backend != "torch" and device.type != "cpu":
+        raise ValueError(f"detector backend {backend!r} runs on the CPU only; use backend='torch' on {device}")
+    return backend
+
+
 def _image_size(seq: Sequence, frame: int) -> tuple[int, int] | None:
     p = seq.image_path(frame)
     if not p.is_file():
@@ -187,6 +209,13 @@ class PointPillarsDetector:
         score_format: ``"probability"`` (OpenPCDet's sigmoid scores in [0, 1]) or ``"logit"``
             (``log(p / (1 - p))``, the scale of PointRCNN's AB3DMOT detections, for tracker presets
             whose score thresholds were tuned on those).
+        backend: runtime of the whole network (:mod:`reidmot.detection.runtime`): ``"torch"``,
+            ``"onnxruntime"``, ``"openvino"``, or ``"auto"`` (on the CPU the fastest one installed:
+            OpenVINO, then ONNX Runtime, then PyTorch; PyTorch on a GPU). The ONNX-based ones export the
+            network on the first scan (a few seconds) and keep a snapshot of the weights.
+        threads: CPU threads of the ONNX-based runtimes (default: ``torch.get_num_threads()``).
+        nms_overlap: override the config's NMS overlap (``"openpcdet"``, the default for OpenPCDet
+            checkpoints, or ``"exact"``).
     """
 
     def __init__(
@@ -198,6 +227,9 @@ class PointPillarsDetector:
         score_thresh: float | None = None,
         default_image_size: tuple[int, int] | None = None,
         score_format: str = "probability",
+        backend: str = "auto",
+        threads: int | None = None,
+        nms_overlap: str | None = None,
     ):
         if score_format not in ("probability", "logit"):
             raise ValueError(f"score_format must be 'probability' or 'logit', got {score_format!r}")
@@ -211,10 +243,12 @@ class PointPillarsDetector:
         if checkpoint is not None:
             ckpt = read_checkpoint(checkpoint) if isinstance(checkpoint, (str, Path)) else dict(checkpoint)
         cfg = config or (config_from_checkpoint(ckpt) if ckpt is not None else PointPillarsConfig())
-        if score_thresh is not None:
-            from dataclasses import replace
+        from dataclasses import replace
 
+        if score_thresh is not None:
             cfg = replace(cfg, score_thresh=float(score_thresh))
+        if nms_overlap is not None:
+            cfg = replace(cfg, nms_overlap=nms_overlap)
         self.cfg = cfg
         self.device = torch.device(device)
         self.model = PointPillars(cfg)
@@ -232,6 +266,9 @@ class PointPillarsDetector:
                 )
         self.default_image_size = default_image_size
         self.times = StageTimes()
+        self.backend = resolve_backend(backend, self.device)
+        self.threads = threads
+        self._runner = None
 
     @classmethod
     def from_model(cls, model: PointPillars, classes: Iterable[str] | None = ("Pedestrian",),
@@ -246,7 +283,16 @@ class PointPillarsDetector:
         det.default_image_size = None
         det.score_format = "probability"
         det.times = StageTimes()
+        det.backend, det.threads, det._runner = "torch", None, None  # the weights may still change
         return det
+
+    def network(self):
+        """The :class:`~reidmot.detection.runtime.NetworkRunner` of :attr:`backend` (built on first use)."""
+        if self._runner is None:
+            from reidmot.detection.runtime import NetworkRunner
+
+            self._runner = NetworkRunner(self.model, self.backend, threads=self.threads)
+        return self._runner
 
     # ------------------------------------------------------------------ one scan
     @torch.no_grad()
@@ -261,6 +307,7 @@ class PointPillarsDetector:
         if pts.ndim != 2 or pts.shape[1] < self.cfg.num_point_features:
             raise ValueError(f"points must have shape (n, {self.cfg.num_point_features}), got {pts.shape}")
         pts = pts[:, : self.cfg.num_point_features]
+        runner = self.network()  # (a one-off export for the ONNX-based backends, outside the stage times)
         t0 = time.perf_counter()
         if self.cfg.fov_points_only and calib is not None and image_size is not None:
             pts = pts[fov_mask(pts, calib, image_size)]
@@ -273,7 +320,7 @@ class PointPillarsDetector:
             cfg.max_pillars_test,
         ).to(self.device)
         t1 = time.perf_counter()
-        cls, box, dirs = self.model(pillars, batch_size=1)
+        cls, box, dirs = runner(pillars) if len(pillars) else self.model(pillars, batch_size=1)
         boxes = self.model.decode(box, dirs)
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)
@@ -333,5 +380,5 @@ class PointPillarsDetector:
     def __repr__(self) -> str:
         return (
             f"PointPillarsDetector(classes={self.classes}, device={self.device}, "
-            f"grid={self.cfg.grid_size[:2]}, score_thresh={self.cfg.score_thresh})"
+            f"grid={self.cfg.grid_size[:2]}, score_thresh={self.cfg.score_thresh}, backend={self.backend})"
         )
