@@ -1,11 +1,11 @@
-"""GIoU3D matrix of N×M rotated boxes: reidmot's vectorized ``box3d_giou`` against per-pair shapely.
+"""GIoU3D matrix of N×M rotated boxes: reidmot's ``box3d_giou`` (numba and NumPy engines) against per-pair shapely.
 
 The reference computes, for every pair, the BEV intersection (``Polygon.intersection``) and the
 convex hull of the union (``union(...).convex_hull``) with shapely, then the same 3D GIoU formula;
-it is also the accuracy check (the largest absolute difference is printed). Boxes are random
-pedestrian-sized boxes in a 12 m × 12 m area. Each timing is the best of ``--repeats`` runs of
-enough calls to last about ``--min-time`` seconds; wall clock and process CPU time are both
-reported, and the ratio shapely / reidmot is printed side by side.
+it is also the accuracy check (the largest absolute difference of each engine is printed). Boxes are
+random pedestrian-sized boxes in a 12 m × 12 m area. Each timing is the best of ``--repeats`` runs of
+enough calls to last about ``--min-time`` seconds, in process CPU time; all three are measured in the
+same run, and the ratios printed are between them (shapely / engine, NumPy / numba).
 
     .venv/bin/python benchmarks/bench_giou.py [--sizes 5,20,100] [--repeats 5] [--json out.json]
 """
@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 from shapely.geometry import Polygon  # noqa: E402
 
 from reidmot.geometry.boxes import bev_corners  # noqa: E402
-from reidmot.geometry.iou import box3d_giou  # noqa: E402
+from reidmot.geometry.iou import box3d_giou, numba_enabled  # noqa: E402
 
 
 def random_boxes(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -80,19 +80,29 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     rows = []
-    print(f"{'N×M':>9} {'reidmot µs':>11} {'(cpu)':>9} {'shapely µs':>11} {'(cpu)':>9} {'ratio':>7} "
-          f"{'ratio cpu':>9} {'max |Δ|':>9}")
+    engines = ["numba", "numpy"] if numba_enabled() else ["numpy"]
+    print(f"{'N×M':>9} " + " ".join(f"{e + ' µs':>10}" for e in engines) + f" {'shapely µs':>11} "
+          + " ".join(f"{'shapely/' + e:>14}" for e in engines) + (f" {'numpy/numba':>11}" if len(engines) == 2 else "")
+          + " " + " ".join(f"{'|Δ| ' + e:>11}" for e in engines))
     for n in [int(s) for s in args.sizes.split(",")]:
         a, b = random_boxes(rng, n), random_boxes(rng, n)
-        diff = float(np.abs(box3d_giou(a, b) - giou_shapely(a, b)).max())
-        ours = best_time(lambda a=a, b=b: box3d_giou(a, b), args.repeats, args.min_time)
-        ref = best_time(lambda a=a, b=b: giou_shapely(a, b), max(1, args.repeats // 2), args.min_time)
-        row = {"n": n, "m": n, "reidmot_us": ours[0] * 1e6, "reidmot_cpu_us": ours[1] * 1e6,
-               "shapely_us": ref[0] * 1e6, "shapely_cpu_us": ref[1] * 1e6, "ratio": ref[0] / ours[0],
-               "ratio_cpu": ref[1] / ours[1], "max_abs_diff": diff}
+        ref_val = giou_shapely(a, b)
+        row = {"n": n, "m": n}
+        for e in engines:
+            row[f"{e}_max_abs_diff"] = float(np.abs(box3d_giou(a, b, engine=e) - ref_val).max())
+            row[f"{e}_cpu_us"] = best_time(lambda a=a, b=b, e=e: box3d_giou(a, b, engine=e), args.repeats,
+                                           args.min_time)[1] * 1e6
+        row["shapely_cpu_us"] = best_time(lambda a=a, b=b: giou_shapely(a, b), max(1, args.repeats // 2),
+                                          args.min_time)[1] * 1e6
+        for e in engines:
+            row[f"shapely_over_{e}"] = row["shapely_cpu_us"] / row[f"{e}_cpu_us"]
+        if len(engines) == 2:
+            row["numpy_over_numba"] = row["numpy_cpu_us"] / row["numba_cpu_us"]
         rows.append(row)
-        print(f"{n:>4}×{n:<4} {row['reidmot_us']:>11.1f} {row['reidmot_cpu_us']:>9.1f} {row['shapely_us']:>11.1f} "
-              f"{row['shapely_cpu_us']:>9.1f} {row['ratio']:>6.1f}× {row['ratio_cpu']:>8.1f}× {diff:>9.1e}")
+        print(f"{n:>4}×{n:<4} " + " ".join(f"{row[e + '_cpu_us']:>10.1f}" for e in engines)
+              + f" {row['shapely_cpu_us']:>11.1f} " + " ".join(f"{row['shapely_over_' + e]:>13.1f}×" for e in engines)
+              + (f" {row['numpy_over_numba']:>10.1f}×" if len(engines) == 2 else "")
+              + " " + " ".join(f"{row[e + '_max_abs_diff']:>11.1e}" for e in engines))
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=2)

@@ -170,6 +170,18 @@ _INNOVATION_OF_STATE = np.array([0, 1, 2, 3, 4, 5, 6, 0, 1, 2])
 _S_OF_GAIN = np.array([0, 0, 0, 1])
 
 
+def _compiled_update():
+    """:func:`reidmot.tracking._kalman_numba.compact_update`, or ``None`` when the compiled kernels are off
+    (``REIDMOT_NO_NUMBA`` set or numba absent; see :func:`reidmot.geometry.iou.numba_enabled`)."""
+    from reidmot.geometry.iou import numba_enabled
+
+    if not numba_enabled():
+        return None
+    from reidmot.tracking._kalman_numba import compact_update
+
+    return compact_update
+
+
 def compact_to_full(cov: np.ndarray) -> np.ndarray:
     """Full covariances ``(T, 10, 10)`` from compact ``cov (T, 4) = (a, b, c, d)``."""
     cov = np.asarray(cov, dtype=np.float64).reshape(-1, 4)
@@ -217,6 +229,11 @@ class CompactKalman:
         ``[-π, π)``.
         """
         r = self.model.r_box
+        kernel = _compiled_update()  # the numba kernel (speed, issue 13): bit-identical results
+        if kernel is not None:
+            if kernel(x, cov, z, float(r)):
+                x[:, 3] = wrap_angle(x[:, 3])
+            return
         y = z - x[:, :7]
         yaw = y[:, 3]  # = yaw_innovation(x[:, 3], z[:, 3]), in place
         yaw -= np.pi * np.rint(yaw * (1.0 / np.pi))
