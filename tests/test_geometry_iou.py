@@ -1,5 +1,7 @@
 """Pairwise IoU3D / GIoU3D / BEV IoU of rotated boxes, checked against a shapely reference.
 
+These are the tests of the NumPy engine (the reference; forced for the whole module with
+``REIDMOT_NO_NUMBA=1``; the numba engine is checked against it in ``test_geometry_iou_numba.py``).
 Both code paths are exercised: the all-against-all table of small matrices and the row-blocked
 A-vs-B / B-vs-A tables of large ones (forced with ``monkeypatch`` on the size thresholds).
 """
@@ -51,6 +53,15 @@ def check(a, b):
     np.testing.assert_allclose(box3d_iou(a, b), r_iou, atol=ATOL)
     np.testing.assert_allclose(box3d_giou(a, b), r_giou, atol=ATOL)
     np.testing.assert_allclose(bev_iou(a, b), r_bev, atol=ATOL)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def numpy_engine():
+    """Every test here runs the NumPy engine."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(iou.NO_NUMBA_ENV, "1")
+        assert iou.overlap_engine() == "numpy"
+        yield
 
 
 @pytest.fixture(params=["small", "large"])
