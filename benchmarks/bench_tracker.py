@@ -112,23 +112,25 @@ t0 = time.perf_counter()
 import numpy as np
 from reidmot.geometry.iou import box3d_giou
 box3d_giou(np.ones((2, 7)), np.ones((3, 7)))
-print(time.perf_counter() - t0)
+t1 = time.perf_counter()
+from reidmot.tracking.kalman import CompactKalman
+CompactKalman().update(np.zeros((26, 26))[:2, :10], np.ones((26, 26))[:2, 10:14], np.ones((2, 7)))
+print(t1 - t0, time.perf_counter() - t1)
 """
 
 
 def jit_cost() -> dict:
-    """Seconds of import + first ``box3d_giou`` call in a fresh process: empty numba cache, then cached;
-    and with the NumPy engine (``REIDMOT_NO_NUMBA=1``, no numba import)."""
+    """Seconds of import + first ``box3d_giou`` call, then of the first ``CompactKalman.update``, in a fresh
+    process: empty numba cache, then cached; and with the NumPy engine (``REIDMOT_NO_NUMBA=1``, no numba)."""
     out = {}
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         env.pop(NO_NUMBA_ENV, None)
-        for key in ("cold", "cached"):
-            res = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, capture_output=True, text=True, check=True)
-            out[key] = float(res.stdout.split()[-1])
-        res = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=dict(env, **{NO_NUMBA_ENV: "1"}),
-                             capture_output=True, text=True, check=True)
-        out["numpy_engine"] = float(res.stdout.split()[-1])
+        for key in ("cold", "cached", "numpy_engine"):
+            e = dict(env, **{NO_NUMBA_ENV: "1"}) if key == "numpy_engine" else env
+            res = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=e, capture_output=True, text=True, check=True)
+            giou, kalman = (float(v) for v in res.stdout.split()[-2:])
+            out[key] = {"giou": giou, "kalman": kalman}
     return out
 
 
@@ -190,8 +192,10 @@ def main(argv=None) -> int:
     if args.jit and "numba" in engines:
         jit = jit_cost()
         results["first_call_seconds"] = jit
-        print(f"first box3d_giou call in a fresh process (import + JIT): empty cache {jit['cold']:.2f} s, "
-              f"cached {jit['cached']:.2f} s; NumPy engine {jit['numpy_engine']:.2f} s")
+        for key, what in (("cold", "numba, empty cache"), ("cached", "numba, from the cache"),
+                          ("numpy_engine", "NumPy engine")):
+            print(f"first calls in a fresh process ({what}): import + box3d_giou {jit[key]['giou']:.2f} s, "
+                  f"then CompactKalman.update {jit[key]['kalman']:.2f} s")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)
