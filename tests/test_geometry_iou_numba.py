@@ -19,6 +19,14 @@ from test_geometry_iou import ATOL, reference  # noqa: E402  (the shapely refere
 
 FUNCS = {"iou": box3d_iou, "giou": box3d_giou, "bev": bev_iou}
 
+
+@pytest.fixture(scope="module", autouse=True)
+def numba_on():
+    """These tests need the compiled kernels, whatever the caller's environment says."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.delenv(iou.NO_NUMBA_ENV, raising=False)
+        yield
+
 coord = st.floats(-4.0, 4.0)
 size = st.floats(0.2, 3.0)
 box = st.tuples(coord, st.floats(-1.0, 1.0), coord, st.floats(-4.0, 4.0), size, size, size)

@@ -24,6 +24,7 @@ def states(rng, k):
 
 def test_compiled_update_is_bit_identical_to_numpy(monkeypatch):
     rng = np.random.default_rng(0)
+    monkeypatch.delenv(NO_NUMBA_ENV, raising=False)
     kf = CompactKalman()
     assert kalman._compiled_update() is not None
     for k in (1, 3, 40):
