@@ -2,7 +2,8 @@
 
 Per scan (``detect_scan``):
 
-1. (``fov_points_only``) keep the points that project into the image, as OpenPCDet does on KITTI;
+1. (``fov_points_only``) keep the points that project into the image, with OpenPCDet's rule
+   (:func:`fov_mask`);
 2. pillarise (torch), run the network, decode boxes in the LiDAR frame
    (``[x, y, z, dx, dy, dz, heading]``, gravity centre);
 3. post-process like OpenPCDet (sigmoid, best class per anchor, score ≥ ``score_thresh``,
@@ -64,11 +65,30 @@ class StageTimes:
 
 
 def fov_mask(points: np.ndarray, calib: Calibration, image_size: tuple[int, int]) -> np.ndarray:
-    """Points (LiDAR frame) that project inside the ``(width, height)`` image with depth ≥ 0."""
-    rect = calib.lidar_to_rect(points[:, :3])
-    uv, depth = calib.rect_to_image(rect)
+    """Points (LiDAR frame) in the ``(width, height)`` image by OpenPCDet's rule (``get_fov_flag``).
+
+    OpenPCDet's KITTI pipeline (``calibration_kitti.py`` ``lidar_to_rect`` and ``rect_to_img``, used by
+    ``kitti_dataset.py`` ``get_fov_flag``) works in float32 and, for ``q = P2 · [x, y, z, 1]`` of a rectified
+    point, takes the pixel as ``q[:2] / z`` (the **rectified z**) and the depth as ``q[2] - P2[2, 3]``
+    (``= z`` for KITTI's P2), and keeps ``0 ≤ u < w``, ``0 ≤ v < h``, ``depth ≥ 0``. The exact pinhole
+    projection (:meth:`Calibration.rect_to_image`, used everywhere else) divides by the projective depth
+    ``q[2] = z + P2[2, 3]``: KITTI's colour camera sits ``P2[2, 3]`` (2.7–5 mm) along the optical axis from
+    the rectified reference camera, so the two pixels differ by a factor ``(z + t) / z`` and points near
+    the image border (11–26 per scan on the real scans) fall on different sides of it. The network was
+    trained on OpenPCDet's filter, so the detector uses it; everything that projects boxes or points for
+    their own sake uses the exact projection.
+    """
+    f32 = np.float32
+    pts = np.asarray(points, dtype=f32)[:, :3]
+    hom = np.hstack((pts, np.ones((pts.shape[0], 1), dtype=f32)))
+    rect = np.dot(hom, np.dot(calib.Tr_velo_to_cam.astype(f32).T, calib.R0_rect.astype(f32).T))
+    p2 = calib.P2.astype(f32)
+    rect_hom = np.hstack((rect, np.ones((rect.shape[0], 1), dtype=f32)))
+    q = np.dot(rect_hom, p2.T)
     w, h = image_size
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):
+        uv = (q[:, 0:2].T / rect_hom[:, 2]).T
+        depth = q[:, 2] - p2.T[3, 2]
         return (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h) & (depth >= 0)
 
 
@@ -91,7 +111,8 @@ def postprocess(cls_logits: torch.Tensor, boxes: torch.Tensor, cfg: PointPillars
     top_boxes = boxes[top]
     finite = torch.isfinite(top_boxes).all(dim=1) & (top_boxes[:, 3:6] > 0).all(dim=1)
     idx = torch.nonzero(finite).squeeze(1)
-    sel = nms_rotated_bev(top_boxes[idx], top_scores[idx], cfg.nms_thresh, post_max=cfg.nms_post_max)
+    sel = nms_rotated_bev(top_boxes[idx], top_scores[idx], cfg.nms_thresh, post_max=cfg.nms_post_max,
+                          overlap=cfg.nms_overlap)
     chosen = top[idx[torch.as_tensor(sel, dtype=torch.long)]]
     return (
         boxes[chosen].detach().cpu().double().numpy(),
@@ -139,6 +160,28 @@ def lidar_boxes_to_detections(
     )
 
 
+def resolve_backend(backend: str, device) -> str:
+    """The network runtime for ``backend`` (``"auto"``: the fastest installed one on the CPU, see
+    ``docs/benchmarks-detection.md``; PyTorch on other devices)."""
+    from reidmot.detection.runtime import BACKENDS
+
+    if backend not in (*BACKENDS, "auto"):
+        raise ValueError(f"detector backend must be one of {('auto', *BACKENDS)}, got {backend!r}")
+    device = torch.device(device)
+    if backend == "auto":
+        if device.type != "cpu":
+            return "torch"
+        import importlib.util
+
+        for name in ("openvino", "onnxruntime"):
+            if importlib.util.find_spec(name) is not None:
+                return name
+        return "torch"
+    if backend != "torch" and device.type != "cpu":
+        raise ValueError(f"detector backend {backend!r} runs on the CPU only; use backend='torch' on {device}")
+    return backend
+
+
 def _image_size(seq: Sequence, frame: int) -> tuple[int, int] | None:
     p = seq.image_path(frame)
     if not p.is_file():
@@ -166,6 +209,13 @@ class PointPillarsDetector:
         score_format: ``"probability"`` (OpenPCDet's sigmoid scores in [0, 1]) or ``"logit"``
             (``log(p / (1 - p))``, the scale of PointRCNN's AB3DMOT detections, for tracker presets
             whose score thresholds were tuned on those).
+        backend: runtime of the whole network (:mod:`reidmot.detection.runtime`): ``"torch"``,
+            ``"onnxruntime"``, ``"openvino"``, or ``"auto"`` (on the CPU the fastest one installed:
+            OpenVINO, then ONNX Runtime, then PyTorch; PyTorch on a GPU). The ONNX-based ones export the
+            network on the first scan (a few seconds) and keep a snapshot of the weights.
+        threads: CPU threads of the ONNX-based runtimes (default: ``torch.get_num_threads()``).
+        nms_overlap: override the config's NMS overlap (``"openpcdet"``, the default for OpenPCDet
+            checkpoints, or ``"exact"``).
     """
 
     def __init__(
@@ -177,6 +227,9 @@ class PointPillarsDetector:
         score_thresh: float | None = None,
         default_image_size: tuple[int, int] | None = None,
         score_format: str = "probability",
+        backend: str = "auto",
+        threads: int | None = None,
+        nms_overlap: str | None = None,
     ):
         if score_format not in ("probability", "logit"):
             raise ValueError(f"score_format must be 'probability' or 'logit', got {score_format!r}")
@@ -190,10 +243,12 @@ class PointPillarsDetector:
         if checkpoint is not None:
             ckpt = read_checkpoint(checkpoint) if isinstance(checkpoint, (str, Path)) else dict(checkpoint)
         cfg = config or (config_from_checkpoint(ckpt) if ckpt is not None else PointPillarsConfig())
-        if score_thresh is not None:
-            from dataclasses import replace
+        from dataclasses import replace
 
+        if score_thresh is not None:
             cfg = replace(cfg, score_thresh=float(score_thresh))
+        if nms_overlap is not None:
+            cfg = replace(cfg, nms_overlap=nms_overlap)
         self.cfg = cfg
         self.device = torch.device(device)
         self.model = PointPillars(cfg)
@@ -211,6 +266,9 @@ class PointPillarsDetector:
                 )
         self.default_image_size = default_image_size
         self.times = StageTimes()
+        self.backend = resolve_backend(backend, self.device)
+        self.threads = threads
+        self._runner = None
 
     @classmethod
     def from_model(cls, model: PointPillars, classes: Iterable[str] | None = ("Pedestrian",),
@@ -225,7 +283,16 @@ class PointPillarsDetector:
         det.default_image_size = None
         det.score_format = "probability"
         det.times = StageTimes()
+        det.backend, det.threads, det._runner = "torch", None, None  # the weights may still change
         return det
+
+    def network(self):
+        """The :class:`~reidmot.detection.runtime.NetworkRunner` of :attr:`backend` (built on first use)."""
+        if self._runner is None:
+            from reidmot.detection.runtime import NetworkRunner
+
+            self._runner = NetworkRunner(self.model, self.backend, threads=self.threads)
+        return self._runner
 
     # ------------------------------------------------------------------ one scan
     @torch.no_grad()
@@ -240,6 +307,7 @@ class PointPillarsDetector:
         if pts.ndim != 2 or pts.shape[1] < self.cfg.num_point_features:
             raise ValueError(f"points must have shape (n, {self.cfg.num_point_features}), got {pts.shape}")
         pts = pts[:, : self.cfg.num_point_features]
+        runner = self.network()  # (a one-off export for the ONNX-based backends, outside the stage times)
         t0 = time.perf_counter()
         if self.cfg.fov_points_only and calib is not None and image_size is not None:
             pts = pts[fov_mask(pts, calib, image_size)]
@@ -252,7 +320,7 @@ class PointPillarsDetector:
             cfg.max_pillars_test,
         ).to(self.device)
         t1 = time.perf_counter()
-        cls, box, dirs = self.model(pillars, batch_size=1)
+        cls, box, dirs = runner(pillars) if len(pillars) else self.model(pillars, batch_size=1)
         boxes = self.model.decode(box, dirs)
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)
@@ -312,5 +380,5 @@ class PointPillarsDetector:
     def __repr__(self) -> str:
         return (
             f"PointPillarsDetector(classes={self.classes}, device={self.device}, "
-            f"grid={self.cfg.grid_size[:2]}, score_thresh={self.cfg.score_thresh})"
+            f"grid={self.cfg.grid_size[:2]}, score_thresh={self.cfg.score_thresh}, backend={self.backend})"
         )
