@@ -424,3 +424,10 @@ def test_end_to_end_time_includes_the_detector(small_dataset, tmp_path):
     assert f["end_to_end_ms_per_frame"] is None
     row = {"label": "x", "HOTA": 1, "DetA": 1, "AssA": 1, "MOTA": 1, "IDSW": 0, "IDF1": 1, "time_ms": 1}
     assert "tracker + crops + ReID, no detector" in format_markdown([row])
+
+
+def test_missing_model_or_weights_file_is_named_before_work(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nope.pt: ReID model file not found"):
+        untrained_reason(str(tmp_path / "nope.pt"))
+    with pytest.raises(FileNotFoundError, match="w.pt: weights file not found"):
+        untrained_reason("resnet18", str(tmp_path / "w.pt"))

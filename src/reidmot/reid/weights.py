@@ -94,6 +94,8 @@ def untrained_reason(model: str, weights=None) -> str | None:
     if weights is None:
         if Path(name).is_file():  # a reidmot checkpoint given as the model
             return None
+        if name.endswith((".pt", ".pth", ".tar")) or "/" in name:
+            raise FileNotFoundError(f"{name}: ReID model file not found")
         return (f"ReID model {name!r} has no weights: a randomly initialised network gives cosine >= 0.9 for most "
                 f"crop pairs (pass trained weights, or --allow-untrained for timing only)")
     w = str(weights)
