@@ -15,12 +15,12 @@ than 8 on a CPU; ``docs/benchmarks-reid.md``).
 * :class:`TorchEmbedder` — a :class:`~reidmot.reid.models.ReIDModel` in eval mode on ``device``.
 * :class:`OnnxEmbedder` — the same network exported to ONNX (:func:`reidmot.reid.export.export_onnx`), run by
   onnxruntime; agrees with the torch backend to 1e-5. Its input size and mean/std come from the file's metadata.
+* :class:`ColorHistogramEmbedder` — NumPy only: per horizontal stripe, a joint RGB histogram; a cheap,
+  deterministic appearance baseline (and a torch-free stand-in in tests).
 
 Threads: ``num_threads`` (default 1) is applied to torch (``torch.set_num_threads``, process-wide) and to the
 onnxruntime session (intra-op threads). One thread is the default because the embedder shares the CPU with the
-tracker and the detector: two spinning threads under load were 50× slower than one here.
-* :class:`ColorHistogramEmbedder` — NumPy only: per horizontal stripe, a joint RGB histogram; a cheap,
-  deterministic appearance baseline (and a torch-free stand-in in tests).
+tracker and the detector: under load two torch threads were 20× slower than one here.
 
 :func:`build_embedder` makes any of them from a name.
 """
@@ -54,8 +54,8 @@ class Embedder:
     embedding_dim: int = 0
     input_size: tuple[int, int] = (256, 128)
     batch_size: int = DEFAULT_CPU_BATCH
-    mean: np.ndarray = IMAGENET_MEAN
-    std: np.ndarray = IMAGENET_STD
+    mean: tuple[float, ...] = tuple(float(v) for v in IMAGENET_MEAN)  # per instance for ONNX files (metadata)
+    std: tuple[float, ...] = tuple(float(v) for v in IMAGENET_STD)
     #: the calibrated similarity threshold record (``reidmot reid calibrate``), or ``None``; set by build_embedder
     calibration: dict | None = None
 
