@@ -33,6 +33,7 @@ def percentiles(values) -> dict:
 
 
 def replay(pipe, frames, warmup: int = 3) -> dict:
+    warmup = min(warmup, len(frames) // 4)
     from reidmot.online.pipeline import STAGES
 
     per = {k: [] for k in (*STAGES, "total")}
@@ -81,7 +82,7 @@ def main() -> None:
         print(f"simulated crowd ({a.frames} frames) in {time.perf_counter() - t0:.0f} s")
     seq = KittiTracking(sim_root).sequence("0000")
     calib = seq.calibration()
-    dets = read_detections(sim_root / "detections" / "0000.txt", max_frame=a.frames - 1)
+    dets = read_detections(sim_root / "detections" / "0000.txt")  # the cached scene may be longer than --frames
     images = [_read_image(seq.image_path(f)) for f in range(a.frames)]
     size = (images[0].shape[1], images[0].shape[0])
     weights = a.reid_weights
