@@ -24,7 +24,7 @@ _COMMAND_MODULES = {
 }
 # top-level module of an optional dependency → the extra that installs it
 _OPTIONAL_DEPENDENCIES = {"torch": "reid", "torchvision": "reid", "onnxruntime": "reid", "onnx": "reid",
-                          "rosbags": "ros", "rclpy": "ros", "rerun": "viz"}
+                          "rosbags": "bag", "rclpy": "ros", "rerun": "viz"}
 
 
 def _missing_dependency(name: str, dependency: str):
@@ -52,7 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
             for name in names:
                 if name not in sub.choices:
                     extra = _OPTIONAL_DEPENDENCIES[err.name.split(".")[0]]
-                    p = sub.add_parser(name, help=f"(needs {err.name}: pip install 'reidmot[{extra}]')")
+                    # no option parsing (prefix_chars nobody types): any arguments reach the install message
+                    p = sub.add_parser(name, help=f"(needs {err.name}: pip install 'reidmot[{extra}]')",
+                                       prefix_chars="\x00", add_help=False)
+                    p.add_argument("arguments", nargs="*")
                     p.set_defaults(func=_missing_dependency(name, err.name))
     return parser
 

@@ -1,5 +1,5 @@
 """``reidmot bag run | from-kitti``: rosbag2 (MCAP / sqlite3) replay through the streaming pipeline, and
-KITTI-layout sequences converted to bags. Needs the ``ros`` extra (``rosbags``; no ROS install)."""
+KITTI-layout sequences converted to bags. Needs the ``bag`` extra (``rosbags``; no ROS install)."""
 
 from __future__ import annotations
 
@@ -80,9 +80,9 @@ def cmd_run(args) -> int:
                        image=args.image_topic, camera_info=args.camera_info_topic, pose=args.pose_topic)
     observer, rec = None, None
     if args.rerun:
-        from reidmot.viz.rerun_log import RerunLogger
+        from reidmot.viz import rerun_logger
 
-        rec = RerunLogger(args.rerun, app_id="reidmot bag run")
+        rec = rerun_logger(args.rerun, app_id="reidmot bag run")
         observer = rec.observe
     run_bag(args.bag, topics, cfg, args.out, seq_name=args.seq, detector=detector, embedder=embedder, appearance=app,
             max_image_delay=args.max_image_delay, calib=_read_calib(args.calib), observer=observer, run_info=info)
@@ -108,7 +108,7 @@ def cmd_from_kitti(args) -> int:
 def register(sub) -> None:
     from reidmot.ros.bag import DEFAULT_TOPICS
 
-    bag = sub.add_parser("bag", help="rosbag2 replay (MCAP/sqlite3) and conversion (needs reidmot[ros])")
+    bag = sub.add_parser("bag", help="rosbag2 replay (MCAP/sqlite3) and conversion (needs reidmot[bag])")
     bsub = bag.add_subparsers(dest="bag_command", metavar="BAG_COMMAND")
     bsub.required = True
 

@@ -35,7 +35,7 @@ def register(subparsers) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--format", choices=("kitti", "rosbag2"), default="kitti",
                    help="rosbag2: also write the sequence as a bag (LiDAR, image, CameraInfo, detections, odometry; "
-                        "needs reidmot[ros])")
+                        "needs reidmot[bag])")
     p.add_argument("--bag", type=Path, default=None, help="bag folder for --format rosbag2 (default: <out>/bags/<seq>)")
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage for --format rosbag2")
     p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
@@ -48,6 +48,12 @@ def run(args) -> int:
 
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
+    import importlib.util
+
+    for wanted, module, extra in ((args.format == "rosbag2", "rosbags", "bag"), (args.rerun is not None, "rerun", "viz")):
+        if wanted and importlib.util.find_spec(module) is None:
+            flag = "--format rosbag2" if module == "rosbags" else "--rerun"
+            raise ValueError(f"{flag} needs {module}, which is not installed: pip install 'reidmot[{extra}]'")
     cfg = SimConfig(image_width=args.width, image_height=args.height, lidar_azimuth_res=args.azimuth_res)
     t0 = time.perf_counter()
     res = simulate(args.scenario, args.frames, args.seed, args.out, seq_name=args.seq, images=not args.no_images,
@@ -68,10 +74,7 @@ def run(args) -> int:
         info = export_reid_crops(res, args.reid_crops)
         print(f"  reid crops  {args.reid_crops} ({info})")
     if args.format == "rosbag2":
-        try:
-            from reidmot.ros.bag import kitti_to_bag
-        except ModuleNotFoundError as err:
-            raise ValueError(f"--format rosbag2 needs {err.name}: pip install 'reidmot[ros]'") from err
+        from reidmot.ros.bag import kitti_to_bag
         bag = kitti_to_bag(res.root, args.seq, args.bag or Path(args.out) / "bags" / args.seq,
                            detections=res.detections_path, poses=res.poses_path, storage=args.storage,
                            images=not args.no_images, lidar=not args.no_lidar, num_frames=args.frames)

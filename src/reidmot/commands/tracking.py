@@ -106,9 +106,9 @@ def _run_track(args) -> dict:
     print(f"tracker preset: {cfg.name}\n" + "\n".join(f"  {k}: {v}" for k, v in cfg.to_dict().items()))
     rec = None
     if getattr(args, "rerun", None):
-        from reidmot.viz.rerun_log import RerunLogger
+        from reidmot.viz import rerun_logger
 
-        rec = RerunLogger(args.rerun, app_id="reidmot run")
+        rec = rerun_logger(args.rerun, app_id="reidmot run")
     timing = track_run(settings, cfg, args.out, detector=detector, frame_hook_factory=hook_factory,
                        resume=args.resume, progress=not args.no_progress,
                        frame_observer_factory=rec.kitti_observer if rec is not None else None)

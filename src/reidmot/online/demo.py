@@ -27,6 +27,11 @@ def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_
     from reidmot.sim import simulate
 
     out = Path(out)
+    rec = None
+    if rerun is not None:
+        from reidmot.viz import rerun_logger
+
+        rec = rerun_logger(rerun, app_id="reidmot demo")
     t0 = time.perf_counter()
     print(f"[1/4] simulating scenario '{scenario}' ({frames} frames, seed {seed}) → {out / 'sim'}")
     sim = simulate(scenario, frames, seed, out / "sim", seq_name="0000", images=images, lidar=lidar, progress=True)
@@ -43,11 +48,6 @@ def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_
     }
     results = {}
     print("[2/4] tracking")
-    rec = None
-    if rerun is not None:
-        from reidmot.viz.rerun_log import RerunLogger
-
-        rec = RerunLogger(rerun, app_id="reidmot demo")
     for i, (name, (cfg, hook)) in enumerate(runs.items()):
         run_dir = out / "runs" / f"run{i}"
         observe = rec.kitti_observer if (rec is not None and i == len(runs) - 1) else None
