@@ -4,6 +4,7 @@ CameraInfo) on the loopback interface only, and read the tracks back. Skipped wi
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -41,10 +42,26 @@ def scene():
     return out
 
 
-def offline_tracks(cfg):
-    pipe = Pipeline(cfg, calib=Calibration(P2=P2), image_size=(1242, 375))
-    return [M.tracks_to_table(pipe.step(SensorFrame(stamp=(BASE + f * 100_000_000) * 1e-9, detections=d)).tracks)
-            for f, d in enumerate(scene())]
+def image_of(dets):
+    """Each person painted as a rectangle of its own colour (A red, B blue) on grey, where it projects."""
+    from reidmot.geometry.projection import project_boxes_to_image
+
+    img = np.full((375, 1242, 3), 90, dtype=np.uint8)
+    b2, valid = project_boxes_to_image(dets.boxes, P2, (1242, 375))
+    for box, (x1, y1, x2, y2), ok in zip(dets.boxes, b2, valid, strict=True):
+        if ok:
+            img[int(y1):int(y2), int(x1):int(x2)] = (200, 30, 30) if box[2] < 12 else (30, 30, 200)
+    return img
+
+
+def offline_tracks(cfg, embedder=None, info=None):
+    pipe = Pipeline(cfg, calib=Calibration(P2=P2), image_size=(1242, 375), embedder=embedder)
+    out = [M.tracks_to_table(pipe.step(SensorFrame(stamp=(BASE + f * 100_000_000) * 1e-9, detections=d,
+                                                   image=image_of(d))).tracks)
+           for f, d in enumerate(scene())]
+    if info is not None:
+        info.update(pipe.info)
+    return out
 
 
 @pytest.fixture
@@ -68,7 +85,8 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
     node_proc = subprocess.Popen(
         [sys.executable, "-m", "reidmot.cli", "ros2", "--ros-args", "-p", "input_reliability:=reliable",
          "-p", "image_topic:=/cam/image", "-p", "camera_info_topic:=/cam/info", "-p", "detections_topic:=/dets",
-         "-p", "max_age:=12", "-p", "ego_motion:=false", "-p", "sync_timeout:=5.0"],
+         "-p", "max_age:=12", "-p", "ego_motion:=false", "-p", "sync_timeout:=5.0", "-p", "association:=two_step",
+         "-p", "reid_model:=color_histogram"],
         stdout=log, stderr=subprocess.STDOUT)
     rclpy.init()
     node = rclpy.create_node("reidmot_test_publisher")
@@ -101,7 +119,6 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
         assert spin_until(lambda: min(p.get_subscription_count() for p in (pub_det, pub_img, pub_info)) > 0
                           and node.count_publishers("/reidmot/tracks") > 0, 60), (tmp_path / "node.log").read_text()
         calib = Calibration(P2=P2)
-        image = np.zeros((375, 1242, 3), dtype=np.uint8)
         info_sent = False
         for f, dets in enumerate(scene()):
             s = BASE + f * 100_000_000
@@ -109,19 +126,30 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
             if not info_sent:  # the node tracks only once it has the calibration (box2d projection needs P2)
                 spin_until(lambda: False, 0.5)
                 info_sent = True
-            pub_img.publish(M.serialize(M.image_to_msg(image, s), M.IMAGE))
+            pub_img.publish(M.serialize(M.image_to_msg(image_of(dets), s), M.IMAGE))
             pub_det.publish(M.serialize(M.detections_to_cloud(dets, s), M.POINTCLOUD2))
             assert spin_until(lambda s=s: s in got, 20), f"no tracks for frame {f}: " + (tmp_path / "node.log").read_text()
     finally:
         node.destroy_node()
         rclpy.shutdown()
-        node_proc.terminate()
-        node_proc.wait(timeout=20)
+        node_proc.send_signal(signal.SIGINT)
+        try:
+            node_proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            node_proc.kill()
         log.close()
 
     tables = [got[BASE + f * 100_000_000] for f in range(FRAMES)]
-    cfg = get_preset("default").replace(max_age=12, ego_motion=False)
-    expected = offline_tracks(cfg)
+    from reidmot.reid.embedder import ColorHistogramEmbedder
+
+    cfg = get_preset("default").replace(max_age=12, ego_motion=False, association="two_step")
+    info: dict = {}
+    expected = offline_tracks(cfg, ColorHistogramEmbedder(), info)
+    # the node embedded the crops of every frame's image, as the offline pipeline did
+    text = (tmp_path / "node.log").read_text()
+    assert f"frames tracked {FRAMES}, dropped 0" in text, text
+    assert f"'crops_embedded': {info['crops_embedded']}," in text and info["crops_embedded"] == 2 * FRAMES - len(OCCLUDED)
+    assert "'frames_geometry_only': 0" in text
     for f, (a, b) in enumerate(zip(tables, expected, strict=True)):
         assert np.array_equal(a, b), f"frame {f}: node {a[:, :2]} vs offline {b[:, :2]}"
     # person A (x < 0 before the occlusion) keeps its ID across it
@@ -133,7 +161,8 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
     assert int(a_after[0, 0]) == id_a and id_b in after[:, 0].astype(int) and id_a != id_b
     assert {int(r[0]) for t in tables for r in t} == {id_a, id_b}
     # with the preset's max_age (10) the same occlusion breaks A's identity: the parameter reached the tracker
-    short = offline_tracks(get_preset("default").replace(ego_motion=False))
+    short = offline_tracks(get_preset("default").replace(ego_motion=False, association="two_step"),
+                           ColorHistogramEmbedder())
     assert len({int(r[0]) for t in short for r in t}) == 3
     # markers: a box, a label and an arrow per track; colours fixed per ID
     boxes = [m for ma in markers for m in ma.markers if m.ns == "box" and m.action == 0]

@@ -234,16 +234,26 @@ class TrackerNode(Node):
                 M.table_to_cloud(M.tracks_to_table(res.tracks), M.TRACK_FIELDS, fr.stamp), M.POINTCLOUD2))
 
 
+    def summary(self) -> str:
+        info = dict(self.pipeline.info) if self.pipeline is not None else {}
+        lat = self.pipeline.latency_summary() if self.pipeline is not None else {}
+        return (f"frames tracked {self.frames_done}, dropped {self.frames_dropped}; pipeline {info}; "
+                f"mean ms/frame {({k: round(v, 3) for k, v in lat.items()})}")
+
+
 def main(args=None, **overrides) -> int:
+    from rclpy.executors import ExternalShutdownException
+
     rclpy.init(args=args)
     node = None
     try:
         node = TrackerNode(**overrides)
         rclpy.spin(node)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
+            print(f"reidmot ros2: {node.summary()}", flush=True)
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
