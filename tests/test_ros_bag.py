@@ -118,3 +118,39 @@ def test_message_codecs_round_trip():
     assert np.array_equal(M.msg_to_image(msg), img[:, :, ::-1])
     pts = rng.normal(size=(11, 4)).astype(np.float32)
     assert np.array_equal(M.cloud_to_points(M.points_to_cloud(pts, 1)), pts)
+
+
+def test_lidar_extrinsic_from_tf_static_or_a_clear_error(sim_bag, tmp_path, capsys):
+    from reidmot.data.kitti import KittiTracking
+    from reidmot.ros.bag import kitti_to_bag
+
+    calib = KittiTracking(sim_bag).sequence("0000").calibration()
+    bag = sim_bag / "bags" / "0000"
+    topics = BagTopics(lidar=DEFAULT_TOPICS["lidar"], camera_info=DEFAULT_TOPICS["camera_info"])
+    info, _ = read_bag_frames(bag, topics)
+    assert info.extrinsic == "/tf_static: camera <- velodyne"
+    assert np.allclose(info.calib.Tr_velo_to_cam, calib.Tr_velo_to_cam, atol=1e-12)
+    assert np.array_equal(info.calib.P2, calib.P2) and np.array_equal(info.calib.R0_rect, calib.R0_rect)
+    # the inverse direction is found too
+    T = np.vstack([calib.Tr_velo_to_cam, [0, 0, 0, 1]])
+    inv = M.tf_static_msg(np.linalg.inv(T)[:3], 0, parent="velodyne", child="camera").transforms
+    assert np.allclose(M.find_transform(inv, "/camera", "velodyne"), calib.Tr_velo_to_cam, atol=1e-12)
+    # a bag without /tf_static: the LiDAR detector is refused before it runs, naming what is missing
+    kitti_to_bag(sim_bag, "0000", tmp_path / "notf", num_frames=1, images=False)
+    from rosbags.rosbag2 import Reader
+
+    with Reader(tmp_path / "notf") as r:
+        assert "/tf_static" in {c.topic for c in r.connections}
+    w = BagWriter(tmp_path / "bare", "mcap")
+    with Reader(tmp_path / "notf") as r:
+        for conn, t, raw in r.messages():
+            if conn.topic != "/tf_static":
+                w.write(conn.topic, conn.msgtype, M.deserialize(raw, conn.msgtype), t)
+    w.close()
+    rc = main(["bag", "run", "--bag", str(tmp_path / "bare"), "--lidar-topic", DEFAULT_TOPICS["lidar"], "--detector",
+               "pointpillars", "--camera-info-topic", DEFAULT_TOPICS["camera_info"], "--preset", "paper",
+               "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no static transform camera <- velodyne (camera info frame <- cloud frame) on /tf_static " \
+                       "(it has: none); give --calib FILE" in err, err
+    assert not (tmp_path / "o").exists()

@@ -173,6 +173,8 @@ class BagFrames:
     calib: object | None = None
     image_size: tuple | None = None
     skipped: list = field(default_factory=list)
+    extrinsic: str | None = None  # where the LiDAR -> camera transform came from
+    extrinsic_missing: str | None = None  # why it is unknown (the detector refuses to run then)
 
 
 def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, tr_velo_to_cam=None,
@@ -206,14 +208,27 @@ def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, 
         return None
 
     if calib is None and topics.camera_info is not None:
+        cam_info = first(topics.camera_info)
         tr = tr_velo_to_cam
-        if tr is None and topics.tf_static in conns:
-            tf = first(topics.tf_static)
-            for t in tf.transforms:
-                tr = M.transform_matrix(t)
-        info.calib, info.image_size = M.calibration_from_camera_info(first(topics.camera_info), tr)
+        info.extrinsic = "given" if tr is not None else None
+        if tr is None and topics.lidar is not None:
+            # LiDAR -> camera: the static transform between the cloud's frame and the camera's frame
+            parent, child = cam_info.header.frame_id, first(topics.lidar).header.frame_id
+            transforms = []
+            if topics.tf_static in conns:
+                for conn, _, raw in reader.messages(connections=[conns[topics.tf_static]]):
+                    transforms.extend(M.deserialize(raw, conn.msgtype).transforms)
+            tr = M.find_transform(transforms, parent, child)
+            if tr is not None:
+                info.extrinsic = f"{topics.tf_static}: {parent} <- {child}"
+            else:
+                have = ", ".join(f"{t.header.frame_id} <- {t.child_frame_id}" for t in transforms) or "none"
+                info.extrinsic_missing = (f"{bag_path}: no static transform {parent} <- {child} (camera info frame <- "
+                                          f"cloud frame) on {topics.tf_static} (it has: {have}); give --calib FILE")
+        info.calib, info.image_size = M.calibration_from_camera_info(cam_info, tr)
     elif calib is not None:
         info.calib = calib
+        info.extrinsic = "calibration file"
     wanted = [conns[t] for t in (topics.driving, topics.image, topics.pose) if t is not None]
     slop = int(round(max_image_delay * 1e9))
 
@@ -282,6 +297,9 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
             "the ReID branch" if embedder is not None else "the LiDAR detector")
         raise ValueError(f"{bag_path}: {what} needs the camera calibration: give --camera-info-topic "
                          "(sensor_msgs/CameraInfo) or --calib FILE")
+    if detector is not None and info.extrinsic is None:
+        raise ValueError(info.extrinsic_missing or f"{bag_path}: the LiDAR detector needs the LiDAR -> camera transform: "
+                         "give --calib FILE")
     pipe = Pipeline(config, calib=info.calib, image_size=info.image_size, detector=detector, embedder=embedder,
                     appearance=appearance, max_image_delay=max_image_delay)
     out.mkdir(parents=True, exist_ok=True)

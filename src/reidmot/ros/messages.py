@@ -309,3 +309,19 @@ def transform_matrix(tf) -> np.ndarray:
     """``(3, 4)`` from a geometry_msgs/TransformStamped."""
     r, t = tf.transform.rotation, tf.transform.translation
     return np.column_stack([matrix_from_quaternion((r.x, r.y, r.z, r.w)), [t.x, t.y, t.z]])
+
+
+def find_transform(transforms, parent: str, child: str):
+    """``(3, 4)`` mapping ``child`` coordinates into ``parent`` from a list of TransformStamped (either direction;
+    leading ``/`` ignored), or ``None``."""
+    def norm(name):
+        return str(name).lstrip("/")
+
+    for tf in transforms:
+        p, c = norm(tf.header.frame_id), norm(tf.child_frame_id)
+        if (p, c) == (norm(parent), norm(child)):
+            return transform_matrix(tf)
+        if (p, c) == (norm(child), norm(parent)):
+            T = np.vstack([transform_matrix(tf), [0, 0, 0, 1]])
+            return np.linalg.inv(T)[:3]
+    return None

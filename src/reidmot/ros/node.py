@@ -44,7 +44,7 @@ from reidmot.tracking.config import TrackerConfig, get_preset
 
 _NODE_PARAMS = {
     "preset": "default",
-    "detections_topic": "/reidmot/detections",
+    "detections_topic": "",  # exactly one of detections_topic / lidar_topic drives the pipeline
     "lidar_topic": "",
     "image_topic": "",
     "camera_info_topic": "",
@@ -125,14 +125,15 @@ class TrackerNode(Node):
             self.appearance = AppearanceSettings(model=p("reid_model").value, weights=p("reid_weights").value or None,
                                                  backend=p("reid_backend").value)
             self.embedder = EmbedderFactory(self.appearance).get()
-        self.driving = p("detections_topic").value or None
-        if p("lidar_topic").value and not self.driving:
+        det_topic, lidar_topic = p("detections_topic").value or None, p("lidar_topic").value or None
+        if (det_topic is None) == (lidar_topic is None):
+            raise ValueError("set exactly one of the parameters detections_topic (precomputed 3D detections) and "
+                             f"lidar_topic (PointCloud2 for PointPillars); got {det_topic!r} and {lidar_topic!r}")
+        self.driving = det_topic or lidar_topic
+        if lidar_topic is not None:
             from reidmot.detection.detector import PointPillarsDetector
 
-            self.driving = p("lidar_topic").value
             self.detector = PointPillarsDetector(checkpoint=p("checkpoint").value or None, score_format="logit")
-        if not self.driving:
-            raise ValueError("set detections_topic or lidar_topic")
         self.uses_detections = self.driving == (p("detections_topic").value or None)
         self.pipeline = None
         self.sync = FrameSync(slop_ns=int(round(float(p("sync_slop").value) * 1e9)))
@@ -165,7 +166,22 @@ class TrackerNode(Node):
             kind = p("pose_type").value
             cls, self.pose_typename = (Odometry, M.ODOMETRY) if kind == "odometry" else (PoseStamped, M.POSE_STAMPED)
             self.create_subscription(cls, p("pose_topic").value, self._on_pose, qin, raw=True)
+        self.tf_transforms: list = []
+        self.cloud_frame: str | None = None
+        self.camera_frame: str | None = None
+        if self.detector is not None and self.tr_velo_to_cam is None and self.calib is None:
+            try:  # tf2_msgs comes with a full ROS install (it is not on PyPI)
+                from tf2_msgs.msg import TFMessage
+            except ImportError:
+                TFMessage = None
+            if TFMessage is not None:
+                qtf = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+                self.create_subscription(TFMessage, "/tf_static", self._on_tf_static, qtf, raw=True)
         self.create_timer(0.02, self._on_timer)
+        if self.config.ego_motion and not p("pose_topic").value:
+            self.get_logger().warning(f"preset {self.config.name!r} compensates ego-motion but no pose_topic is set: "
+                                      "tracking in the camera frame")
         self.get_logger().info(f"driving topic {self.driving}, image {self.image_topic}, "
                                f"camera info {self.camera_info_topic}; inputs {rel}")
 
@@ -173,10 +189,33 @@ class TrackerNode(Node):
     def _on_camera_info(self, raw) -> None:
         if self.calib is None or self.image_size is None:
             msg = M.deserialize(raw, M.CAMERA_INFO)
-            calib, size = M.calibration_from_camera_info(msg, self.tr_velo_to_cam)
-            if self.calib is None:
-                self.calib = calib
-            self.image_size = size
+            self.camera_frame = msg.header.frame_id
+            self._camera_info = msg
+            self._update_calib()
+
+    def _on_tf_static(self, raw) -> None:
+        self.tf_transforms.extend(M.deserialize(raw, M.TF_MESSAGE).transforms)
+        self._update_calib()
+
+    def _extrinsic(self):
+        """LiDAR -> camera (3, 4): the parameter, else /tf_static between the cloud's and the camera's frames."""
+        if self.tr_velo_to_cam is not None or self.detector is None:
+            return self.tr_velo_to_cam
+        if self.camera_frame is None or self.cloud_frame is None:
+            return None
+        return M.find_transform(self.tf_transforms, self.camera_frame, self.cloud_frame)
+
+    def _update_calib(self) -> None:
+        msg = getattr(self, "_camera_info", None)
+        if msg is None or (self.calib is not None and self.image_size is not None):
+            return
+        tr = self._extrinsic()
+        if self.detector is not None and tr is None and self.calib is None:
+            return  # the detector must not run with an unknown extrinsic
+        calib, size = M.calibration_from_camera_info(msg, tr)
+        if self.calib is None:
+            self.calib = calib
+        self.image_size = size
 
     def _on_image(self, raw) -> None:
         msg = M.deserialize(raw, M.IMAGE)
@@ -189,6 +228,9 @@ class TrackerNode(Node):
 
     def _on_driving(self, raw) -> None:
         msg = M.deserialize(raw, M.POINTCLOUD2)
+        if self.cloud_frame is None:
+            self.cloud_frame = msg.header.frame_id
+            self._update_calib()
         self.sync.add(M.stamp_ns(msg), msg, time.monotonic())
         self._process(self.sync.pop(flush=self.image_topic is None))
 
@@ -215,8 +257,12 @@ class TrackerNode(Node):
         for fr in frames:
             if not self._ensure_pipeline():
                 self.frames_dropped += 1
-                self.get_logger().warning(f"no calibration yet (waiting for {self.camera_info_topic or 'calib_file'}): "
-                                          "frame dropped", throttle_duration_sec=2.0)
+                why = (f"camera info on {self.camera_info_topic or '(no camera_info_topic)'}"
+                       if getattr(self, "_camera_info", None) is None else
+                       f"the LiDAR -> camera transform {self.camera_frame} <- {self.cloud_frame} (set Tr_velo_to_cam or "
+                       "calib_file, or publish it on /tf_static)")
+                self.get_logger().warning(f"no calibration yet, waiting for {why}: frame dropped",
+                                          throttle_duration_sec=2.0)
                 continue
             try:
                 kw = ({"detections": M.cloud_to_detections(fr.payload)} if self.uses_detections
