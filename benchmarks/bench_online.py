@@ -36,15 +36,18 @@ def replay(pipe, frames, warmup: int = 3) -> dict:
     warmup = min(warmup, len(frames) // 4)
     from reidmot.online.pipeline import STAGES
 
-    per = {k: [] for k in (*STAGES, "total")}
+    per = {k: [] for k in (*STAGES, "total", "total_cpu")}
     dets = []
     for i, fr in enumerate(frames):
+        c0 = time.process_time()
         res = pipe.step(fr)
+        cpu = 1000.0 * (time.process_time() - c0)
         if i < warmup:
             continue
         for k, v in res.latency.items():
             per[k].append(v)
         per["total"].append(res.total_ms)
+        per["total_cpu"].append(cpu)  # process CPU time: less sensitive to other jobs on a shared machine
         dets.append(len(res.detections))
     out = {k: percentiles(v) for k, v in per.items()}
     out["detections_per_frame"] = float(np.mean(dets)) if dets else 0.0
@@ -106,16 +109,17 @@ def main() -> None:
         pipe = Pipeline(cfg, calib=calib, image_size=size, detector=det, embedder=embedder, appearance=app)
         results["pointpillars"] = replay(pipe, frames)
 
-    machine = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
+    machine = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(), "load_average": os.getloadavg(),
                "python": platform.python_version(), "torch_threads": torch.get_num_threads(), "onnx_threads": 1,
                "reid_weights": weights, "pointpillars_checkpoint": a.checkpoint}
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench_online.json").write_text(json.dumps({"machine": machine, "results": results}, indent=2))
-    print(f"crowd scene, {a.frames} frames (first 3 = warm-up, not counted); ms per frame; budget p95 ≤ {BUDGET_MS:.0f} ms")
+    print(f"crowd scene, {a.frames} frames (first 3 = warm-up, not counted); ms per frame; budget p95 ≤ {BUDGET_MS:.0f} ms; "
+          f"load average {machine['load_average'][0]:.1f} on {machine['cores']} cores")
     for name, r in results.items():
         print(f"\n{name} ({r['detections_per_frame']:.1f} detections/frame, {r['frames']} frames)")
         print("| stage | p50 | p95 | max |\n|---|---|---|---|")
-        for k in ("detect", "project_crop", "embed", "track", "total"):
+        for k in ("detect", "project_crop", "embed", "track", "total", "total_cpu"):
             s = r[k]
             print(f"| {k} | {s['p50']:.2f} | {s['p95']:.2f} | {s['max']:.2f} |")
         verdict = "met" if r["total"]["p95"] <= BUDGET_MS else "missed"
