@@ -188,6 +188,10 @@ def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, 
     bag_path = Path(bag_path)
     if not bag_path.exists():
         raise FileNotFoundError(f"bag not found: {bag_path}")
+    if bag_path.is_file():  # the .mcap / .db3 inside a rosbag2 folder
+        if not (bag_path.parent / "metadata.yaml").is_file():
+            raise ValueError(f"{bag_path}: give the rosbag2 folder (with metadata.yaml), not a lone storage file")
+        bag_path = bag_path.parent
     reader = Reader(bag_path)
     reader.open()
     available = {c.topic: c.msgtype for c in reader.connections}
@@ -344,4 +348,10 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
     atomic_write_json(out / "timing.json", timing)
     log(f"replayed {index} frames of {bag_path} ({len(info.skipped)} rejected) in {wall:.1f} s; "
         f"results {out / 'data' / (seq_name + '.txt')}, tracks bag {out / 'tracks'}")
+    pi = pipe.info
+    if embedder is not None:
+        log(f"appearance: {pi['crops_embedded']} crops embedded; frames on geometry alone: {pi['frames_geometry_only']} "
+            f"(no image {pi['images_missing']}, image too far in time {pi['images_stale']})")
+    total = timing["latency_ms"]["total"]
+    log(f"latency per frame: p50 {total['p50']:.1f} ms, p95 {total['p95']:.1f} ms, max {total['max']:.1f} ms")
     return timing
