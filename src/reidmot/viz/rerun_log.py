@@ -22,6 +22,12 @@ import rerun as rr
 from reidmot.geometry.projection import project_boxes_to_image
 
 
+def _image_or_none(path):
+    from reidmot.data.kitti_reid import read_image_rgb
+
+    return read_image_rgb(path) if Path(path).is_file() else None
+
+
 def _box_parts(boxes: np.ndarray):
     b = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
     centres = np.column_stack([b[:, 0], b[:, 1] - b[:, 6] / 2, b[:, 2]])
@@ -79,15 +85,13 @@ class RerunLogger:
 
     def kitti_observer(self, seq):
         """An observer for :func:`reidmot.online.run.track_sequence` that adds the sequence's image and scan."""
-        from reidmot.online.appearance import _read_image
-
         calib = seq.calibration()
         self.trails = {}
 
         def observe(res) -> None:
             f = res.index
             pts = seq.read_velodyne(f) if seq.velodyne_path(f).is_file() else None
-            self.log_frame(f, res.stamp, res.tracks, res.detections, points=pts, image=_read_image(seq.image_path(f)),
+            self.log_frame(f, res.stamp, res.tracks, res.detections, points=pts, image=_image_or_none(seq.image_path(f)),
                            calib=calib)
 
         return observe
@@ -104,7 +108,6 @@ def log_kitti_sequence(root, seq_name: str, path, num_frames: int | None = None)
     from types import SimpleNamespace
 
     from reidmot.data.kitti import KittiTracking
-    from reidmot.online.appearance import _read_image
 
     seq = KittiTracking(root).sequence(seq_name)
     calib = seq.calibration()
@@ -119,7 +122,7 @@ def log_kitti_sequence(root, seq_name: str, path, num_frames: int | None = None)
                 if tid >= 0:
                     tracks.append(SimpleNamespace(track_id=int(tid), box=box))
         pts = seq.read_velodyne(f) if seq.velodyne_path(f).is_file() else None
-        log.log_frame(f, f * 0.1, tracks, points=pts, image=_read_image(seq.image_path(f)), calib=calib,
+        log.log_frame(f, f * 0.1, tracks, points=pts, image=_image_or_none(seq.image_path(f)), calib=calib,
                       entity="world/ground_truth")
     return log.close()
 
