@@ -26,6 +26,7 @@ P2 = np.array([[721.5377, 0.0, 609.5593, 44.85728], [0.0, 721.5377, 172.854, 0.2
 FRAMES = 36
 OCCLUDED = range(12, 23)  # person A unseen for 11 frames: survives with max_age 12, not with the preset's 10
 BASE = 1_700_000_000_000_000_000
+NS = f"/reidmot_test_{os.getpid()}"  # topics of this test run only
 
 
 def scene():
@@ -84,7 +85,8 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
     log = open(tmp_path / "node.log", "w")  # noqa: SIM115
     node_proc = subprocess.Popen(
         [sys.executable, "-m", "reidmot.cli", "ros2", "--ros-args", "-p", "input_reliability:=reliable",
-         "-p", "image_topic:=/cam/image", "-p", "camera_info_topic:=/cam/info", "-p", "detections_topic:=/dets",
+         "-p", f"image_topic:={NS}/image", "-p", f"camera_info_topic:={NS}/info", "-p", f"detections_topic:={NS}/dets",
+         "-p", f"markers_topic:={NS}/markers", "-p", f"tracks_topic:={NS}/tracks",
          "-p", "max_age:=12", "-p", "ego_motion:=false", "-p", "sync_timeout:=5.0", "-p", "association:=two_step",
          "-p", "reid_model:=color_histogram"],
         stdout=log, stderr=subprocess.STDOUT)
@@ -92,9 +94,9 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
     node = rclpy.create_node("reidmot_test_publisher")
     try:
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        pub_det = node.create_publisher(PointCloud2, "/dets", qos)
-        pub_img = node.create_publisher(Image, "/cam/image", qos)
-        pub_info = node.create_publisher(CameraInfo, "/cam/info", qos)
+        pub_det = node.create_publisher(PointCloud2, f"{NS}/dets", qos)
+        pub_img = node.create_publisher(Image, f"{NS}/image", qos)
+        pub_info = node.create_publisher(CameraInfo, f"{NS}/info", qos)
         got: dict[int, np.ndarray] = {}
         markers: list = []
 
@@ -103,10 +105,10 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
             cols = M.cloud_fields(msg)
             got[M.stamp_ns(msg)] = np.column_stack([cols[c] for c in M.TRACK_FIELDS]).reshape(-1, len(M.TRACK_FIELDS))
 
-        node.create_subscription(PointCloud2, "/reidmot/tracks", on_tracks, qos, raw=True)
+        node.create_subscription(PointCloud2, f"{NS}/tracks", on_tracks, qos, raw=True)
         from visualization_msgs.msg import MarkerArray
 
-        node.create_subscription(MarkerArray, "/reidmot/tracks/markers",
+        node.create_subscription(MarkerArray, f"{NS}/markers",
                                  lambda raw: markers.append(M.deserialize(raw, M.MARKER_ARRAY)), qos, raw=True)
 
         def spin_until(cond, timeout):
@@ -117,7 +119,7 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
             return cond()
 
         assert spin_until(lambda: min(p.get_subscription_count() for p in (pub_det, pub_img, pub_info)) > 0
-                          and node.count_publishers("/reidmot/tracks") > 0, 60), (tmp_path / "node.log").read_text()
+                          and node.count_publishers(f"{NS}/tracks") > 0, 60), (tmp_path / "node.log").read_text()
         calib = Calibration(P2=P2)
         info_sent = False
         for f, dets in enumerate(scene()):

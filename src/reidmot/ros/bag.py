@@ -64,6 +64,13 @@ class BagWriter:
             conn = self._conns[topic] = self._w.add_connection(topic, typename, typestore=M.TYPESTORE)
         self._w.write(conn, int(stamp_ns), M.serialize(msg, typename))
 
+    def abort(self) -> None:
+        """Drop what was written (nothing appears at ``path``)."""
+        try:
+            self._w.close()
+        finally:
+            shutil.rmtree(self._tmp.parent, ignore_errors=True)
+
     def close(self) -> Path:
         self._w.close()
         if self.path.exists():
@@ -316,6 +323,7 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
     rows, per_frame = [], {k: [] for k in (*STAGES, "total")}
     index = 0
     t0 = time.perf_counter()
+    done = False
     try:
         for frame in frames:
             frame.index = index
@@ -336,8 +344,12 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
                              M.table_to_cloud(M.tracks_to_table(res.tracks), M.TRACK_FIELDS, s), s)
             if observer is not None:
                 observer(res, frame, pipe)
+        done = True
     finally:
-        tracks_bag.close()
+        if done:
+            tracks_bag.close()
+        else:
+            tracks_bag.abort()
     wall = time.perf_counter() - t0
     rows = filter_by_mean_score(rows, config.post_min_mean_score)
     rows = drop_rows_without_box2d(rows)
