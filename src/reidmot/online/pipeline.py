@@ -16,7 +16,8 @@ condition). Stamps must strictly increase: a duplicate or out-of-order stamp rai
 before anything is changed, so a caller (the ROS node) can drop that frame and carry on.
 
 The tracker steps one frame per call (its Kalman model is in metres per *frame*): feed frames at the rate
-the presets assume (10 Hz for KITTI and the simulator) or set ``frame_period`` to convert velocities.
+the presets assume (10 Hz for KITTI and the simulator); stamps order frames and pair images, they do not
+change the motion model.
 Every consumer — the KITTI runner, the simulator demo, bag replay, the ROS 2 node and the benchmark — goes
 through this class; the tracker is built in one place, :func:`make_tracker`.
 """
