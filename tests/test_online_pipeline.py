@@ -98,3 +98,27 @@ def test_points_without_detector_warn_and_track_nothing():
     with pytest.warns(UserWarning, match="no detector"):
         res = pipe.step(SensorFrame(stamp=0.0, points=np.zeros((10, 4), np.float32)))
     assert res.tracks == [] and len(res.detections) == 0
+
+
+def test_lost_frames_are_predicted_through_with_a_frame_period(dataset):
+    root, det = dataset
+    cfg = get_preset("paper").replace(min_hits=1)
+    frames = list(_stream(root, det, 20))
+    lost = {8, 9, 10}
+    full = Pipeline(cfg)
+    gappy = Pipeline(cfg, frame_period=0.1)
+    plain = Pipeline(cfg)
+    from reidmot.data.detections import Detections3D
+
+    with pytest.warns(UserWarning, match="stamps jumped by 4 frame periods"):
+        for f, d, _ in frames:
+            a = full.step(SensorFrame(stamp=0.1 * f, detections=Detections3D.empty() if f in lost else d))
+            if f in lost:
+                continue
+            b = gappy.step(SensorFrame(stamp=0.1 * f, detections=d))
+            c = plain.step(SensorFrame(stamp=0.1 * f, detections=d))
+            assert [(t.track_id, t.box.tolist(), t.age) for t in b.tracks] == \
+                   [(t.track_id, t.box.tolist(), t.age) for t in a.tracks]
+    assert gappy.info["frames_inserted"] == 3
+    # without a frame period the gap is one step: the predicted boxes differ after it
+    assert [t.box.tolist() for t in c.tracks] != [t.box.tolist() for t in a.tracks]

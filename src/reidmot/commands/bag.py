@@ -32,6 +32,9 @@ def add_tracker_arguments(p: argparse.ArgumentParser) -> None:
     d.add_argument("--checkpoint", help="PointPillars checkpoint (OpenPCDet pointpillar_7728.pth)")
     p.add_argument("--max-image-delay", type=float, default=0.05,
                    help="largest |image stamp - LiDAR stamp| (seconds) at which the image is used")
+    p.add_argument("--frame-period", type=float, default=0.1,
+                   help="sensor period (s) of the motion model: when stamps jump by k >= 2 periods the tracker predicts "
+                        "through the lost frames (0: off)")
 
 
 def build_components(args):
@@ -85,7 +88,8 @@ def cmd_run(args) -> int:
         rec = rerun_logger(args.rerun, app_id="reidmot bag run")
         observer = rec.observe
     run_bag(args.bag, topics, cfg, args.out, seq_name=args.seq, detector=detector, embedder=embedder, appearance=app,
-            max_image_delay=args.max_image_delay, calib=_read_calib(args.calib), observer=observer, run_info=info)
+            max_image_delay=args.max_image_delay, calib=_read_calib(args.calib), observer=observer, run_info=info,
+            frame_period=args.frame_period)
     if rec is not None:
         print(f"rerun recording: {rec.close()}")
     if args.kitti_root:

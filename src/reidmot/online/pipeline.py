@@ -104,6 +104,10 @@ class Pipeline:
         embedder: object with ``embed(list of crops) -> (k, d)`` (``reidmot.reid.build_embedder``).
         appearance: crop settings (``min_crop_height``, ``min_crop_width``, ``crop_aspect``).
         max_image_delay: largest ``|image_stamp − stamp|`` (seconds) at which the image is still used.
+        frame_period: the sensor period the tracker's motion model assumes (seconds; ``None``: off). When the
+            stamps jump by ``k ≥ 2`` periods (frames lost upstream, e.g. best-effort QoS), the tracker first steps
+            through the ``k − 1`` missing frames without detections (at most ``max_gap_frames``), so predictions
+            and track ages stay in frames.
     """
 
     config: TrackerConfig
@@ -113,9 +117,12 @@ class Pipeline:
     embedder: object | None = None
     appearance: object | None = None
     max_image_delay: float = 0.05
+    frame_period: float | None = None
+    max_gap_frames: int = 50
     stage_seconds: dict = field(default_factory=lambda: dict.fromkeys(STAGES, 0.0))
     info: dict = field(default_factory=lambda: {"frames": 0, "frames_geometry_only": 0, "images_stale": 0,
-                                                "images_missing": 0, "crops_embedded": 0, "crops_skipped": 0})
+                                                "images_missing": 0, "crops_embedded": 0, "crops_skipped": 0,
+                                                "frames_inserted": 0})
 
     def __post_init__(self):
         if self.appearance is None:
@@ -187,8 +194,11 @@ class Pipeline:
         elif status in ("none", "stale") and self.embedder is not None:
             self.info["frames_geometry_only"] += 1
 
-        # 4. track
+        # 4. track (first through frames lost upstream, when a frame period is set)
         t0 = clock()
+        gap = self._missing_frames(stamp)
+        for _ in range(gap):
+            self.tracker.update(Detections3D.empty(), pose=frame.pose)
         tracks = self.tracker.update(dets, pose=frame.pose)
         lat["track"] = clock() - t0
 
@@ -198,6 +208,18 @@ class Pipeline:
         self._last_stamp = stamp
         return FrameResult(index, stamp, tracks, dets, {k: 1000.0 * v for k, v in lat.items()},
                            status == "used", status)
+
+    def _missing_frames(self, stamp: float) -> int:
+        if not self.frame_period or self._last_stamp is None:
+            return 0
+        k = int(round((stamp - self._last_stamp) / self.frame_period))
+        if k < 2:
+            return 0
+        n = min(k - 1, self.max_gap_frames)
+        self.info["frames_inserted"] += n
+        self._warn_once("gap", f"stamps jumped by {k} frame periods ({self.frame_period * 1000:.0f} ms): the tracker "
+                        f"predicted through {n} missing frame(s) (counted in Pipeline.info['frames_inserted'])")
+        return n
 
     def _appearance_status(self, frame: SensorFrame, dets: Detections3D) -> str:
         if self.embedder is None:

@@ -285,6 +285,7 @@ def percentiles(values_ms) -> dict:
 
 def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", detector=None, embedder=None,
             appearance=None, max_image_delay: float = 0.05, tr_velo_to_cam=None, calib=None, frame_rate: float = 10.0,
+            frame_period: float | None = 0.1,
             observer=None, log=print, run_info: dict | None = None) -> dict:
     """Replay a bag through the pipeline; write the results folder and ``tracks/``. Returns the timing summary."""
     import warnings
@@ -312,11 +313,12 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
         raise ValueError(info.extrinsic_missing or f"{bag_path}: the LiDAR detector needs the LiDAR -> camera transform: "
                          "give --calib FILE")
     pipe = Pipeline(config, calib=info.calib, image_size=info.image_size, detector=detector, embedder=embedder,
-                    appearance=appearance, max_image_delay=max_image_delay)
+                    appearance=appearance, max_image_delay=max_image_delay, frame_period=frame_period or None)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.yaml", yaml.safe_dump(
         {"tracker": config.to_dict(), "run": {"bag": str(bag_path), "topics": topics.__dict__, "sequence": seq_name,
-                                               "max_image_delay": max_image_delay, **(run_info or {})}},
+                                               "max_image_delay": max_image_delay, "frame_period": frame_period,
+                                               **(run_info or {})}},
         sort_keys=False))
     markers = MarkerBuilder(frame_rate=frame_rate)
     tracks_bag = BagWriter(out / "tracks", "mcap")

@@ -57,6 +57,7 @@ _NODE_PARAMS = {
     "sync_slop": 0.05,
     "sync_timeout": 0.2,
     "frame_rate": 10.0,
+    "frame_period": 0.1,  # s; stamp jumps of k >= 2 periods: the tracker predicts through the lost frames (0: off)
     "Tr_velo_to_cam": None,  # 12 numbers, row-major 3x4 (KITTI Tr_velo_to_cam)
     "calib_file": "",
     "reid_model": "",
@@ -248,7 +249,8 @@ class TrackerNode(Node):
 
         self.pipeline = Pipeline(self.config, calib=self.calib, image_size=self.image_size, detector=self.detector,
                                  embedder=self.embedder, appearance=self.appearance,
-                                 max_image_delay=self.sync.slop * 1e-9)
+                                 max_image_delay=self.sync.slop * 1e-9,
+                                 frame_period=float(self.get_parameter("frame_period").value) or None)
         return True
 
     def _process(self, frames) -> None:
