@@ -131,6 +131,14 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
             pub_img.publish(M.serialize(M.image_to_msg(image_of(dets), s), M.IMAGE))
             pub_det.publish(M.serialize(M.detections_to_cloud(dets, s), M.POINTCLOUD2))
             assert spin_until(lambda s=s: s in got, 20), f"no tracks for frame {f}: " + (tmp_path / "node.log").read_text()
+        # an out-of-order frame (the stamp of frame 5 again) is rejected with a message, not tracked
+        n_before = len(got)
+        old = BASE + 5 * 100_000_000
+        pub_img.publish(M.serialize(M.image_to_msg(image_of(scene()[5]), old), M.IMAGE))
+        pub_det.publish(M.serialize(M.detections_to_cloud(scene()[5], old), M.POINTCLOUD2))
+        assert spin_until(lambda: "out-of-order frame stamp" in (tmp_path / "node.log").read_text(), 20)
+        spin_until(lambda: False, 0.5)
+        assert len(got) == n_before
     finally:
         node.destroy_node()
         rclpy.shutdown()
@@ -149,7 +157,7 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
     expected = offline_tracks(cfg, ColorHistogramEmbedder(), info)
     # the node embedded the crops of every frame's image, as the offline pipeline did
     text = (tmp_path / "node.log").read_text()
-    assert f"frames tracked {FRAMES}, dropped 0" in text, text
+    assert f"frames tracked {FRAMES}, dropped 1" in text, text
     assert f"'crops_embedded': {info['crops_embedded']}," in text and info["crops_embedded"] == 2 * FRAMES - len(OCCLUDED)
     assert "'frames_geometry_only': 0" in text
     for f, (a, b) in enumerate(zip(tables, expected, strict=True)):
