@@ -154,3 +154,24 @@ def test_lidar_extrinsic_from_tf_static_or_a_clear_error(sim_bag, tmp_path, caps
     assert rc == 2 and "no static transform camera <- velodyne (camera info frame <- cloud frame) on /tf_static " \
                        "(it has: none); give --calib FILE" in err, err
     assert not (tmp_path / "o").exists()
+
+
+def test_bag_with_a_duplicate_stamp_rejects_that_frame(tmp_path):
+    import json
+
+    from reidmot.data.detections import Detections3D
+    from reidmot.ros.bag import run_bag
+    from reidmot.tracking.config import get_preset
+
+    d = Detections3D(np.array([[1.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75]]), scores=[5.0], boxes2d=[[500, 100, 540, 200]])
+    w = BagWriter(tmp_path / "dup", "sqlite3")
+    for i, s in enumerate((0, 0, 100_000_000, 200_000_000)):
+        w.write("/dets", M.POINTCLOUD2, M.detections_to_cloud(d, s), i + 1)  # log times increase; stamp 0 twice
+    w.close()
+    with pytest.warns(UserWarning, match=r"/dets: duplicate frame stamp 0\.000000000 s"):
+        timing = run_bag(tmp_path / "dup", BagTopics(detections="/dets"), get_preset("paper").replace(min_hits=1),
+                         tmp_path / "out", log=lambda s: None)
+    assert timing["frames"] == 3 and timing["frames_rejected"] == 1
+    rows = (tmp_path / "out" / "data" / "0000.txt").read_text().splitlines()
+    assert [r.split()[:2] for r in rows] == [["0", "1"], ["1", "1"], ["2", "1"]]
+    assert json.loads((tmp_path / "out" / "timing.json").read_text())["frames_rejected"] == 1
