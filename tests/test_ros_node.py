@@ -84,7 +84,7 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
 
     log = open(tmp_path / "node.log", "w")  # noqa: SIM115
     node_proc = subprocess.Popen(
-        [sys.executable, "-m", "reidmot.cli", "ros2", "--ros-args", "-p", "input_reliability:=reliable",
+        [sys.executable, "-m", "reidmot.cli", "ros2", "--fastdds-profile", "--ros-args", "-p", "input_reliability:=reliable",
          "-p", f"image_topic:={NS}/image", "-p", f"camera_info_topic:={NS}/info", "-p", f"detections_topic:={NS}/dets",
          "-p", f"markers_topic:={NS}/markers", "-p", f"tracks_topic:={NS}/tracks",
          "-p", "max_age:=12", "-p", "ego_motion:=false", "-p", "sync_timeout:=5.0", "-p", "association:=two_step",
