@@ -182,6 +182,7 @@ class BagFrames:
     skipped: list = field(default_factory=list)
     extrinsic: str | None = None  # where the LiDAR -> camera transform came from
     extrinsic_missing: str | None = None  # why it is unknown (the detector refuses to run then)
+    close: object = None  # closes the bag (iterating the frames to the end does it too)
 
 
 def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, tr_velo_to_cam=None,
@@ -214,32 +215,42 @@ def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, 
     conns = {c.topic: c for c in reader.connections}
 
     def first(topic):
-        for conn, _, raw in reader.messages(connections=[conns[topic]]):
-            return M.deserialize(raw, conn.msgtype)
-        return None
+        gen = reader.messages(connections=[conns[topic]])
+        try:
+            for conn, _, raw in gen:
+                return M.deserialize(raw, conn.msgtype)
+            return None
+        finally:
+            gen.close()
 
-    if calib is None and topics.camera_info is not None:
-        cam_info = first(topics.camera_info)
-        tr = tr_velo_to_cam
-        info.extrinsic = "given" if tr is not None else None
-        if tr is None and topics.lidar is not None:
-            # LiDAR -> camera: the static transform between the cloud's frame and the camera's frame
-            parent, child = cam_info.header.frame_id, first(topics.lidar).header.frame_id
-            transforms = []
-            if topics.tf_static in conns:
-                for conn, _, raw in reader.messages(connections=[conns[topics.tf_static]]):
-                    transforms.extend(M.deserialize(raw, conn.msgtype).transforms)
-            tr = M.find_transform(transforms, parent, child)
-            if tr is not None:
-                info.extrinsic = f"{topics.tf_static}: {parent} <- {child}"
-            else:
-                have = ", ".join(f"{t.header.frame_id} <- {t.child_frame_id}" for t in transforms) or "none"
-                info.extrinsic_missing = (f"{bag_path}: no static transform {parent} <- {child} (camera info frame <- "
-                                          f"cloud frame) on {topics.tf_static} (it has: {have}); give --calib FILE")
-        info.calib, info.image_size = M.calibration_from_camera_info(cam_info, tr)
-    elif calib is not None:
-        info.calib = calib
-        info.extrinsic = "calibration file"
+    info.close = reader.close  # for a caller that stops before iterating the frames
+
+    try:
+        if calib is None and topics.camera_info is not None:
+            cam_info = first(topics.camera_info)
+            tr = tr_velo_to_cam
+            info.extrinsic = "given" if tr is not None else None
+            if tr is None and topics.lidar is not None:
+                # LiDAR -> camera: the static transform between the cloud's frame and the camera's frame
+                parent, child = cam_info.header.frame_id, first(topics.lidar).header.frame_id
+                transforms = []
+                if topics.tf_static in conns:
+                    for conn, _, raw in reader.messages(connections=[conns[topics.tf_static]]):
+                        transforms.extend(M.deserialize(raw, conn.msgtype).transforms)
+                tr = M.find_transform(transforms, parent, child)
+                if tr is not None:
+                    info.extrinsic = f"{topics.tf_static}: {parent} <- {child}"
+                else:
+                    have = ", ".join(f"{t.header.frame_id} <- {t.child_frame_id}" for t in transforms) or "none"
+                    info.extrinsic_missing = (f"{bag_path}: no static transform {parent} <- {child} (camera info frame <- "
+                                              f"cloud frame) on {topics.tf_static} (it has: {have}); give --calib FILE")
+            info.calib, info.image_size = M.calibration_from_camera_info(cam_info, tr)
+        elif calib is not None:
+            info.calib = calib
+            info.extrinsic = "calibration file"
+    except Exception:
+        reader.close()
+        raise
     wanted = [conns[t] for t in (topics.driving, topics.image, topics.pose) if t is not None]
     slop = int(round(max_image_delay * 1e9))
 
@@ -283,6 +294,18 @@ def percentiles(values_ms) -> dict:
             "mean": float(a.mean())}
 
 
+def _check_replay(bag_path, info: BagFrames, config, detector, embedder) -> None:
+    """Refuse, before any work, a replay that needs a calibration or an extrinsic the bag does not give."""
+    if info.calib is None and (config.box2d_source != "detection" or embedder is not None or detector is not None):
+        what = ("box2d_source=" + repr(config.box2d_source)) if config.box2d_source != "detection" else (
+            "the ReID branch" if embedder is not None else "the LiDAR detector")
+        raise ValueError(f"{bag_path}: {what} needs the camera calibration: give --camera-info-topic "
+                         "(sensor_msgs/CameraInfo) or --calib FILE")
+    if detector is not None and info.extrinsic is None:
+        raise ValueError(info.extrinsic_missing or f"{bag_path}: the LiDAR detector needs the LiDAR -> camera transform: "
+                         "give --calib FILE")
+
+
 def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", detector=None, embedder=None,
             appearance=None, max_image_delay: float = 0.05, tr_velo_to_cam=None, calib=None, frame_rate: float = 10.0,
             frame_period: float | None = 0.1,
@@ -304,14 +327,11 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
 
     out = Path(out)
     info, frames = read_bag_frames(bag_path, topics, max_image_delay, tr_velo_to_cam, calib)
-    if info.calib is None and (config.box2d_source != "detection" or embedder is not None or detector is not None):
-        what = ("box2d_source=" + repr(config.box2d_source)) if config.box2d_source != "detection" else (
-            "the ReID branch" if embedder is not None else "the LiDAR detector")
-        raise ValueError(f"{bag_path}: {what} needs the camera calibration: give --camera-info-topic "
-                         "(sensor_msgs/CameraInfo) or --calib FILE")
-    if detector is not None and info.extrinsic is None:
-        raise ValueError(info.extrinsic_missing or f"{bag_path}: the LiDAR detector needs the LiDAR -> camera transform: "
-                         "give --calib FILE")
+    try:
+        _check_replay(bag_path, info, config, detector, embedder)
+    except ValueError:
+        info.close()
+        raise
     pipe = Pipeline(config, calib=info.calib, image_size=info.image_size, detector=detector, embedder=embedder,
                     appearance=appearance, max_image_delay=max_image_delay, frame_period=frame_period or None)
     out.mkdir(parents=True, exist_ok=True)
