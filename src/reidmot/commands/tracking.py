@@ -279,9 +279,9 @@ def _run_track(args, before_commit=None) -> dict:
 
     rec = None
     if getattr(args, "rerun", None):
-        from reidmot.viz.rerun_log import RerunLogger
+        from reidmot.viz import rerun_logger
 
-        rec = RerunLogger(args.rerun, app_id="reidmot run")
+        rec = rerun_logger(args.rerun, app_id="reidmot run")
     timing = track_run(settings, cfg, args.out, detector=detector, frame_hook_factory=hook_factory,
                        resume=args.resume, progress=show_progress(args), before_commit=commit,
                        on_checked=lambda checked: _print_config(cfg, checked, settings.classes),

@@ -64,6 +64,13 @@ class BagWriter:
             conn = self._conns[topic] = self._w.add_connection(topic, typename, typestore=M.TYPESTORE)
         self._w.write(conn, int(stamp_ns), M.serialize(msg, typename))
 
+    def abort(self) -> None:
+        """Drop what was written (nothing appears at ``path``)."""
+        try:
+            self._w.close()
+        finally:
+            shutil.rmtree(self._tmp.parent, ignore_errors=True)
+
     def close(self) -> Path:
         self._w.close()
         if self.path.exists():
@@ -173,6 +180,9 @@ class BagFrames:
     calib: object | None = None
     image_size: tuple | None = None
     skipped: list = field(default_factory=list)
+    extrinsic: str | None = None  # where the LiDAR -> camera transform came from
+    extrinsic_missing: str | None = None  # why it is unknown (the detector refuses to run then)
+    close: object = None  # closes the bag (iterating the frames to the end does it too)
 
 
 def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, tr_velo_to_cam=None,
@@ -186,6 +196,10 @@ def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, 
     bag_path = Path(bag_path)
     if not bag_path.exists():
         raise FileNotFoundError(f"bag not found: {bag_path}")
+    if bag_path.is_file():  # the .mcap / .db3 inside a rosbag2 folder
+        if not (bag_path.parent / "metadata.yaml").is_file():
+            raise ValueError(f"{bag_path}: give the rosbag2 folder (with metadata.yaml), not a lone storage file")
+        bag_path = bag_path.parent
     reader = Reader(bag_path)
     reader.open()
     available = {c.topic: c.msgtype for c in reader.connections}
@@ -201,19 +215,42 @@ def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, 
     conns = {c.topic: c for c in reader.connections}
 
     def first(topic):
-        for conn, _, raw in reader.messages(connections=[conns[topic]]):
-            return M.deserialize(raw, conn.msgtype)
-        return None
+        gen = reader.messages(connections=[conns[topic]])
+        try:
+            for conn, _, raw in gen:
+                return M.deserialize(raw, conn.msgtype)
+            return None
+        finally:
+            gen.close()
 
-    if calib is None and topics.camera_info is not None:
-        tr = tr_velo_to_cam
-        if tr is None and topics.tf_static in conns:
-            tf = first(topics.tf_static)
-            for t in tf.transforms:
-                tr = M.transform_matrix(t)
-        info.calib, info.image_size = M.calibration_from_camera_info(first(topics.camera_info), tr)
-    elif calib is not None:
-        info.calib = calib
+    info.close = reader.close  # for a caller that stops before iterating the frames
+
+    try:
+        if calib is None and topics.camera_info is not None:
+            cam_info = first(topics.camera_info)
+            tr = tr_velo_to_cam
+            info.extrinsic = "given" if tr is not None else None
+            if tr is None and topics.lidar is not None:
+                # LiDAR -> camera: the static transform between the cloud's frame and the camera's frame
+                parent, child = cam_info.header.frame_id, first(topics.lidar).header.frame_id
+                transforms = []
+                if topics.tf_static in conns:
+                    for conn, _, raw in reader.messages(connections=[conns[topics.tf_static]]):
+                        transforms.extend(M.deserialize(raw, conn.msgtype).transforms)
+                tr = M.find_transform(transforms, parent, child)
+                if tr is not None:
+                    info.extrinsic = f"{topics.tf_static}: {parent} <- {child}"
+                else:
+                    have = ", ".join(f"{t.header.frame_id} <- {t.child_frame_id}" for t in transforms) or "none"
+                    info.extrinsic_missing = (f"{bag_path}: no static transform {parent} <- {child} (camera info frame <- "
+                                              f"cloud frame) on {topics.tf_static} (it has: {have}); give --calib FILE")
+            info.calib, info.image_size = M.calibration_from_camera_info(cam_info, tr)
+        elif calib is not None:
+            info.calib = calib
+            info.extrinsic = "calibration file"
+    except Exception:
+        reader.close()
+        raise
     wanted = [conns[t] for t in (topics.driving, topics.image, topics.pose) if t is not None]
     slop = int(round(max_image_delay * 1e9))
 
@@ -257,8 +294,21 @@ def percentiles(values_ms) -> dict:
             "mean": float(a.mean())}
 
 
+def _check_replay(bag_path, info: BagFrames, config, detector, embedder) -> None:
+    """Refuse, before any work, a replay that needs a calibration or an extrinsic the bag does not give."""
+    if info.calib is None and (config.box2d_source != "detection" or embedder is not None or detector is not None):
+        what = ("box2d_source=" + repr(config.box2d_source)) if config.box2d_source != "detection" else (
+            "the ReID branch" if embedder is not None else "the LiDAR detector")
+        raise ValueError(f"{bag_path}: {what} needs the camera calibration: give --camera-info-topic "
+                         "(sensor_msgs/CameraInfo) or --calib FILE")
+    if detector is not None and info.extrinsic is None:
+        raise ValueError(info.extrinsic_missing or f"{bag_path}: the LiDAR detector needs the LiDAR -> camera transform: "
+                         "give --calib FILE")
+
+
 def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", detector=None, embedder=None,
             appearance=None, max_image_delay: float = 0.05, tr_velo_to_cam=None, calib=None, frame_rate: float = 10.0,
+            frame_period: float | None = 0.1,
             observer=None, log=print, run_info: dict | None = None) -> dict:
     """Replay a bag through the pipeline; write the results folder and ``tracks/``. Returns the timing summary."""
     import warnings
@@ -277,23 +327,25 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
 
     out = Path(out)
     info, frames = read_bag_frames(bag_path, topics, max_image_delay, tr_velo_to_cam, calib)
-    if info.calib is None and (config.box2d_source != "detection" or embedder is not None or detector is not None):
-        what = ("box2d_source=" + repr(config.box2d_source)) if config.box2d_source != "detection" else (
-            "the ReID branch" if embedder is not None else "the LiDAR detector")
-        raise ValueError(f"{bag_path}: {what} needs the camera calibration: give --camera-info-topic "
-                         "(sensor_msgs/CameraInfo) or --calib FILE")
+    try:
+        _check_replay(bag_path, info, config, detector, embedder)
+    except ValueError:
+        info.close()
+        raise
     pipe = Pipeline(config, calib=info.calib, image_size=info.image_size, detector=detector, embedder=embedder,
-                    appearance=appearance, max_image_delay=max_image_delay)
+                    appearance=appearance, max_image_delay=max_image_delay, frame_period=frame_period or None)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.yaml", yaml.safe_dump(
         {"tracker": config.to_dict(), "run": {"bag": str(bag_path), "topics": topics.__dict__, "sequence": seq_name,
-                                               "max_image_delay": max_image_delay, **(run_info or {})}},
+                                               "max_image_delay": max_image_delay, "frame_period": frame_period,
+                                               **(run_info or {})}},
         sort_keys=False))
     markers = MarkerBuilder(frame_rate=frame_rate)
     tracks_bag = BagWriter(out / "tracks", "mcap")
     rows, per_frame = [], {k: [] for k in (*STAGES, "total")}
     index = 0
     t0 = time.perf_counter()
+    done = False
     try:
         for frame in frames:
             frame.index = index
@@ -314,8 +366,12 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
                              M.table_to_cloud(M.tracks_to_table(res.tracks), M.TRACK_FIELDS, s), s)
             if observer is not None:
                 observer(res, frame, pipe)
+        done = True
     finally:
-        tracks_bag.close()
+        if done:
+            tracks_bag.close()
+        else:
+            tracks_bag.abort()
     wall = time.perf_counter() - t0
     rows = filter_by_mean_score(rows, config.post_min_mean_score)
     rows = drop_rows_without_box2d(rows)
@@ -326,4 +382,10 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
     atomic_write_json(out / "timing.json", timing)
     log(f"replayed {index} frames of {bag_path} ({len(info.skipped)} rejected) in {wall:.1f} s; "
         f"results {out / 'data' / (seq_name + '.txt')}, tracks bag {out / 'tracks'}")
+    pi = pipe.info
+    if embedder is not None:
+        log(f"appearance: {pi['crops_embedded']} crops embedded; frames on geometry alone: {pi['frames_geometry_only']} "
+            f"(no image {pi['images_missing']}, image too far in time {pi['images_stale']})")
+    total = timing["latency_ms"]["total"]
+    log(f"latency per frame: p50 {total['p50']:.1f} ms, p95 {total['p95']:.1f} ms, max {total['max']:.1f} ms")
     return timing
