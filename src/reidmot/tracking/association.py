@@ -212,7 +212,9 @@ def associate(
     aff = geometry_affinity(det_boxes, trk_boxes, config.geometry_metric)
     thr = config.geometry_threshold
     if similarity is None:  # no appearance at all: every strategy is the geometry-only one
-        return _flag_appearance_only(_geometric_stage(config, aff), aff, thr), aff
+        matches = _geometric_stage(config, aff)  # every kept pair passed the geometry threshold
+        matches.appearance_only = np.zeros(len(matches.pairs), dtype=bool)
+        return matches, aff
     if callable(similarity):
         if config.association == "two_step":
             matches = _geometric_stage(config, aff)
