@@ -44,6 +44,8 @@ MUTANTS = [
      "solve(cost, feasible, config.matcher), aff, thr), aff\n\n    # 3", TRK, "before_the_assignment"),
     ("gated solver: infeasible cost too small", TR + "association.py", "big = (hi - lo + 1.0) * (min(sub.shape) + 1)",
      "big = hi - lo + 0.01", TRK, "most_feasible"),
+    ("gated greedy visits infeasible pairs", TR + "association.py", "order = np.flatnonzero(sub_ok.ravel())",
+     "order = np.arange(sub_ok.size)", TRK, "solve_gated_greedy"),
     ("geometry_gating option ignored", TR + "association.py", 'if config.geometry_gating == "before":', "if False:",
      TRK, "geometry_gating"),
     ("wsum geometric gate ignored", TR + "association.py", "np.where(has_sim, (aff >= geo_gate) & may_recover,",

@@ -460,3 +460,18 @@ def test_recovery_only_for_confirmed_tracks_when_asked():
         tr.update(dets(ped(0, 10), emb=e))
     tr.update(dets(ped(4, 10), emb=e))
     assert tr.ids.tolist() == [1] and tr.last_matches.stage.tolist() == [1]
+
+
+def test_solve_gated_greedy_visits_only_feasible_pairs():
+    from reidmot.tracking.association import solve_gated
+
+    cost = np.array([[0.1, 0.2], [0.15, 0.9]])
+    ok = np.array([[False, True], [True, True]])
+    # ungated greedy would take (0, 0) first; gated it never sees it and takes (1, 0), then (0, 1)
+    assert sorted(map(tuple, solve_gated(cost, ok, "greedy").pairs)) == [(0, 1), (1, 0)]
+    rng = np.random.default_rng(5)
+    for _ in range(100):  # with a cost bound as the feasibility, gated greedy equals AB3DMOT's greedy rule
+        n, m = (int(v) for v in rng.integers(1, 6, 2))
+        c = rng.uniform(0, 1, (n, m))
+        gated, rule = solve_gated(c, c <= 0.5, "greedy"), solve(c, 0.5, "greedy")
+        assert sorted(map(tuple, gated.pairs)) == sorted(map(tuple, rule.pairs))
