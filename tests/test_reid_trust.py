@@ -414,6 +414,7 @@ def test_end_to_end_time_includes_the_detector(small_dataset, tmp_path):
             _time.sleep(0.08)
             return read_detections(det / f"{seq.name}.txt", classes=("Pedestrian",), max_frame=len(frames) - 1)
 
+    (root / "training" / "velodyne" / "0000").mkdir(parents=True, exist_ok=True)  # the run checks the scans exist
     settings = RunSettings(kitti_root=str(root), detections=None, split="0000")
     t = track_run(settings, get_preset("paper"), tmp_path / "d", detector=SlowDetector(), progress=False)
     per_frame_detect = 1000 * 0.08 / t["frames"]

@@ -403,7 +403,7 @@ def test_wsum_default_gates_never_match_a_detection_10m_away(base):
     m, _ = associate(cfg, np.array([ped(0.2, 10)]), trk, np.array([[0.5]]))
     assert m.pairs.tolist() == [[0, 0]]  # a plausible geometric match is kept
     # through the tracker: a person seen 5 frames, then a look-alike 10 m away starts a new track
-    tr = Tracker(cfg.replace(min_hits=1, box2d_source="detection"))
+    tr = Tracker(cfg.replace(min_hits=1, box2d_source="detection", output_min_score=None, birth_min_score=None))
     e = unit([[1.0, 0.0]])
     for _ in range(5):
         tr.update(dets(ped(0, 10), emb=e))

@@ -34,7 +34,8 @@ def _missing_dependency(name: str, dependency: str):
 
     def run(args) -> int:
         print(f"reidmot {name}: needs '{dependency}', which is not installed: "
-              f"pip install -e '.[{extra}]' (or: make test, which installs it; see the README)", file=sys.stderr)
+              f"pip install 'reidmot[{extra}]' (from a checkout: pip install -e '.[{extra}]', or make test; "
+              "see the README)", file=sys.stderr)
         return 2
 
     return run

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import rosbags  # noqa: F401  (the optional extra: a missing one is reported by cli.py)
 
+from reidmot.commands.tracking import add_reid_arguments
 from reidmot.tracking.config import PRESETS
 
 
@@ -20,12 +21,8 @@ def add_tracker_arguments(p: argparse.ArgumentParser) -> None:
     a = p.add_argument_group("appearance (ReID)")
     a.add_argument("--assoc", choices=("giou", "emb", "wsum", "two_step"), help="association strategy")
     a.add_argument("--memory", choices=("window", "cma", "ema"), help="appearance memory")
-    a.add_argument("--emb-threshold", type=float)
-    a.add_argument("--reid-model", help="ReID model (osnet_x0_25, color_histogram, a checkpoint or .onnx)")
-    a.add_argument("--reid-weights", help="ReID weights file")
-    a.add_argument("--reid-backend", default="torch", choices=("torch", "onnx"))
-    a.add_argument("--reid-dim", type=int, default=None)
-    a.add_argument("--device", default="cpu")
+    add_reid_arguments(a)  # the same ReID options (and checks) as track/run
+    a.add_argument("--device", default="cpu", help="torch device for the ReID network and the detector (cpu, cuda)")
     d = p.add_argument_group("detector")
     d.add_argument("--detector", default="none", choices=("none", "pointpillars"),
                    help="pointpillars: detect in the LiDAR topic (else the detections topic is used)")
@@ -39,21 +36,24 @@ def add_tracker_arguments(p: argparse.ArgumentParser) -> None:
 
 def build_components(args):
     """``(config, detector, embedder, appearance settings, info)`` from the shared arguments."""
-    from reidmot.commands.tracking import config_from_args
-    from reidmot.online.appearance import AppearanceSettings
+    from reidmot.commands.tracking import appearance_settings_from_args, config_from_args
+    from reidmot.online.appearance import AppearanceSettings, resolve_emb_threshold
 
     cfg = config_from_args(args)
     info = {}
     detector = embedder = None
-    app = AppearanceSettings(model=args.reid_model or "none", weights=args.reid_weights, backend=args.reid_backend,
-                             embedding_dim=args.reid_dim, device=args.device)
+    app = AppearanceSettings(model="none")
     if args.reid_model:
         if not cfg.uses_appearance:
             print(f"note: --reid-model with association {cfg.association!r}: embeddings are computed but unused")
         from reidmot.online.appearance import EmbedderFactory
+        from reidmot.reid.weights import check_trained
 
+        app = appearance_settings_from_args(args, None)
+        check_trained(app.model, app.weights, app.allow_untrained, warn=print)  # refuse a random network first
         embedder = EmbedderFactory(app).get()
         info["reid"] = app.describe()
+    cfg = resolve_emb_threshold(cfg, app if args.reid_model else None, embedder)
     if args.detector == "pointpillars":
         from reidmot.detection.detector import PointPillarsDetector
 
@@ -143,9 +143,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="bag folder to write")
     p.add_argument("--detections", default=None, help="detection file of the sequence (written as detections)")
     p.add_argument("--poses", default=None, help="pose file of the sequence (written as odometry)")
-    p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
+    p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"), help="bag storage format (default: mcap)")
     p.add_argument("--frames", type=int, default=None, help="first N frames only")
-    p.add_argument("--no-images", action="store_true")
-    p.add_argument("--no-lidar", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--no-images", action="store_true", help="leave the camera images out of the bag")
+    p.add_argument("--no-lidar", action="store_true", help="leave the LiDAR scans out of the bag")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_from_kitti)

@@ -231,12 +231,12 @@ def _run_track(args, before_commit=None) -> dict:
         classes=tuple(c.strip() for c in args.classes.split(",")), min_score=args.min_score, poses=args.poses,
         score_scale=args.detector_score_format if args.detector == "pointpillars" else args.score_scale,
     )
+    detector = None
+    _check_torch_inputs(args, cfg)
     if args.detector == "file":
         from reidmot.data.detections import detection_folders
 
         detection_folders(settings.detections, settings.classes)  # a missing class folder fails before any work
-    detector = None
-    _check_torch_inputs(args, cfg)
     if args.detector == "pointpillars":
         from reidmot.detection.detector import PointPillarsDetector
 

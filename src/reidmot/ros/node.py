@@ -62,7 +62,9 @@ _NODE_PARAMS = {
     "calib_file": "",
     "reid_model": "",
     "reid_weights": "",
-    "reid_backend": "onnx",
+    "reid_backend": "auto",
+    "reid_threads": 1,
+    "allow_untrained": False,  # a ReID model without trained weights is refused unless this is set (timing only)
     "checkpoint": "",
 }
 
@@ -122,10 +124,17 @@ class TrackerNode(Node):
         self.appearance = None
         if p("reid_model").value:
             from reidmot.online.appearance import AppearanceSettings, EmbedderFactory
+            from reidmot.reid.weights import check_trained
 
             self.appearance = AppearanceSettings(model=p("reid_model").value, weights=p("reid_weights").value or None,
-                                                 backend=p("reid_backend").value)
+                                                 backend=p("reid_backend").value,
+                                                 num_threads=int(p("reid_threads").value),
+                                                 allow_untrained=bool(p("allow_untrained").value))
+            check_trained(self.appearance.model, self.appearance.weights, self.appearance.allow_untrained)
             self.embedder = EmbedderFactory(self.appearance).get()
+        from reidmot.online.appearance import resolve_emb_threshold
+
+        self.config = resolve_emb_threshold(self.config, self.appearance, self.embedder)  # "auto": calibrated
         det_topic, lidar_topic = p("detections_topic").value or None, p("lidar_topic").value or None
         if (det_topic is None) == (lidar_topic is None):
             raise ValueError("set exactly one of the parameters detections_topic (precomputed 3D detections) and "

@@ -341,8 +341,14 @@ def coerce_field(cls, name: str, value, where: str = ""):
     options = _type_options(hints[name])
     choices = FIELD_CHOICES.get(name)
     text = value.strip() if isinstance(value, str) else None
-    if dict in options and isinstance(value, dict):  # per_class: its entries are checked by TrackerConfig itself
-        return value
+    if dict in options:  # per_class: a mapping (YAML, or YAML text from --set); entries checked by TrackerConfig
+        if text is not None:
+            try:
+                value = yaml.safe_load(text)
+            except yaml.YAMLError:
+                value = None
+        if isinstance(value, dict):
+            return value
     for o in options:  # exact values first: None, literals, the right Python type
         if o is type(None) and (value is None or (text is not None and text.lower() in _NULL_WORDS)):
             return None
