@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import typing
 
 import numpy as np
 import rclpy
@@ -40,7 +39,7 @@ from visualization_msgs.msg import MarkerArray
 from reidmot.ros import messages as M
 from reidmot.ros.markers import MarkerBuilder
 from reidmot.ros.sync import FrameSync
-from reidmot.tracking.config import TrackerConfig, get_preset
+from reidmot.tracking.config import TrackerConfig, coerce_field, get_preset
 
 _NODE_PARAMS = {
     "preset": "default",
@@ -69,13 +68,6 @@ _NODE_PARAMS = {
 }
 
 
-def _field_kind(f: dataclasses.Field) -> type:
-    hints = typing.get_type_hints(TrackerConfig)
-    t = hints[f.name]
-    args = [a for a in typing.get_args(t) if a is not type(None)] or [t]
-    return args[0]
-
-
 def config_from_parameters(get) -> TrackerConfig:
     """TrackerConfig from ``get(name) -> value or None`` (None: keep the preset's value)."""
     cfg = get_preset(get("preset") or "default")
@@ -86,12 +78,21 @@ def config_from_parameters(get) -> TrackerConfig:
         v = get(f.name)
         if v is None:
             continue
-        if isinstance(v, str) and v.lower() in ("none", "null", ""):
+        if isinstance(v, str) and not v.strip() and f.name != "per_class":
             changes[f.name] = None
             continue
-        kind = _field_kind(f)
-        changes[f.name] = kind(v) if kind in (int, float, bool) and not isinstance(v, str) else v
+        # the same type check as --set and YAML (per_class travels as YAML text: ROS has no mapping parameter)
+        changes[f.name] = coerce_field(TrackerConfig, f.name, v, where="ROS parameter ")
     return cfg.replace(**changes) if changes else cfg
+
+
+def _parameter_default(value):
+    """A TrackerConfig value as a ROS parameter value (mappings as YAML text)."""
+    if isinstance(value, dict):
+        import yaml
+
+        return yaml.safe_dump(value, default_flow_style=True).strip()
+    return value
 
 
 class TrackerNode(Node):
@@ -103,7 +104,7 @@ class TrackerNode(Node):
         preset = get_preset(self.get_parameter("preset").value or "default")
         for f in dataclasses.fields(TrackerConfig):
             if f.name != "name":
-                self.declare_parameter(f.name, overrides.get(f.name, getattr(preset, f.name)), dyn)
+                self.declare_parameter(f.name, _parameter_default(overrides.get(f.name, getattr(preset, f.name))), dyn)
         p = self.get_parameter
         self.config = config_from_parameters(lambda n: p(n).value)
         self.get_logger().info(f"tracker: {self.config.to_dict()}")
