@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 def cmd_grid(args) -> int:
     from reidmot.online.appearance import AppearanceSettings
@@ -24,14 +26,31 @@ def cmd_grid(args) -> int:
 
 
 def cmd_simulated(args) -> int:
+    if args.config or args.quick:
+        return _cmd_simulated_grid(args)
+    if args.backend != "local" or args.address or args.seeds:
+        raise ValueError("--backend, --address and --seeds belong to the multi-seed study: give --config FILE or --quick")
     from reidmot.study.simulated import run_simulated_study
 
-    run_simulated_study(args.out, scenario=args.scenario, frames=args.frames,
+    run_simulated_study(args.out, scenario=args.scenario, frames=args.frames or 150,
                         test_seeds=[int(s) for s in args.test_seeds.split(",")],
                         train_seeds=[int(s) for s in args.train_seeds.split(",")], reid_model=args.reid_model,
                         reid_weights=args.reid_weights, embedding_dim=args.reid_dim, epochs=args.epochs,
                         memories=args.memory.split(","), windows=[int(n) for n in args.window.split(",")],
                         preset=args.preset)
+    return 0
+
+
+def _cmd_simulated_grid(args) -> int:
+    from reidmot.study.simulated import load_study_config, run_study
+
+    seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else None
+    cfg = load_study_config(args.config, quick=args.quick, overrides={"frames": args.frames, "seeds": seeds})
+    data = run_study(cfg, args.out, backend=args.backend, workers=args.workers, address=args.address,
+                     sim_cache=args.sim_cache, embed_cache=args.embed_cache, progress=not args.no_progress)
+    print((Path(args.out) / "study_differences.md").read_text())
+    print(f"tables: {args.out}/study_cells.md/.csv, study_differences.md/.csv, study.json "
+          f"({len(data['cells'])} cell rows, {len(data['differences'])} paired differences)")
     return 0
 
 
@@ -88,7 +107,18 @@ def register(sub) -> None:
     s = ss.add_parser("simulated", help="train ReID on simulated crops, then the grid on held-out simulated scenes")
     s.add_argument("--out", required=True, help="output folder (one results folder per row, the table as Markdown)")
     s.add_argument("--scenario", default="long_occlusion", help="simulated scenario")
-    s.add_argument("--frames", type=int, default=150, help="frames per simulated sequence")
+    s.add_argument("--config", help="multi-seed study: YAML file of scenarios × seeds × rows (see docs/study.md)")
+    s.add_argument("--quick", action="store_true",
+        help="multi-seed study: the built-in quick grid (2 scenarios × 3 seeds, colour histogram); --config overrides it")
+    s.add_argument("--backend", default="local", choices=("local", "ray"),
+        help="multi-seed study: local process pool (default) or Ray tasks (pip install -e '.[study]')")
+    s.add_argument("--address", help="multi-seed study, --backend ray: address of an existing Ray cluster")
+    s.add_argument("--workers", type=int, default=1, help="multi-seed study: parallel tasks (default 1: in this process)")
+    s.add_argument("--seeds", help="multi-seed study: comma-separated test seeds (overrides the config)")
+    s.add_argument("--sim-cache", help="multi-seed study: folder of simulated sequences to reuse (default OUT/sim)")
+    s.add_argument("--embed-cache", help="multi-seed study: embedding cache folder (default OUT/embed-cache)")
+    s.add_argument("--no-progress", action="store_true", help="multi-seed study: no progress bar")
+    s.add_argument("--frames", type=int, help="frames per simulated sequence (default 150; overrides the config)")
     s.add_argument("--test-seeds", default="100,101", help="comma-separated seeds of the held-out test sequences")
     s.add_argument("--train-seeds", default="200,201,202",
         help="comma-separated seeds of the sequences the ReID network is trained on")

@@ -9,32 +9,40 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from reidmot.online.appearance import AppearanceSettings
-from reidmot.online.run import RunSettings
+from reidmot.online.run import RunSettings, track_run
 from reidmot.study.grid import format_markdown, run_grid, strategy_memory_grid
-from reidmot.tracking.config import get_preset
+from reidmot.tracking.config import TrackerConfig, get_preset
 
 
-def simulate_sequences(root: Path, scenario: str, frames: int, seeds, images=True, lidar=False) -> Path:
+def simulate_sequences(root: Path, scenario: str, frames: int, seeds, images=True, lidar=False, first: int = 0,
+                       progress: bool = True) -> Path:
     from reidmot.sim import simulate
 
     for i, seed in enumerate(seeds):
-        simulate(scenario, frames, seed, root, seq_name=f"{i:04d}", images=images, lidar=lidar, progress=True)
+        simulate(scenario, frames, seed, root, seq_name=f"{first + i:04d}", images=images, lidar=lidar,
+                 progress=progress)
     return root
 
 
 def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model: str = "resnet18",
-                            embedding_dim: int = 128, epochs: int = 6, input_size=(128, 64)) -> str:
-    """Simulate training sequences, export crops, train; returns the best checkpoint path."""
+                            embedding_dim: int = 128, epochs: int = 6, input_size=(128, 64),
+                            recipe: str = "strong_baseline", extra_scenarios=()) -> str:
+    """Simulate training sequences (``scenario`` and any ``extra_scenarios``, each with every seed), export
+    their crops (20 % of the identities held out as the validation query/gallery that picks the best epoch),
+    train with the ``recipe`` preset; returns the best checkpoint path."""
     from reidmot.reid.training import TrainConfig, train
     from reidmot.sim import export_reid_crops
 
-    sim_root = simulate_sequences(out / "train_sim", scenario, frames, seeds, images=True)
+    sim_root = out / "train_sim"
+    for j, sc in enumerate((scenario, *extra_scenarios)):
+        simulate_sequences(sim_root, sc, frames, seeds, images=True, first=j * len(seeds), progress=False)
     crops = out / "train_crops"
     export_reid_crops(sim_root, crops, test_fraction=0.2)
-    cfg = TrainConfig.from_preset("strong_baseline", data=str(crops), out_dir=str(out / "reid"), model=model,
+    cfg = TrainConfig.from_preset(recipe, data=str(crops), out_dir=str(out / "reid"), model=model,
                                   embedding_dim=embedding_dim, epochs=epochs, input_size=input_size,
                                   warmup_epochs=1, batch_size=32, device="cpu", progress=True)
     res = train(cfg)
@@ -66,3 +74,357 @@ def run_simulated_study(out, scenario: str = "long_occlusion", frames: int = 150
     log(format_markdown(results, title=f"{scenario}: {len(test_seeds)} sequences × {frames} frames, "
                                       f"ReID {reid_model} ({reid_weights}), base preset {preset}"))
     return results
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The multi-seed study (issue 11): scenarios × seeds × rows (association × memory × model), one cell per
+# (scenario, seed, row), run by reidmot.study.engine (local process pool or Ray), resumable, with bootstrap
+# intervals and paired differences to the geometry row (reidmot.study.tables).
+# ---------------------------------------------------------------------------------------------------------
+
+#: ``--quick``: 2 scenarios × 3 seeds, the colour-histogram descriptor (no training): minutes on a laptop.
+QUICK_CONFIG: dict = {
+    "name": "quick",
+    "frames": 30,
+    "scenarios": ["crossing", "long_occlusion"],
+    "seeds": [100, 101, 102],
+    "preset": "paper",
+    "associations": ["giou", "emb", "wsum", "two_step"],
+    "memories": ["cma"],
+    "windows": [10],
+    "models": [{"label": "hist", "model": "color_histogram"}],
+    "bootstrap": {"resamples": 10000, "seed": 0},
+}
+
+#: the full study's defaults (issue 11 item 1); a config file overrides any key
+FULL_CONFIG: dict = {
+    "name": "full",
+    "frames": 150,
+    "scenarios": ["crossing", "crowd", "long_occlusion", "robot_moving"],
+    "seeds": list(range(100, 110)),
+    "preset": "paper",
+    "associations": ["giou", "emb", "wsum", "two_step"],
+    "memories": ["cma", "ema", "window"],
+    "windows": [1, 10, 50],
+    "models": [{"label": "hist", "model": "color_histogram"}],
+    "bootstrap": {"resamples": 10000, "seed": 0},
+}
+
+_MODEL_KEYS = {"label", "model", "weights", "dim", "train"}
+_TRAIN_KEYS = {"scenarios", "seeds", "frames", "epochs", "recipe", "model", "dim", "input_size"}
+
+
+@dataclass(frozen=True)
+class StudyModel:
+    """A ReID model of the study: a zoo name / checkpoint / ``color_histogram``, or one trained first."""
+
+    label: str
+    model: str
+    weights: str | None = None
+    dim: int | None = None
+    train: dict | None = None  # train on crops of other seeds first (see train_reid_on_simulator)
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    name: str
+    frames: int
+    scenarios: tuple[str, ...]
+    seeds: tuple[int, ...]
+    preset: str
+    associations: tuple[str, ...]
+    memories: tuple[str, ...]
+    windows: tuple[int, ...]
+    models: tuple[StudyModel, ...]
+    bootstrap: dict
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["models"] = [{k: v for k, v in asdict(m).items() if v is not None} for m in self.models]
+        return d
+
+
+def load_study_config(path=None, quick: bool = False, overrides: dict | None = None) -> StudyConfig:
+    """The built-in ``quick`` or ``full`` defaults, updated by the YAML file ``path`` and ``overrides``.
+
+    Every error names the file and the field.
+    """
+    import yaml
+
+    from reidmot.sim import SCENARIOS
+
+    cfg = dict(QUICK_CONFIG if quick else FULL_CONFIG)
+    where = "--quick" if quick else "the full study's defaults"
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"--config {p}: no such file")
+        doc = yaml.safe_load(p.read_text()) or {}
+        if not isinstance(doc, dict):
+            raise ValueError(f"{p}: a study config is a mapping of fields ({', '.join(FULL_CONFIG)})")
+        unknown = sorted(set(doc) - set(FULL_CONFIG))
+        if unknown:
+            raise ValueError(f"{p}: unknown field(s) {', '.join(unknown)} (known: {', '.join(FULL_CONFIG)})")
+        cfg.update(doc)
+        where = str(p)
+    cfg.update({k: v for k, v in (overrides or {}).items() if v is not None})
+
+    def bad(field_name, msg):
+        return ValueError(f"{where}: field {field_name}: {msg}")
+
+    for key in ("scenarios", "seeds", "associations", "memories", "windows", "models"):
+        if not isinstance(cfg[key], list | tuple) or not cfg[key]:
+            raise bad(key, "must be a non-empty list")
+    unknown_sc = [s for s in cfg["scenarios"] if s not in SCENARIOS]
+    if unknown_sc:
+        raise bad("scenarios", f"unknown scenario(s) {', '.join(map(str, unknown_sc))} (one of {', '.join(SCENARIOS)})")
+    if not isinstance(cfg["frames"], int) or cfg["frames"] < 2:
+        raise bad("frames", f"must be an integer ≥ 2, got {cfg['frames']!r}")
+    if len(set(cfg["seeds"])) != len(cfg["seeds"]) or not all(isinstance(s, int) for s in cfg["seeds"]):
+        raise bad("seeds", "must be distinct integers")
+    if "giou" not in cfg["associations"]:
+        raise bad("associations", "must include giou: the geometry row every appearance row is compared with")
+    models = []
+    for i, m in enumerate(cfg["models"]):
+        if not isinstance(m, dict) or "model" not in m or "label" not in m:
+            raise bad(f"models[{i}]", "needs at least label and model")
+        extra = sorted(set(m) - _MODEL_KEYS)
+        if extra:
+            raise bad(f"models[{i}]", f"unknown key(s) {', '.join(extra)} (known: {', '.join(sorted(_MODEL_KEYS))})")
+        if m.get("train") is not None:
+            extra = sorted(set(m["train"]) - _TRAIN_KEYS)
+            if extra:
+                raise bad(f"models[{i}].train", f"unknown key(s) {', '.join(extra)}")
+            overlap = set(m["train"].get("seeds", ())) & set(cfg["seeds"])
+            if overlap:
+                raise bad(f"models[{i}].train.seeds", f"seeds {sorted(overlap)} are test seeds: train on other seeds")
+        if m.get("weights") and not Path(m["weights"]).is_file():
+            raise bad(f"models[{i}].weights", f"no such file {m['weights']}")
+        models.append(StudyModel(label=str(m["label"]), model=str(m["model"]), weights=m.get("weights"),
+                                 dim=m.get("dim"), train=m.get("train")))
+    if len({m.label for m in models}) != len(models):
+        raise bad("models", "labels must be distinct")
+    get_preset(cfg["preset"])
+    return StudyConfig(name=str(cfg["name"]), frames=int(cfg["frames"]), scenarios=tuple(cfg["scenarios"]),
+                       seeds=tuple(int(s) for s in cfg["seeds"]), preset=str(cfg["preset"]),
+                       associations=tuple(cfg["associations"]), memories=tuple(cfg["memories"]),
+                       windows=tuple(int(n) for n in cfg["windows"]), models=tuple(models),
+                       bootstrap=dict(cfg["bootstrap"]))
+
+
+@dataclass(frozen=True)
+class StudyRow:
+    """A row of the study's tables: a tracker configuration and (for appearance rows) a model."""
+
+    row_id: str
+    label: str
+    config: TrackerConfig
+    model: StudyModel | None
+
+
+def study_rows(cfg: StudyConfig) -> list[StudyRow]:
+    """The geometry row once, then every appearance association × memory × model."""
+    grid = strategy_memory_grid(get_preset(cfg.preset), associations=cfg.associations, memories=cfg.memories,
+                                windows=cfg.windows)
+    rows = [StudyRow("giou", grid[0].label, grid[0].config, None)]
+    for m in cfg.models:
+        for g in grid[1:]:
+            rows.append(StudyRow(f"{m.label}__{g.config.name}", f"{g.label} [{m.label}]", g.config, m))
+    return rows
+
+
+def _digest(obj) -> str:
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _file_sha(path) -> str | None:
+    import hashlib
+
+    if not path or not Path(path).is_file():
+        return None
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _read_json(path) -> dict | None:
+    import json
+
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def simulate_task(spec: dict) -> dict:
+    """Simulate one (scenario, seed) sequence (camera images, no LiDAR) unless its marker says it exists."""
+    from reidmot.data.atomic import atomic_write_json
+
+    root = Path(spec["root"])
+    marker = root / "done.json"
+    want = {"scenario": spec["scenario"], "seed": spec["seed"], "frames": spec["frames"]}
+    if _read_json(marker) != want:
+        simulate_sequences(root, spec["scenario"], spec["frames"], [spec["seed"]], images=True, progress=False)
+        atomic_write_json(marker, want)
+    return want
+
+
+def train_task(spec: dict) -> dict:
+    """Train a ReID model on simulated crops of other seeds (once: a finished model is reused)."""
+    from reidmot.data.atomic import atomic_write_json
+
+    out = Path(spec["out"])
+    done = _read_json(out / "done.json")
+    if done and done.get("key") == spec["key"] and Path(done["weights"]).is_file():
+        return done
+    t = spec["train"]
+    weights = train_reid_on_simulator(out, t.get("scenarios", ["long_occlusion"])[0], t.get("frames", 150),
+                                      t["seeds"], t.get("model", "resnet18"), t.get("dim", 128), t.get("epochs", 6),
+                                      tuple(t.get("input_size", (128, 64))), recipe=t.get("recipe", "paper"),
+                                      extra_scenarios=tuple(t.get("scenarios", ["long_occlusion"])[1:]))
+    rec = {"key": spec["key"], "weights": str(weights)}
+    atomic_write_json(out / "done.json", rec)
+    return rec
+
+
+def cell_task(spec: dict) -> dict:
+    """Track one sequence with one row's configuration and score it; writes the cell's JSON atomically."""
+    import shutil
+    import time
+
+    from reidmot.data.atomic import atomic_write_json
+
+    result_path = Path(spec["result"])
+    old = _read_json(result_path)
+    if old and old.get("key") == spec["key"]:
+        return old
+    sim_root = Path(spec["sim_root"])
+    settings = RunSettings(kitti_root=str(sim_root), detections=str(sim_root / "detections"),
+                           split=str(sim_root / "evaluate_tracking.seqmap.sim"))
+    config = TrackerConfig.from_dict(spec["tracker"])
+    hook = None
+    if spec.get("appearance"):
+        from reidmot.online.appearance import appearance_hook_factory
+
+        app = dict(spec["appearance"])
+        if app.get("weights") is None and spec.get("weights_from"):
+            app["weights"] = _read_json(spec["weights_from"])["weights"]
+        hook = appearance_hook_factory(AppearanceSettings(**app), settings, log=lambda s: None)
+    run_dir = Path(spec["run_dir"])
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    t0 = time.perf_counter()
+    timing = track_run(settings, config, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
+    from reidmot.online.run import evaluate_run
+
+    metrics = evaluate_run(run_dir, settings.kitti_root, settings.split)["pedestrian"]
+    seqs = [s for s in metrics if s != "COMBINED"]
+    if len(seqs) != 1:
+        raise RuntimeError(f"{sim_root}: expected one sequence, found {len(seqs)}")
+    m = metrics[seqs[0]]
+    from reidmot.study.tables import CELL_METRICS
+
+    rec = {"key": spec["key"], "scenario": spec["scenario"], "seed": spec["seed"], "row": spec["row"],
+           **{k: float(m[k]) for k in CELL_METRICS}, "time_ms": float(timing["total_ms_per_frame"]),
+           "wall_s": time.perf_counter() - t0}
+    atomic_write_json(result_path, rec)
+    return rec
+
+
+def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None):
+    """The study's tasks (simulations, trainings, cells) and the cells already finished.
+
+    Returns ``(tasks, finished_cells, cell_paths)``: ``cell_paths[(scenario, seed, row_id)]`` is each cell's
+    result file. The first appearance cell of every (model, sequence) computes the embeddings into the
+    content-hash cache; every other row of that model on that sequence depends on it, so the embeddings are
+    computed once per (model, weights, sequence) and read from the cache by every other tracker setting.
+    """
+    from reidmot.study.engine import Task
+
+    out = Path(out)
+    sim_cache = Path(sim_cache) if sim_cache else out / "sim"
+    embed_cache = str(embed_cache) if embed_cache else str(out / "embed-cache")
+    rows = study_rows(cfg)
+    tasks: list[Task] = []
+    finished = 0
+    cell_paths = {}
+    model_keys: dict[str, tuple[str | None, str | None]] = {}  # label -> (task name, weights file of done.json)
+    for m in cfg.models:
+        if m.train:
+            key = _digest({"train": m.train, "model": m.model})
+            mdir = out / "models" / m.label
+            done = _read_json(mdir / "done.json")
+            name = f"train/{m.label}"
+            if not (done and done.get("key") == key and Path(done.get("weights", "")).is_file()):
+                tasks.append(Task(name, train_task, {"out": str(mdir), "key": key, "train": m.train}))
+            else:
+                finished += 1
+            model_keys[m.label] = (name, str(mdir / "done.json"), key)
+        else:
+            model_keys[m.label] = (None, None, _file_sha(m.weights))
+    for sc in cfg.scenarios:
+        for seed in cfg.seeds:
+            root = sim_cache / f"{sc}-s{seed}-f{cfg.frames}"
+            sim_name = f"sim/{sc}/{seed}"
+            want = {"scenario": sc, "seed": seed, "frames": cfg.frames}
+            if _read_json(root / "done.json") != want:
+                tasks.append(Task(sim_name, simulate_task, {"root": str(root), **want}))
+            else:
+                finished += 1
+            first_of_model: dict[str, str] = {}
+            for row in rows:
+                deps = [sim_name]
+                app = None
+                weights_from = None
+                model_key = None
+                if row.model is not None:
+                    train_name, weights_from, model_key = model_keys[row.model.label]
+                    if train_name:
+                        deps.append(train_name)
+                    app = {"model": row.model.model, "weights": row.model.weights, "embedding_dim": row.model.dim,
+                           "cache_dir": embed_cache}
+                    if row.model.label in first_of_model:
+                        deps.append(first_of_model[row.model.label])
+                tracker = row.config.to_dict()
+                key = _digest({"tracker": tracker, "sim": want, "model": asdict(row.model) if row.model else None,
+                               "weights": model_key})
+                name = f"cell/{sc}/{seed}/{row.row_id}"
+                result = out / "cells" / sc / f"seed{seed}" / f"{row.row_id}.json"
+                cell_paths[(sc, seed, row.row_id)] = result
+                old = _read_json(result)
+                if old and old.get("key") == key:
+                    finished += 1
+                    continue
+                if row.model is not None:
+                    first_of_model.setdefault(row.model.label, name)
+                spec = {"sim_root": str(root), "tracker": tracker, "appearance": app, "weights_from": weights_from,
+                        "run_dir": str(out / "runs" / sc / f"seed{seed}" / row.row_id), "result": str(result),
+                        "key": key, "scenario": sc, "seed": seed, "row": row.row_id}
+                tasks.append(Task(name, cell_task, spec, tuple(deps)))
+    return tasks, finished, cell_paths
+
+
+def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, address: str | None = None,
+              sim_cache=None, embed_cache=None, progress: bool = True, log=print) -> dict:
+    """Run (or resume) the whole grid, then write the tables; returns the tables' data."""
+    import yaml
+
+    from reidmot.data.atomic import atomic_write_text
+    from reidmot.study.engine import run_tasks
+    from reidmot.study.tables import collect_cells, write_study_tables
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "study_config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+    tasks, finished, cell_paths = build_study_tasks(cfg, out, sim_cache, embed_cache)
+    rows = study_rows(cfg)
+    log(f"study {cfg.name}: {len(cfg.scenarios)} scenario(s) × {len(cfg.seeds)} seed(s) × {len(rows)} row(s) = "
+        f"{len(cell_paths)} cells; {len(tasks)} task(s) to run, {finished} already finished; backend {backend}")
+    run_tasks(tasks, backend=backend, workers=workers, address=address, already_done=finished, progress=progress)
+    cells = collect_cells(cell_paths)
+    return write_study_tables(cells, rows, cfg, out)

@@ -1,0 +1,155 @@
+"""Execution of a study grid: tasks with dependencies, run in a local process pool or as Ray tasks.
+
+A task is a picklable ``(function, spec)`` pair whose function is a top-level function of this package
+(so a Ray worker or a spawned process can import it); it writes its own result file atomically and
+returns a small dict. The scheduler submits a task once every task it depends on has finished, and
+advances one progress bar for the whole grid. Tasks whose result file is already complete are never
+submitted (the caller leaves them out and counts them as done), so an interrupted grid resumes.
+
+Backends:
+
+* ``local`` (default): ``workers`` processes (``spawn``), or in this process when ``workers`` is 1.
+  Needs nothing beyond the core dependencies.
+* ``ray``: each task is a Ray task (``num_cpus=1``) on a local Ray instance started for the run
+  (``workers`` CPUs) or, with ``address``, on an existing cluster (``ray.init(address=...)``; its workers
+  must be able to import this version of reidmot and read the output folder). Needs ``pip install -e
+  ".[study]"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+BACKENDS = ("local", "ray")
+
+
+@dataclass
+class Task:
+    """One unit of work: ``fn(spec)`` after every task named in ``deps`` has finished."""
+
+    name: str
+    fn: Callable[[dict], dict]
+    spec: dict
+    deps: tuple[str, ...] = field(default_factory=tuple)
+
+
+class _InlineBackend:
+    def __init__(self):
+        self._done = {}
+
+    def submit(self, task: Task):
+        self._done[task.name] = task.fn(task.spec)
+        return task.name
+
+    def wait_any(self, handles):
+        h = handles[0]
+        return [h], [self._done.pop(h)]
+
+    def close(self):
+        pass
+
+
+class _PoolBackend:
+    def __init__(self, workers: int):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+
+    def submit(self, task: Task):
+        return self._pool.submit(task.fn, task.spec)
+
+    def wait_any(self, handles):
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        done, _ = wait(handles, return_when=FIRST_COMPLETED)
+        done = list(done)
+        return done, [f.result() for f in done]
+
+    def close(self):
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _RayBackend:
+    def __init__(self, workers: int, address: str | None):
+        try:
+            import ray
+        except ImportError as e:
+            raise RuntimeError('--backend ray needs Ray: pip install -e ".[study]" (or use --backend local)') from e
+        self._ray = ray
+        self._started = not ray.is_initialized()
+        if self._started:
+            kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+            if address:
+                ray.init(address=address, **kwargs)
+            else:
+                ray.init(num_cpus=workers, **kwargs)
+        self._remote = {}
+
+    def submit(self, task: Task):
+        fn = self._remote.get(task.fn)
+        if fn is None:
+            fn = self._remote[task.fn] = self._ray.remote(num_cpus=1, max_retries=0)(task.fn)
+        return fn.remote(task.spec)
+
+    def wait_any(self, handles):
+        done, _ = self._ray.wait(list(handles), num_returns=1)
+        return done, self._ray.get(done)
+
+    def close(self):
+        if self._started:
+            self._ray.shutdown()
+
+
+def make_backend(backend: str, workers: int = 1, address: str | None = None):
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}: choose {' or '.join(BACKENDS)}")
+    if address and backend != "ray":
+        raise ValueError("--address names a Ray cluster: it needs --backend ray")
+    if backend == "ray":
+        return _RayBackend(max(1, workers), address)
+    return _InlineBackend() if workers <= 1 else _PoolBackend(workers)
+
+
+def run_tasks(tasks: list[Task], backend: str = "local", workers: int = 1, address: str | None = None,
+              already_done: int = 0, progress: bool = True, desc: str = "study") -> dict[str, dict]:
+    """Run ``tasks`` respecting their dependencies; returns ``{task name: result}``.
+
+    A dependency that names no task in the list counts as already finished (its result file exists).
+    ``already_done`` tasks (skipped by the caller) start the progress bar's count.
+    """
+    by_name = {t.name: t for t in tasks}
+    if len(by_name) != len(tasks):
+        raise ValueError("run_tasks: two tasks share a name")
+    pending = {t.name: {d for d in t.deps if d in by_name} for t in tasks}
+    results: dict[str, dict] = {}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks) + already_done, initial=already_done, desc=desc, unit="task")
+    be = make_backend(backend, workers, address) if tasks else None
+    in_flight: dict = {}
+    try:
+        while pending or in_flight:
+            ready = sorted(n for n, deps in pending.items() if not deps)
+            for name in ready:
+                del pending[name]
+                in_flight[be.submit(by_name[name])] = name
+            if not in_flight:
+                raise RuntimeError(f"run_tasks: dependency cycle among {', '.join(sorted(pending))}")
+            done, values = be.wait_any(list(in_flight))
+            for h, value in zip(done, values, strict=True):
+                name = in_flight.pop(h)
+                results[name] = value
+                for deps in pending.values():
+                    deps.discard(name)
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if be is not None:
+            be.close()
+        if bar is not None:
+            bar.close()
+    return results

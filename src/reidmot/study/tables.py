@@ -1,0 +1,109 @@
+"""The study's tables: every cell a mean over sequences with its 95 % bootstrap interval, every appearance
+row its paired difference to the geometry row on the same sequences with the paired-bootstrap interval
+and a verdict (:mod:`reidmot.study.uncertainty`). Per scenario and ``all`` (every scenario's sequences
+pooled). Written as CSV and Markdown (and JSON), atomically.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from reidmot.data.atomic import atomic_write_csv, atomic_write_json, atomic_write_text
+from reidmot.study.uncertainty import DEFAULT_RESAMPLES, bootstrap_mean, paired_bootstrap, verdict
+
+#: the per-sequence metrics a cell records
+CELL_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
+#: the metrics whose paired difference to the geometry row is reported (issue 11)
+DIFF_METRICS = ("HOTA", "AssA", "IDSW", "IDF1")
+ALL = "all"
+
+
+def collect_cells(cell_paths: dict) -> dict:
+    """``{(scenario, seed, row_id): record}`` from the cells' result files; a missing one is an error."""
+    missing = [str(p) for p in cell_paths.values() if not Path(p).is_file()]
+    if missing:
+        raise FileNotFoundError(f"{len(missing)} study cell(s) have no result: {', '.join(missing[:5])}")
+    return {k: json.loads(Path(p).read_text()) for k, p in cell_paths.items()}
+
+
+def _groups(cells: dict, scenarios, seeds):
+    """``[(group, [(scenario, seed), ...])]``: each scenario's seeds, then every sequence pooled."""
+    groups = [(sc, [(sc, s) for s in seeds]) for sc in scenarios]
+    if len(scenarios) > 1:
+        groups.append((ALL, [(sc, s) for sc in scenarios for s in seeds]))
+    return groups
+
+
+def study_tables(cells: dict, rows, scenarios, seeds, resamples: int = DEFAULT_RESAMPLES, seed: int = 0):
+    """``(cell_rows, diff_rows)``: flat dicts, one per (group, row) and per (group, appearance row, metric)."""
+    cell_rows, diff_rows = [], []
+    geometry = rows[0].row_id
+    for group, seqs in _groups(cells, scenarios, seeds):
+        for row in rows:
+            rec = {"scenario": group, "row": row.row_id, "label": row.label, "n": len(seqs)}
+            for k in CELL_METRICS:
+                b = bootstrap_mean([cells[(sc, s, row.row_id)][k] for sc, s in seqs], resamples=resamples, seed=seed)
+                rec.update({k: b["mean"], f"{k}_lo": b["lo"], f"{k}_hi": b["hi"]})
+            rec["time_ms"] = sum(cells[(sc, s, row.row_id)]["time_ms"] for sc, s in seqs) / len(seqs)
+            cell_rows.append(rec)
+            if row.model is None:
+                continue
+            for k in DIFF_METRICS:
+                base = [cells[(sc, s, geometry)][k] for sc, s in seqs]
+                other = [cells[(sc, s, row.row_id)][k] for sc, s in seqs]
+                d = paired_bootstrap(base, other, resamples=resamples, seed=seed)
+                diff_rows.append({"scenario": group, "row": row.row_id, "label": row.label, "metric": k,
+                                  "n": d["n"], "diff": d["mean"], "lo": d["lo"], "hi": d["hi"],
+                                  "t_lo": d["t_lo"], "t_hi": d["t_hi"], "verdict": verdict(k, d)})
+    return cell_rows, diff_rows
+
+
+def _ci(mean, lo, hi, signed=False) -> str:
+    f = "{:+.2f}" if signed else "{:.2f}"
+    if lo != lo:  # nan: one sequence
+        return f.format(mean)
+    return f"{f.format(mean)} [{f.format(lo)}, {f.format(hi)}]"
+
+
+def cells_markdown(cell_rows) -> str:
+    head = ("| Scenario | Row | n | " + " | ".join(CELL_METRICS) + " | Time (ms/frame) |\n|"
+            + "---|" * (len(CELL_METRICS) + 4) + "\n")
+    body = [f"| {r['scenario']} | {r['label']} | {r['n']} | "
+            + " | ".join(_ci(r[k], r[f"{k}_lo"], r[f"{k}_hi"]) for k in CELL_METRICS) + f" | {r['time_ms']:.2f} |"
+            for r in cell_rows]
+    return head + "\n".join(body) + "\n"
+
+
+def diffs_markdown(diff_rows) -> str:
+    by = {}
+    for r in diff_rows:
+        by.setdefault((r["scenario"], r["label"], r["n"]), {})[r["metric"]] = r
+    head = ("| Scenario | Row − geometry | n | " + " | ".join(DIFF_METRICS) + " |\n|"
+            + "---|" * (len(DIFF_METRICS) + 3) + "\n")
+    body = [f"| {sc} | {label} | {n} | " + " | ".join(
+        f"{_ci(m[k]['diff'], m[k]['lo'], m[k]['hi'], signed=True)} {m[k]['verdict']}" for k in DIFF_METRICS) + " |"
+        for (sc, label, n), m in by.items()]
+    return head + "\n".join(body) + "\n"
+
+
+def write_study_tables(cells: dict, rows, cfg, out) -> dict:
+    """Write ``study_cells.{csv,md}``, ``study_differences.{csv,md}`` and ``study.json`` under ``out``."""
+    out = Path(out)
+    boot = dict(cfg.bootstrap)
+    cell_rows, diff_rows = study_tables(cells, rows, cfg.scenarios, cfg.seeds,
+                                        resamples=int(boot.get("resamples", DEFAULT_RESAMPLES)),
+                                        seed=int(boot.get("seed", 0)))
+    cols = ["scenario", "row", "label", "n"] + [c for k in CELL_METRICS for c in (k, f"{k}_lo", f"{k}_hi")] + ["time_ms"]
+    atomic_write_csv(out / "study_cells.csv", cell_rows, cols)
+    atomic_write_csv(out / "study_differences.csv", diff_rows,
+                     ["scenario", "row", "label", "metric", "n", "diff", "lo", "hi", "t_lo", "t_hi", "verdict"])
+    note = (f"Means over sequences with 95 % percentile-bootstrap intervals ({boot.get('resamples', DEFAULT_RESAMPLES)}"
+            f" resamples, seed {boot.get('seed', 0)}); differences are appearance − geometry on the same sequences "
+            "(paired bootstrap). IDSW: fewer is better, so a negative difference helps.\n\n")
+    atomic_write_text(out / "study_cells.md", f"**Study {cfg.name}: every row**\n\n" + note + cells_markdown(cell_rows))
+    atomic_write_text(out / "study_differences.md", f"**Study {cfg.name}: appearance rows − geometry row**\n\n" + note
+                      + diffs_markdown(diff_rows))
+    data = {"config": cfg.to_dict(), "cells": cell_rows, "differences": diff_rows}
+    atomic_write_json(out / "study.json", data)
+    return data
