@@ -22,6 +22,7 @@ $(VENV)/.full-stamp: $(VENV)/bin/activate pyproject.toml
 	@# best effort: the ROS 2 Jazzy wheels exist for x86_64 Linux / Python 3.11 only; their tests skip elsewhere
 	-$(PIP) install -q -e ".[reid,dev,ros]" $(TORCH_PINS) || echo "note: reidmot[ros] not installable here: ROS tests will be skipped"
 	-$(PIP) install -q -e ".[reid,dev,viz]" $(TORCH_PINS) || echo "note: reidmot[viz] not installable here: rerun tests will be skipped"
+	-$(PIP) install -q -e ".[reid,dev,study]" $(TORCH_PINS) || echo "note: reidmot[study] (Ray) not installable here: the Ray study test will be skipped"
 	touch $(VENV)/.core-stamp $@
 
 venv-core: $(VENV)/.core-stamp

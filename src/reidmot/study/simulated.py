@@ -329,9 +329,14 @@ def cell_task(spec: dict) -> dict:
     m = metrics[seqs[0]]
     from reidmot.study.tables import CELL_METRICS
 
+    state = _read_json(run_dir / "state.json") or {}
+    app_info = state.get("sequences", {}).get(seqs[0], {}).get("appearance")
+
     rec = {"key": spec["key"], "scenario": spec["scenario"], "seed": spec["seed"], "row": spec["row"],
            **{k: float(m[k]) for k in CELL_METRICS}, "time_ms": float(timing["total_ms_per_frame"]),
-           "wall_s": time.perf_counter() - t0}
+           "wall_s": time.perf_counter() - t0,
+           # whether this cell read its embeddings from the cache (None: geometry only)
+           "embeddings_cached": None if app_info is None else bool(app_info.get("cached"))}
     atomic_write_json(result_path, rec)
     return rec
 

@@ -1,0 +1,154 @@
+"""The multi-seed study: task engine, `reidmot study simulated --quick` end to end (local, process pool, Ray),
+resumability, embeddings computed once per (model, sequence), tables with intervals and verdicts."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from reidmot.cli import main
+from reidmot.study.engine import Task, run_tasks
+from reidmot.study.simulated import load_study_config, study_rows
+from reidmot.study.tables import DIFF_METRICS, study_tables
+from reidmot.study.uncertainty import HELPS, HURTS, verdict
+
+FRAMES = "10"  # the --quick grid (2 scenarios × 3 seeds × 4 rows) on 10-frame sequences keeps the test short
+
+
+def _append(spec):
+    with open(spec["log"], "a") as fh:
+        fh.write(spec["name"] + "\n")
+    return {"name": spec["name"]}
+
+
+def test_run_tasks_runs_dependencies_first(tmp_path):
+    log = tmp_path / "order.txt"
+    mk = lambda n, deps=(): Task(n, _append, {"log": str(log), "name": n}, tuple(deps))  # noqa: E731
+    # "a" depends on "z" (sorted last among the ready ones), "m" on a task not in the list (already finished)
+    res = run_tasks([mk("a", ["z"]), mk("b", ["a"]), mk("z"), mk("m", ["done-before"])], progress=False)
+    order = log.read_text().split()
+    assert sorted(res) == ["a", "b", "m", "z"] and order.index("z") < order.index("a") < order.index("b")
+    with pytest.raises(RuntimeError, match="cycle"):
+        run_tasks([mk("p", ["q"]), mk("q", ["p"])], progress=False)
+    with pytest.raises(ValueError, match="address"):
+        run_tasks([mk("x")], backend="local", address="ray://somewhere:10001", progress=False)
+
+
+def _cells_csv(out: Path, drop=("time_ms",)):
+    return [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader((out / "study_cells.csv").open())]
+
+
+@pytest.fixture(scope="module")
+def quick_study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study") / "quick"
+    assert main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+def test_quick_study_tables(quick_study):
+    out = quick_study
+    cfg = load_study_config(out / "study_config.yaml", quick=True)
+    assert cfg.scenarios == ("crossing", "long_occlusion") and cfg.seeds == (100, 101, 102) and cfg.frames == 10
+    rows = study_rows(cfg)
+    assert [r.row_id for r in rows] == ["giou", "hist__emb_cma", "hist__wsum_cma", "hist__two_step_cma"]
+    cells = sorted(out.glob("cells/*/seed*/*.json"))
+    assert len(cells) == 2 * 3 * 4
+    # embeddings computed once per (model, sequence): one appearance cell per sequence filled the cache
+    recs = [json.loads(p.read_text()) for p in cells]
+    for sc in cfg.scenarios:
+        for seed in cfg.seeds:
+            flags = [r["embeddings_cached"] for r in recs if r["scenario"] == sc and r["seed"] == seed]
+            assert sorted(flags, key=str) == [False, None, True, True]
+    assert len(list((out / "embed-cache").glob("*.npz"))) == 6
+    data = json.loads((out / "study.json").read_text())
+    assert {(c["scenario"], c["row"]) for c in data["cells"]} == {
+        (sc, r.row_id) for sc in ("crossing", "long_occlusion", "all") for r in rows}
+    for c in data["cells"]:
+        assert c["n"] == (6 if c["scenario"] == "all" else 3)
+        assert c["HOTA_lo"] <= c["HOTA"] <= c["HOTA_hi"]
+    # every appearance row × scenario (and all) × {HOTA, AssA, IDSW, IDF1}, with a verdict from its interval
+    diffs = data["differences"]
+    assert len(diffs) == 3 * 3 * len(DIFF_METRICS)
+    for d in diffs:
+        assert d["lo"] <= d["diff"] <= d["hi"]
+        assert d["verdict"] == verdict(d["metric"], d)
+    md = (out / "study_differences.md").read_text()
+    assert "| all | two_step / cma [hist] | 6 |" in md and "fewer is better" in md
+
+
+def test_quick_study_resumes_without_recomputing(quick_study, capsys):
+    out = quick_study
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("cells/*/seed*/*.json")}
+    before = {n: (out / n).read_bytes() for n in ("study_cells.csv", "study_cells.md", "study_differences.md")}
+    capsys.readouterr()
+    assert main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--no-progress"]) == 0
+    assert "0 task(s) to run, 30 already finished" in capsys.readouterr().out
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    assert {n: (out / n).read_bytes() for n in before} == before
+
+
+def test_quick_study_process_pool_gives_the_same_numbers(quick_study, tmp_path):
+    out = tmp_path / "pool"
+    assert main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--workers", "2",
+                 "--sim-cache", str(quick_study / "sim"), "--no-progress"]) == 0
+    assert _cells_csv(out) == _cells_csv(quick_study)
+    assert (out / "study_differences.csv").read_bytes() == (quick_study / "study_differences.csv").read_bytes()
+
+
+@pytest.mark.ray
+def test_quick_study_on_ray_gives_the_same_numbers(quick_study, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    assert main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--backend", "ray",
+                 "--workers", "2", "--sim-cache", str(quick_study / "sim"),
+                 "--embed-cache", str(quick_study / "embed-cache"), "--no-progress"]) == 0
+    assert len(list(out.glob("cells/*/seed*/*.json"))) == 24
+    assert _cells_csv(out) == _cells_csv(quick_study)
+    assert (out / "study_differences.csv").read_bytes() == (quick_study / "study_differences.csv").read_bytes()
+
+
+def test_study_tables_pair_sequences_and_flip_idsw():
+    cfg = load_study_config(None, quick=True, overrides={"scenarios": ["crossing"], "seeds": [1, 2, 3, 4]})
+    rows = study_rows(cfg)
+    geo, emb = rows[0].row_id, rows[1].row_id
+    base_hota = [40.0, 70.0, 55.0, 62.0]  # large spread between sequences, shared by both rows
+    cells = {}
+    for i, seed in enumerate(cfg.seeds):
+        for r in rows:
+            better = r.row_id == emb
+            cells[("crossing", seed, r.row_id)] = {
+                "HOTA": base_hota[i] + (2.0 + 0.1 * i if better else 0.0), "DetA": 50.0, "AssA": 50.0, "MOTA": 50.0,
+                "IDSW": 10.0 - (3.0 if better else 0.0) + i, "IDF1": 60.0 - (1.0 + 0.1 * i if better else 0.0),
+                "time_ms": 1.0}
+    cell_rows, diffs = study_tables(cells, rows, cfg.scenarios, cfg.seeds, resamples=2000)
+    by = {(d["row"], d["metric"]): d for d in diffs}
+    assert by[(emb, "HOTA")]["diff"] == pytest.approx(2.15) and by[(emb, "HOTA")]["verdict"] == HELPS
+    assert by[(emb, "IDSW")]["diff"] == pytest.approx(-3.0) and by[(emb, "IDSW")]["verdict"] == HELPS
+    assert by[(emb, "IDF1")]["verdict"] == HURTS
+    assert by[(emb, "AssA")]["diff"] == 0.0 and by[(emb, "AssA")]["verdict"] == "no detectable effect"
+    geo_row = next(c for c in cell_rows if c["row"] == geo)
+    assert geo_row["HOTA"] == pytest.approx(sum(base_hota) / 4) and geo_row["n"] == 4
+    assert geo_row["HOTA_lo"] < geo_row["HOTA"] < geo_row["HOTA_hi"]
+    assert not math.isnan(by[(emb, "HOTA")]["t_lo"])
+
+
+def test_study_config_errors_name_file_and_field(tmp_path, capsys):
+    bad = tmp_path / "study.yaml"
+    bad.write_text("scenarios: [crossing]\nseeds: [1, 2]\nmodel: resnet18\n")
+    assert main(["study", "simulated", "--config", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "model" in err
+    bad.write_text("scenarios: [crossing, mall]\n")
+    with pytest.raises(ValueError, match=r"study.yaml: field scenarios: unknown scenario\(s\) mall"):
+        load_study_config(bad)
+    bad.write_text("seeds: [1, 2]\nmodels: [{label: r18, model: resnet18, train: {seeds: [2, 3]}}]\n")
+    with pytest.raises(ValueError, match=r"field models\[0\].train.seeds: seeds \[2\] are test seeds"):
+        load_study_config(bad)
+    bad.write_text("associations: [emb, two_step]\n")
+    with pytest.raises(ValueError, match="field associations: must include giou"):
+        load_study_config(bad)
+    assert not (tmp_path / "o").exists()
