@@ -78,12 +78,18 @@ def test_quick_study_tables(quick_study):
         assert d["verdict"] == verdict(d["metric"], d)
     md = (out / "study_differences.md").read_text()
     assert "| all | two_step / cma [hist] | 6 |" in md and "fewer is better" in md
+    # the figure: a PNG and the CSV of exactly the plotted differences
+    png = out / "figures" / "paired_differences.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    plotted = list(csv.DictReader(png.with_suffix(".csv").open()))
+    assert len(plotted) == len(diffs) and {r["verdict"] for r in plotted} == {d["verdict"] for d in diffs}
 
 
 def test_quick_study_resumes_without_recomputing(quick_study, capsys):
     out = quick_study
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("cells/*/seed*/*.json")}
-    before = {n: (out / n).read_bytes() for n in ("study_cells.csv", "study_cells.md", "study_differences.md")}
+    names = ("study_cells.csv", "study_cells.md", "study_differences.md", "figures/paired_differences.png")
+    before = {n: (out / n).read_bytes() for n in names}
     capsys.readouterr()
     assert main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--no-progress"]) == 0
     assert "0 task(s) to run, 30 already finished" in capsys.readouterr().out

@@ -30,7 +30,7 @@ def simulate_sequences(root: Path, scenario: str, frames: int, seeds, images=Tru
 
 def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model: str = "resnet18",
                             embedding_dim: int = 128, epochs: int = 6, input_size=(128, 64),
-                            recipe: str = "strong_baseline", extra_scenarios=()) -> str:
+                            recipe: str = "strong_baseline", extra_scenarios=(), progress: bool = True) -> str:
     """Simulate training sequences (``scenario`` and any ``extra_scenarios``, each with every seed), export
     their crops (20 % of the identities held out as the validation query/gallery that picks the best epoch),
     train with the ``recipe`` preset; returns the best checkpoint path."""
@@ -44,7 +44,7 @@ def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model:
     export_reid_crops(sim_root, crops, test_fraction=0.2)
     cfg = TrainConfig.from_preset(recipe, data=str(crops), out_dir=str(out / "reid"), model=model,
                                   embedding_dim=embedding_dim, epochs=epochs, input_size=input_size,
-                                  warmup_epochs=1, batch_size=32, device="cpu", progress=True)
+                                  warmup_epochs=1, batch_size=32, device="cpu", progress=progress)
     res = train(cfg)
     return res.get("best") or res["last"]
 
@@ -286,7 +286,7 @@ def train_task(spec: dict) -> dict:
     weights = train_reid_on_simulator(out, t.get("scenarios", ["long_occlusion"])[0], t.get("frames", 150),
                                       t["seeds"], t.get("model", "resnet18"), t.get("dim", 128), t.get("epochs", 6),
                                       tuple(t.get("input_size", (128, 64))), recipe=t.get("recipe", "paper"),
-                                      extra_scenarios=tuple(t.get("scenarios", ["long_occlusion"])[1:]))
+                                      extra_scenarios=tuple(t.get("scenarios", ["long_occlusion"])[1:]), progress=False)
     rec = {"key": spec["key"], "weights": str(weights)}
     atomic_write_json(out / "done.json", rec)
     return rec
@@ -334,14 +334,20 @@ def cell_task(spec: dict) -> dict:
 
     rec = {"key": spec["key"], "scenario": spec["scenario"], "seed": spec["seed"], "row": spec["row"],
            **{k: float(m[k]) for k in CELL_METRICS}, "time_ms": float(timing["total_ms_per_frame"]),
-           "wall_s": time.perf_counter() - t0,
+           "wall_s": time.perf_counter() - t0, "backend": spec.get("backend"), "machine": _machine(),
            # whether this cell read its embeddings from the cache (None: geometry only)
            "embeddings_cached": None if app_info is None else bool(app_info.get("cached"))}
     atomic_write_json(result_path, rec)
     return rec
 
 
-def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None):
+def _machine() -> str:
+    from reidmot.study.figures import machine_label
+
+    return machine_label()
+
+
+def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, backend: str = "local"):
     """The study's tasks (simulations, trainings, cells) and the cells already finished.
 
     Returns ``(tasks, finished_cells, cell_paths)``: ``cell_paths[(scenario, seed, row_id)]`` is each cell's
@@ -409,7 +415,7 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None):
                     first_of_model.setdefault(row.model.label, name)
                 spec = {"sim_root": str(root), "tracker": tracker, "appearance": app, "weights_from": weights_from,
                         "run_dir": str(out / "runs" / sc / f"seed{seed}" / row.row_id), "result": str(result),
-                        "key": key, "scenario": sc, "seed": seed, "row": row.row_id}
+                        "key": key, "scenario": sc, "seed": seed, "row": row.row_id, "backend": backend}
                 tasks.append(Task(name, cell_task, spec, tuple(deps)))
     return tasks, finished, cell_paths
 
@@ -426,10 +432,18 @@ def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, a
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "study_config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-    tasks, finished, cell_paths = build_study_tasks(cfg, out, sim_cache, embed_cache)
+    tasks, finished, cell_paths = build_study_tasks(cfg, out, sim_cache, embed_cache, backend)
     rows = study_rows(cfg)
     log(f"study {cfg.name}: {len(cfg.scenarios)} scenario(s) × {len(cfg.seeds)} seed(s) × {len(rows)} row(s) = "
         f"{len(cell_paths)} cells; {len(tasks)} task(s) to run, {finished} already finished; backend {backend}")
     run_tasks(tasks, backend=backend, workers=workers, address=address, already_done=finished, progress=progress)
     cells = collect_cells(cell_paths)
-    return write_study_tables(cells, rows, cfg, out)
+    data = write_study_tables(cells, rows, cfg, out)
+    from reidmot.study.figures import paired_difference_figure
+
+    backends = ", ".join(sorted({str(c.get("backend")) for c in cells.values()}))
+    machines = ", ".join(sorted({str(c.get("machine")) for c in cells.values()}))
+    png, _ = paired_difference_figure(data["differences"], out / "figures" / "paired_differences.png",
+                                      title=f"Study {cfg.name}", backend=backends, machine=machines)
+    log(f"figure: {png} (+ .csv)")
+    return data
