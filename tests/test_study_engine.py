@@ -142,6 +142,16 @@ def test_study_tables_pair_sequences_and_flip_idsw():
     assert not math.isnan(by[(emb, "HOTA")]["t_lo"])
 
 
+def test_ray_backend_without_ray_is_one_line_before_any_work(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    out = tmp_path / "o"
+    assert main(["study", "simulated", "--quick", "--backend", "ray", "--out", str(out), "--no-progress"]) == 2
+    assert 'pip install -e ".[study]"' in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_study_config_errors_name_file_and_field(tmp_path, capsys):
     bad = tmp_path / "study.yaml"
     bad.write_text("scenarios: [crossing]\nseeds: [1, 2]\nmodel: resnet18\n")

@@ -102,11 +102,26 @@ class _RayBackend:
             self._ray.shutdown()
 
 
-def make_backend(backend: str, workers: int = 1, address: str | None = None):
+def check_backend(backend: str, address: str | None = None) -> None:
+    """Raise ``ValueError`` (one line) before any work when the backend cannot run here."""
+    import importlib.util
+
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}: choose {' or '.join(BACKENDS)}")
     if address and backend != "ray":
         raise ValueError("--address names a Ray cluster: it needs --backend ray")
+    if backend == "ray":
+        try:
+            found = importlib.util.find_spec("ray") is not None
+        except ValueError:  # a module set to None in sys.modules
+            found = False
+        if not found:
+            raise ValueError('--backend ray needs Ray, which is not installed: pip install -e ".[study]" '
+                             "(or use --backend local)")
+
+
+def make_backend(backend: str, workers: int = 1, address: str | None = None):
+    check_backend(backend, address)
     if backend == "ray":
         return _RayBackend(max(1, workers), address)
     return _InlineBackend() if workers <= 1 else _PoolBackend(workers)

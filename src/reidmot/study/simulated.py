@@ -426,9 +426,10 @@ def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, a
     import yaml
 
     from reidmot.data.atomic import atomic_write_text
-    from reidmot.study.engine import run_tasks
+    from reidmot.study.engine import check_backend, run_tasks
     from reidmot.study.tables import collect_cells, write_study_tables
 
+    check_backend(backend, address)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "study_config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
