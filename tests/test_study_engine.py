@@ -13,7 +13,7 @@ import pytest
 from reidmot.cli import main
 from reidmot.study.engine import Task, run_tasks
 from reidmot.study.simulated import load_study_config, study_rows
-from reidmot.study.tables import DIFF_METRICS, study_tables
+from reidmot.study.tables import DIFF_METRICS, study_tables, summarise_verdicts, verdicts_markdown
 from reidmot.study.uncertainty import HELPS, HURTS, verdict
 
 FRAMES = "10"  # the --quick grid (2 scenarios × 3 seeds × 4 rows) on 10-frame sequences keeps the test short
@@ -78,6 +78,8 @@ def test_quick_study_tables(quick_study):
         assert d["verdict"] == verdict(d["metric"], d)
     md = (out / "study_differences.md").read_text()
     assert "| all | two_step / cma [hist] | 6 |" in md and "fewer is better" in md
+    verdicts = (out / "study_verdicts.md").read_text().splitlines()
+    assert verdicts[2] == "| Row | crossing | long_occlusion | all |" and len(verdicts) == 4 + 3
     # the figure: a PNG and the CSV of exactly the plotted differences
     png = out / "figures" / "paired_differences.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -136,6 +138,8 @@ def test_study_tables_pair_sequences_and_flip_idsw():
     assert by[(emb, "IDSW")]["diff"] == pytest.approx(-3.0) and by[(emb, "IDSW")]["verdict"] == HELPS
     assert by[(emb, "IDF1")]["verdict"] == HURTS
     assert by[(emb, "AssA")]["diff"] == 0.0 and by[(emb, "AssA")]["verdict"] == "no detectable effect"
+    md = verdicts_markdown(diffs)
+    assert md.splitlines()[2] == ("| emb / cma [hist] | helps: HOTA, IDSW; no detectable effect: AssA; hurts: IDF1 |")
     geo_row = next(c for c in cell_rows if c["row"] == geo)
     assert geo_row["HOTA"] == pytest.approx(sum(base_hota) / 4) and geo_row["n"] == 4
     assert geo_row["HOTA_lo"] < geo_row["HOTA"] < geo_row["HOTA_hi"]
@@ -150,6 +154,19 @@ def test_ray_backend_without_ray_is_one_line_before_any_work(tmp_path, capsys, m
     assert main(["study", "simulated", "--quick", "--backend", "ray", "--out", str(out), "--no-progress"]) == 2
     assert 'pip install -e ".[study]"' in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_the_full_study_config_loads():
+    cfg = load_study_config(Path(__file__).resolve().parents[1] / "docs" / "study_full.yaml")
+    assert cfg.scenarios == ("crossing", "crowd", "long_occlusion", "robot_moving") and len(cfg.seeds) == 10
+    assert [m.label for m in cfg.models] == ["hist", "r18-paper", "r18-strong"]
+    assert {m.train["recipe"] for m in cfg.models if m.train} == {"paper", "strong_baseline"}
+    assert len(study_rows(cfg)) == 1 + 3 * 5 * 3  # giou + (emb, wsum, two_step) × (cma, ema, window 1/10/50) × models
+
+
+def test_summarise_verdicts():
+    assert summarise_verdicts({"HOTA": HELPS, "AssA": HELPS, "IDSW": HELPS, "IDF1": HELPS}) == HELPS
+    assert summarise_verdicts({"HOTA": HURTS, "IDSW": HELPS}) == "hurts: HOTA; helps: IDSW"
 
 
 def test_study_config_errors_name_file_and_field(tmp_path, capsys):

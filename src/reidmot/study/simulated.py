@@ -30,7 +30,8 @@ def simulate_sequences(root: Path, scenario: str, frames: int, seeds, images=Tru
 
 def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model: str = "resnet18",
                             embedding_dim: int = 128, epochs: int = 6, input_size=(128, 64),
-                            recipe: str = "strong_baseline", extra_scenarios=(), progress: bool = True) -> str:
+                            recipe: str = "strong_baseline", extra_scenarios=(), progress: bool = True,
+                            warmup_epochs: int = 1, batch_size: int = 32) -> str:
     """Simulate training sequences (``scenario`` and any ``extra_scenarios``, each with every seed), export
     their crops (20 % of the identities held out as the validation query/gallery that picks the best epoch),
     train with the ``recipe`` preset; returns the best checkpoint path."""
@@ -44,7 +45,7 @@ def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model:
     export_reid_crops(sim_root, crops, test_fraction=0.2)
     cfg = TrainConfig.from_preset(recipe, data=str(crops), out_dir=str(out / "reid"), model=model,
                                   embedding_dim=embedding_dim, epochs=epochs, input_size=input_size,
-                                  warmup_epochs=1, batch_size=32, device="cpu", progress=progress)
+                                  warmup_epochs=warmup_epochs, batch_size=batch_size, device="cpu", progress=progress)
     res = train(cfg)
     return res.get("best") or res["last"]
 
@@ -111,7 +112,8 @@ FULL_CONFIG: dict = {
 }
 
 _MODEL_KEYS = {"label", "model", "weights", "dim", "train"}
-_TRAIN_KEYS = {"scenarios", "seeds", "frames", "epochs", "recipe", "model", "dim", "input_size"}
+_TRAIN_KEYS = {"scenarios", "seeds", "frames", "epochs", "recipe", "model", "dim", "input_size", "warmup_epochs",
+               "batch_size"}
 
 
 @dataclass(frozen=True)
@@ -286,7 +288,8 @@ def train_task(spec: dict) -> dict:
     weights = train_reid_on_simulator(out, t.get("scenarios", ["long_occlusion"])[0], t.get("frames", 150),
                                       t["seeds"], t.get("model", "resnet18"), t.get("dim", 128), t.get("epochs", 6),
                                       tuple(t.get("input_size", (128, 64))), recipe=t.get("recipe", "paper"),
-                                      extra_scenarios=tuple(t.get("scenarios", ["long_occlusion"])[1:]), progress=False)
+                                      extra_scenarios=tuple(t.get("scenarios", ["long_occlusion"])[1:]), progress=False,
+                                      warmup_epochs=t.get("warmup_epochs", 1), batch_size=t.get("batch_size", 32))
     rec = {"key": spec["key"], "weights": str(weights)}
     atomic_write_json(out / "done.json", rec)
     return rec

@@ -87,8 +87,29 @@ def diffs_markdown(diff_rows) -> str:
     return head + "\n".join(body) + "\n"
 
 
+def summarise_verdicts(verdicts: dict[str, str]) -> str:
+    """One phrase for a row in one scenario from its per-metric verdicts (``{metric: verdict}``):
+    the common verdict when all agree, else each verdict with the metrics that gave it."""
+    kinds = list(dict.fromkeys(verdicts.values()))
+    if len(kinds) == 1:
+        return kinds[0]
+    return "; ".join(f"{k}: {', '.join(m for m, v in verdicts.items() if v == k)}" for k in kinds)
+
+
+def verdicts_markdown(diff_rows) -> str:
+    """Rows × scenarios (and ``all``): each appearance row's verdict per scenario, from its intervals."""
+    scen = list(dict.fromkeys(r["scenario"] for r in diff_rows))
+    table: dict[str, dict[str, dict[str, str]]] = {}
+    for r in diff_rows:
+        table.setdefault(r["label"], {}).setdefault(r["scenario"], {})[r["metric"]] = r["verdict"]
+    head = "| Row | " + " | ".join(scen) + " |\n|" + "---|" * (len(scen) + 1) + "\n"
+    body = [f"| {label} | " + " | ".join(summarise_verdicts(per[sc]) if sc in per else "" for sc in scen) + " |"
+            for label, per in table.items()]
+    return head + "\n".join(body) + "\n"
+
+
 def write_study_tables(cells: dict, rows, cfg, out) -> dict:
-    """Write ``study_cells.{csv,md}``, ``study_differences.{csv,md}`` and ``study.json`` under ``out``."""
+    """Write ``study_cells.{csv,md}``, ``study_differences.{csv,md}``, ``study_verdicts.md`` and ``study.json``."""
     out = Path(out)
     boot = dict(cfg.bootstrap)
     cell_rows, diff_rows = study_tables(cells, rows, cfg.scenarios, cfg.seeds,
@@ -104,6 +125,9 @@ def write_study_tables(cells: dict, rows, cfg, out) -> dict:
     atomic_write_text(out / "study_cells.md", f"**Study {cfg.name}: every row**\n\n" + note + cells_markdown(cell_rows))
     atomic_write_text(out / "study_differences.md", f"**Study {cfg.name}: appearance rows − geometry row**\n\n" + note
                       + diffs_markdown(diff_rows))
+    atomic_write_text(out / "study_verdicts.md", f"**Study {cfg.name}: does appearance help?** Verdicts of "
+                      f"{', '.join(DIFF_METRICS)} from the paired 95 % intervals (IDSW: fewer is better)\n\n"
+                      + verdicts_markdown(diff_rows))
     data = {"config": cfg.to_dict(), "cells": cell_rows, "differences": diff_rows}
     atomic_write_json(out / "study.json", data)
     return data
