@@ -8,6 +8,7 @@ frames: 150
 scenarios: [crossing, crowd, long_occlusion, robot_moving]
 seeds: [100, 101, 102, 103, 104, 105, 106, 107, 108, 109]
 preset: paper
+tracker: {}   # tracker fields set on every row on top of the preset (issue 10: gates, emb_threshold: auto)
 associations: [giou, emb, wsum, two_step]
 memories: [cma, ema, window]
 windows: [1, 10, 50]

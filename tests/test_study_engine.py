@@ -76,8 +76,11 @@ def test_quick_study_tables(quick_study):
     for d in diffs:
         assert d["lo"] <= d["diff"] <= d["hi"]
         assert d["verdict"] == verdict(d["metric"], d)
+        assert d["t_verdict"] == verdict(d["metric"], {"lo": d["t_lo"], "hi": d["t_hi"]})
+    flagged = sum(d["t_verdict"] != d["verdict"] for d in diffs)
     md = (out / "study_differences.md").read_text()
     assert "| all | two_step / cma [hist] | 6 |" in md and "fewer is better" in md
+    assert md.count("* |") == flagged and (f"{flagged} verdict(s) differ" in md) == (flagged > 0)
     verdicts = (out / "study_verdicts.md").read_text().splitlines()
     assert verdicts[2] == "| Row | crossing | long_occlusion | all |" and len(verdicts) == 4 + 3
     # the figure: a PNG and the CSV of exactly the plotted differences
@@ -143,7 +146,7 @@ def test_study_tables_pair_sequences_and_flip_idsw():
     geo_row = next(c for c in cell_rows if c["row"] == geo)
     assert geo_row["HOTA"] == pytest.approx(sum(base_hota) / 4) and geo_row["n"] == 4
     assert geo_row["HOTA_lo"] < geo_row["HOTA"] < geo_row["HOTA_hi"]
-    assert not math.isnan(by[(emb, "HOTA")]["t_lo"])
+    assert not math.isnan(by[(emb, "HOTA")]["t_lo"]) and by[(emb, "HOTA")]["t_verdict"] == HELPS
 
 
 def test_ray_backend_without_ray_is_one_line_before_any_work(tmp_path, capsys, monkeypatch):
@@ -181,6 +184,12 @@ def test_study_config_errors_name_file_and_field(tmp_path, capsys):
     bad.write_text("seeds: [1, 2]\nmodels: [{label: r18, model: resnet18, train: {seeds: [2, 3]}}]\n")
     with pytest.raises(ValueError, match=r"field models\[0\].train.seeds: seeds \[2\] are test seeds"):
         load_study_config(bad)
+    bad.write_text("tracker: {bogus_gate: 1}\n")
+    with pytest.raises(ValueError, match=r"study.yaml: field tracker: unknown tracker parameter\(s\): bogus_gate"):
+        load_study_config(bad)
+    bad.write_text("tracker: {max_age: 3}\nassociations: [giou, two_step]\nmemories: [ema]\n")
+    rows = study_rows(load_study_config(bad, quick=True))
+    assert [r.config.max_age for r in rows] == [3, 3] and rows[1].config.memory == "ema"
     bad.write_text("associations: [emb, two_step]\n")
     with pytest.raises(ValueError, match="field associations: must include giou"):
         load_study_config(bad)

@@ -90,6 +90,7 @@ QUICK_CONFIG: dict = {
     "scenarios": ["crossing", "long_occlusion"],
     "seeds": [100, 101, 102],
     "preset": "paper",
+    "tracker": {},
     "associations": ["giou", "emb", "wsum", "two_step"],
     "memories": ["cma"],
     "windows": [10],
@@ -104,6 +105,7 @@ FULL_CONFIG: dict = {
     "scenarios": ["crossing", "crowd", "long_occlusion", "robot_moving"],
     "seeds": list(range(100, 110)),
     "preset": "paper",
+    "tracker": {},
     "associations": ["giou", "emb", "wsum", "two_step"],
     "memories": ["cma", "ema", "window"],
     "windows": [1, 10, 50],
@@ -134,6 +136,7 @@ class StudyConfig:
     scenarios: tuple[str, ...]
     seeds: tuple[int, ...]
     preset: str
+    tracker: dict  # tracker fields every row overrides on top of the preset (e.g. issue 10's gates)
     associations: tuple[str, ...]
     memories: tuple[str, ...]
     windows: tuple[int, ...]
@@ -206,9 +209,13 @@ def load_study_config(path=None, quick: bool = False, overrides: dict | None = N
                                  dim=m.get("dim"), train=m.get("train")))
     if len({m.label for m in models}) != len(models):
         raise bad("models", "labels must be distinct")
-    get_preset(cfg["preset"])
+    if not isinstance(cfg["tracker"], dict):
+        raise bad("tracker", "must be a mapping of tracker parameters")
+    base = get_preset(cfg["preset"]).to_dict()
+    TrackerConfig.from_dict({**base, **cfg["tracker"]}, where=f"{where}: field tracker: ")
     return StudyConfig(name=str(cfg["name"]), frames=int(cfg["frames"]), scenarios=tuple(cfg["scenarios"]),
                        seeds=tuple(int(s) for s in cfg["seeds"]), preset=str(cfg["preset"]),
+                       tracker=dict(cfg["tracker"]),
                        associations=tuple(cfg["associations"]), memories=tuple(cfg["memories"]),
                        windows=tuple(int(n) for n in cfg["windows"]), models=tuple(models),
                        bootstrap=dict(cfg["bootstrap"]))
@@ -226,8 +233,10 @@ class StudyRow:
 
 def study_rows(cfg: StudyConfig) -> list[StudyRow]:
     """The geometry row once, then every appearance association × memory × model."""
-    grid = strategy_memory_grid(get_preset(cfg.preset), associations=cfg.associations, memories=cfg.memories,
-                                windows=cfg.windows)
+    base = get_preset(cfg.preset)
+    if cfg.tracker:
+        base = TrackerConfig.from_dict({**base.to_dict(), **cfg.tracker}, where="study config: field tracker: ")
+    grid = strategy_memory_grid(base, associations=cfg.associations, memories=cfg.memories, windows=cfg.windows)
     rows = [StudyRow("giou", grid[0].label, grid[0].config, None)]
     for m in cfg.models:
         for g in grid[1:]:

@@ -55,7 +55,8 @@ def study_tables(cells: dict, rows, scenarios, seeds, resamples: int = DEFAULT_R
                 d = paired_bootstrap(base, other, resamples=resamples, seed=seed)
                 diff_rows.append({"scenario": group, "row": row.row_id, "label": row.label, "metric": k,
                                   "n": d["n"], "diff": d["mean"], "lo": d["lo"], "hi": d["hi"],
-                                  "t_lo": d["t_lo"], "t_hi": d["t_hi"], "verdict": verdict(k, d)})
+                                  "t_lo": d["t_lo"], "t_hi": d["t_hi"], "verdict": verdict(k, d),
+                                  "t_verdict": verdict(k, {"lo": d["t_lo"], "hi": d["t_hi"]})})
     return cell_rows, diff_rows
 
 
@@ -82,7 +83,8 @@ def diffs_markdown(diff_rows) -> str:
     head = ("| Scenario | Row − geometry | n | " + " | ".join(DIFF_METRICS) + " |\n|"
             + "---|" * (len(DIFF_METRICS) + 3) + "\n")
     body = [f"| {sc} | {label} | {n} | " + " | ".join(
-        f"{_ci(m[k]['diff'], m[k]['lo'], m[k]['hi'], signed=True)} {m[k]['verdict']}" for k in DIFF_METRICS) + " |"
+        f"{_ci(m[k]['diff'], m[k]['lo'], m[k]['hi'], signed=True)} {m[k]['verdict']}"
+        + ("*" if m[k]["t_verdict"] != m[k]["verdict"] else "") for k in DIFF_METRICS) + " |"
         for (sc, label, n), m in by.items()]
     return head + "\n".join(body) + "\n"
 
@@ -108,6 +110,12 @@ def verdicts_markdown(diff_rows) -> str:
     return head + "\n".join(body) + "\n"
 
 
+def _diffs_footnote(diff_rows) -> str:
+    n = sum(r["t_verdict"] != r["verdict"] for r in diff_rows)
+    return (f"\n\\* {n} verdict(s) differ from those of the Student-t interval of the same differences "
+            "(`t_lo`, `t_hi`, `t_verdict` in the CSV): too few sequences for either to be trusted there.\n") if n else ""
+
+
 def write_study_tables(cells: dict, rows, cfg, out) -> dict:
     """Write ``study_cells.{csv,md}``, ``study_differences.{csv,md}``, ``study_verdicts.md`` and ``study.json``."""
     out = Path(out)
@@ -118,13 +126,14 @@ def write_study_tables(cells: dict, rows, cfg, out) -> dict:
     cols = ["scenario", "row", "label", "n"] + [c for k in CELL_METRICS for c in (k, f"{k}_lo", f"{k}_hi")] + ["time_ms"]
     atomic_write_csv(out / "study_cells.csv", cell_rows, cols)
     atomic_write_csv(out / "study_differences.csv", diff_rows,
-                     ["scenario", "row", "label", "metric", "n", "diff", "lo", "hi", "t_lo", "t_hi", "verdict"])
+                     ["scenario", "row", "label", "metric", "n", "diff", "lo", "hi", "t_lo", "t_hi", "verdict",
+                      "t_verdict"])
     note = (f"Means over sequences with 95 % percentile-bootstrap intervals ({boot.get('resamples', DEFAULT_RESAMPLES)}"
             f" resamples, seed {boot.get('seed', 0)}); differences are appearance − geometry on the same sequences "
             "(paired bootstrap). IDSW: fewer is better, so a negative difference helps.\n\n")
     atomic_write_text(out / "study_cells.md", f"**Study {cfg.name}: every row**\n\n" + note + cells_markdown(cell_rows))
     atomic_write_text(out / "study_differences.md", f"**Study {cfg.name}: appearance rows − geometry row**\n\n" + note
-                      + diffs_markdown(diff_rows))
+                      + diffs_markdown(diff_rows) + _diffs_footnote(diff_rows))
     atomic_write_text(out / "study_verdicts.md", f"**Study {cfg.name}: does appearance help?** Verdicts of "
                       f"{', '.join(DIFF_METRICS)} from the paired 95 % intervals (IDSW: fewer is better)\n\n"
                       + verdicts_markdown(diff_rows))
