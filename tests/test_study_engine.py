@@ -111,8 +111,9 @@ def test_quick_study_process_pool_gives_the_same_numbers(quick_study, tmp_path):
 
 
 @pytest.mark.ray
-def test_quick_study_on_ray_gives_the_same_numbers(quick_study, tmp_path):
-    pytest.importorskip("ray")
+def test_quick_study_on_ray_gives_the_same_numbers(request, tmp_path):
+    pytest.importorskip("ray")  # before the shared grid is built: skips at no cost without the study extra
+    quick_study = request.getfixturevalue("quick_study")
     out = tmp_path / "ray"
     assert main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--backend", "ray",
                  "--workers", "2", "--sim-cache", str(quick_study / "sim"),
