@@ -23,6 +23,7 @@ $(VENV)/.full-stamp: $(VENV)/bin/activate pyproject.toml
 	@# exist for x86_64 Linux / Python 3.11 only
 	-$(PIP) install -q -e ".[reid,dev,bag,viz]" $(TORCH_PINS) || echo "note: reidmot[bag,viz] not installable here: bag/rerun tests will be skipped"
 	-$(PIP) install -q -e ".[reid,dev,bag,viz,ros]" $(TORCH_PINS) || echo "note: reidmot[ros] not installable here: the ROS 2 node test will be skipped"
+	-$(PIP) install -q -e ".[reid,dev,study]" $(TORCH_PINS) || echo "note: reidmot[study] (Ray) not installable here: the Ray study test will be skipped"
 	touch $(VENV)/.core-stamp $@
 
 venv-core: $(VENV)/.core-stamp

@@ -1,0 +1,142 @@
+"""The study's tables: every cell a mean over sequences with its 95 % bootstrap interval, every appearance
+row its paired difference to the geometry row on the same sequences with the paired-bootstrap interval
+and a verdict (:mod:`reidmot.study.uncertainty`). Per scenario and ``all`` (every scenario's sequences
+pooled). Written as CSV and Markdown (and JSON), atomically.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from reidmot.data.atomic import atomic_write_csv, atomic_write_json, atomic_write_text
+from reidmot.study.uncertainty import DEFAULT_RESAMPLES, bootstrap_mean, paired_bootstrap, verdict
+
+#: the per-sequence metrics a cell records
+CELL_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
+#: the metrics whose paired difference to the geometry row is reported (issue 11)
+DIFF_METRICS = ("HOTA", "AssA", "IDSW", "IDF1")
+ALL = "all"
+
+
+def collect_cells(cell_paths: dict) -> dict:
+    """``{(scenario, seed, row_id): record}`` from the cells' result files; a missing one is an error."""
+    missing = [str(p) for p in cell_paths.values() if not Path(p).is_file()]
+    if missing:
+        raise FileNotFoundError(f"{len(missing)} study cell(s) have no result: {', '.join(missing[:5])}")
+    return {k: json.loads(Path(p).read_text()) for k, p in cell_paths.items()}
+
+
+def _groups(cells: dict, scenarios, seeds):
+    """``[(group, [(scenario, seed), ...])]``: each scenario's seeds, then every sequence pooled."""
+    groups = [(sc, [(sc, s) for s in seeds]) for sc in scenarios]
+    if len(scenarios) > 1:
+        groups.append((ALL, [(sc, s) for sc in scenarios for s in seeds]))
+    return groups
+
+
+def study_tables(cells: dict, rows, scenarios, seeds, resamples: int = DEFAULT_RESAMPLES, seed: int = 0):
+    """``(cell_rows, diff_rows)``: flat dicts, one per (group, row) and per (group, appearance row, metric)."""
+    cell_rows, diff_rows = [], []
+    geometry = rows[0].row_id
+    for group, seqs in _groups(cells, scenarios, seeds):
+        for row in rows:
+            rec = {"scenario": group, "row": row.row_id, "label": row.label, "n": len(seqs)}
+            for k in CELL_METRICS:
+                b = bootstrap_mean([cells[(sc, s, row.row_id)][k] for sc, s in seqs], resamples=resamples, seed=seed)
+                rec.update({k: b["mean"], f"{k}_lo": b["lo"], f"{k}_hi": b["hi"]})
+            rec["time_ms"] = sum(cells[(sc, s, row.row_id)]["time_ms"] for sc, s in seqs) / len(seqs)
+            cell_rows.append(rec)
+            if row.model is None:
+                continue
+            for k in DIFF_METRICS:
+                base = [cells[(sc, s, geometry)][k] for sc, s in seqs]
+                other = [cells[(sc, s, row.row_id)][k] for sc, s in seqs]
+                d = paired_bootstrap(base, other, resamples=resamples, seed=seed)
+                diff_rows.append({"scenario": group, "row": row.row_id, "label": row.label, "metric": k,
+                                  "n": d["n"], "diff": d["mean"], "lo": d["lo"], "hi": d["hi"],
+                                  "t_lo": d["t_lo"], "t_hi": d["t_hi"], "verdict": verdict(k, d),
+                                  "t_verdict": verdict(k, {"lo": d["t_lo"], "hi": d["t_hi"]})})
+    return cell_rows, diff_rows
+
+
+def _ci(mean, lo, hi, signed=False) -> str:
+    f = "{:+.2f}" if signed else "{:.2f}"
+    if lo != lo:  # nan: one sequence
+        return f.format(mean)
+    return f"{f.format(mean)} [{f.format(lo)}, {f.format(hi)}]"
+
+
+def cells_markdown(cell_rows) -> str:
+    head = ("| Scenario | Row | n | " + " | ".join(CELL_METRICS) + " | Time (ms/frame) |\n|"
+            + "---|" * (len(CELL_METRICS) + 4) + "\n")
+    body = [f"| {r['scenario']} | {r['label']} | {r['n']} | "
+            + " | ".join(_ci(r[k], r[f"{k}_lo"], r[f"{k}_hi"]) for k in CELL_METRICS) + f" | {r['time_ms']:.2f} |"
+            for r in cell_rows]
+    return head + "\n".join(body) + "\n"
+
+
+def diffs_markdown(diff_rows) -> str:
+    by = {}
+    for r in diff_rows:
+        by.setdefault((r["scenario"], r["label"], r["n"]), {})[r["metric"]] = r
+    head = ("| Scenario | Row − geometry | n | " + " | ".join(DIFF_METRICS) + " |\n|"
+            + "---|" * (len(DIFF_METRICS) + 3) + "\n")
+    body = [f"| {sc} | {label} | {n} | " + " | ".join(
+        f"{_ci(m[k]['diff'], m[k]['lo'], m[k]['hi'], signed=True)} {m[k]['verdict']}"
+        + ("*" if m[k]["t_verdict"] != m[k]["verdict"] else "") for k in DIFF_METRICS) + " |"
+        for (sc, label, n), m in by.items()]
+    return head + "\n".join(body) + "\n"
+
+
+def summarise_verdicts(verdicts: dict[str, str]) -> str:
+    """One phrase for a row in one scenario from its per-metric verdicts (``{metric: verdict}``):
+    the common verdict when all agree, else each verdict with the metrics that gave it."""
+    kinds = list(dict.fromkeys(verdicts.values()))
+    if len(kinds) == 1:
+        return kinds[0]
+    return "; ".join(f"{k}: {', '.join(m for m, v in verdicts.items() if v == k)}" for k in kinds)
+
+
+def verdicts_markdown(diff_rows) -> str:
+    """Rows × scenarios (and ``all``): each appearance row's verdict per scenario, from its intervals."""
+    scen = list(dict.fromkeys(r["scenario"] for r in diff_rows))
+    table: dict[str, dict[str, dict[str, str]]] = {}
+    for r in diff_rows:
+        table.setdefault(r["label"], {}).setdefault(r["scenario"], {})[r["metric"]] = r["verdict"]
+    head = "| Row | " + " | ".join(scen) + " |\n|" + "---|" * (len(scen) + 1) + "\n"
+    body = [f"| {label} | " + " | ".join(summarise_verdicts(per[sc]) if sc in per else "" for sc in scen) + " |"
+            for label, per in table.items()]
+    return head + "\n".join(body) + "\n"
+
+
+def _diffs_footnote(diff_rows) -> str:
+    n = sum(r["t_verdict"] != r["verdict"] for r in diff_rows)
+    return (f"\n\\* {n} verdict(s) differ from those of the Student-t interval of the same differences "
+            "(`t_lo`, `t_hi`, `t_verdict` in the CSV): too few sequences for either to be trusted there.\n") if n else ""
+
+
+def write_study_tables(cells: dict, rows, cfg, out) -> dict:
+    """Write ``study_cells.{csv,md}``, ``study_differences.{csv,md}``, ``study_verdicts.md`` and ``study.json``."""
+    out = Path(out)
+    boot = dict(cfg.bootstrap)
+    cell_rows, diff_rows = study_tables(cells, rows, cfg.scenarios, cfg.seeds,
+                                        resamples=int(boot.get("resamples", DEFAULT_RESAMPLES)),
+                                        seed=int(boot.get("seed", 0)))
+    cols = ["scenario", "row", "label", "n"] + [c for k in CELL_METRICS for c in (k, f"{k}_lo", f"{k}_hi")] + ["time_ms"]
+    atomic_write_csv(out / "study_cells.csv", cell_rows, cols)
+    atomic_write_csv(out / "study_differences.csv", diff_rows,
+                     ["scenario", "row", "label", "metric", "n", "diff", "lo", "hi", "t_lo", "t_hi", "verdict",
+                      "t_verdict"])
+    note = (f"Means over sequences with 95 % percentile-bootstrap intervals ({boot.get('resamples', DEFAULT_RESAMPLES)}"
+            f" resamples, seed {boot.get('seed', 0)}); differences are appearance − geometry on the same sequences "
+            "(paired bootstrap). IDSW: fewer is better, so a negative difference helps.\n\n")
+    atomic_write_text(out / "study_cells.md", f"**Study {cfg.name}: every row**\n\n" + note + cells_markdown(cell_rows))
+    atomic_write_text(out / "study_differences.md", f"**Study {cfg.name}: appearance rows − geometry row**\n\n" + note
+                      + diffs_markdown(diff_rows) + _diffs_footnote(diff_rows))
+    atomic_write_text(out / "study_verdicts.md", f"**Study {cfg.name}: does appearance help?** Verdicts of "
+                      f"{', '.join(DIFF_METRICS)} from the paired 95 % intervals (IDSW: fewer is better)\n\n"
+                      + verdicts_markdown(diff_rows))
+    data = {"config": cfg.to_dict(), "cells": cell_rows, "differences": diff_rows}
+    atomic_write_json(out / "study.json", data)
+    return data
