@@ -253,7 +253,7 @@ def build_kitti_reid(
         counts[folder] += 1
 
     for role, seqs in (("train", list(train_sequences)), ("eval", list(eval_sequences))):
-        for seq in tqdm(seqs, desc=f"KITTI-ReID {role}", disable=not progress):
+        for seq in tqdm(seqs, desc=f"KITTI-ReID {role}", disable=None if progress else True):
             crops = list(iter_sequence_crops(root, seq, box_source=box_source, filt=filt))
             # samples ordered by (track, frame) so pseudo-cameras are contiguous time segments
             crops.sort(key=lambda c: (c.pid, c.frame))

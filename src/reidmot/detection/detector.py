@@ -370,7 +370,7 @@ class PointPillarsDetector:
         frame_list = list(range(seq.num_frames())) if frames is None else [int(f) for f in frames]
         out: dict[int, Detections3D] = {}
         size = None  # the frames of a sequence share one image size: read it from the first image found
-        for f in tqdm(frame_list, desc=f"PointPillars {seq.name}", disable=not progress, unit="scan"):
+        for f in tqdm(frame_list, desc=f"PointPillars {seq.name}", disable=None if progress else True, unit="scan"):
             points = read_velodyne(seq.velodyne_path(f))
             if size is None:
                 size = _image_size(seq, f)

@@ -320,7 +320,7 @@ def _train(cfg, tcfg, samples, out_dir, val_samples, resume, device, progress, e
         torch.manual_seed(tcfg.seed * 100003 + epoch)
         order = rng.permutation(len(samples))
         sums: dict[str, float] = {}
-        bar = tqdm(range(iters), desc=f"train epoch {epoch + 1}/{tcfg.epochs}", disable=not progress, unit="it")
+        bar = tqdm(range(iters), desc=f"train epoch {epoch + 1}/{tcfg.epochs}", disable=None if progress else True, unit="it")
         for it in bar:
             idx = order[it * tcfg.batch_size:(it + 1) * tcfg.batch_size]
             batch = [prepare(samples[i], cfg, rng, tcfg, points_of(i)) for i in idx]
@@ -436,7 +436,7 @@ def evaluate(detector: PointPillarsDetector, samples: list[Sample], class_name: 
     """
     cfg = detector.cfg
     preds, scores, gts, ignored = [], [], [], []
-    for s in tqdm(samples, desc="evaluate", disable=not progress, unit="scan"):
+    for s in tqdm(samples, desc="evaluate", disable=None if progress else True, unit="scan"):
         pts = s.points()
         d = detector.detect_scan(pts, s.calib, s.image_size)
         d = d.subset(d.labels == class_name)

@@ -66,7 +66,7 @@ def bench_models(
     dev = torch.device(device)
     rows = []
     jobs = [(m, d) for m in models for d in dims]
-    bar = tqdm(total=len(jobs), desc="bench", disable=not progress)
+    bar = tqdm(total=len(jobs), desc="bench", disable=None if progress else True)
     for name in models:
         base = build_model(name, embedding_dim=dims[0], input_size=input_size).eval()
         h, w = base.input_size

@@ -22,7 +22,7 @@ def extract_embeddings(
 ) -> np.ndarray:
     """``(n, d)`` float32 embeddings of the images of ``samples`` (read as RGB), in order."""
     out = []
-    for i in tqdm(range(0, len(samples), batch_size), desc=desc, disable=not progress, leave=False):
+    for i in tqdm(range(0, len(samples), batch_size), desc=desc, disable=None if progress else True, leave=False):
         crops = [read_image_rgb(s.path) for s in samples[i : i + batch_size]]
         out.append(embedder.embed(crops))
     if not out:

@@ -355,7 +355,8 @@ def train(cfg: TrainConfig, resume=False) -> dict:
         net.train()
         sums = {"loss": 0.0, "ce": 0.0, "triplet": 0.0, "acc": 0.0}
         n = 0
-        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not (cfg.progress and is_main), leave=False)
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", leave=False,
+                   disable=None if (cfg.progress and is_main) else True)  # None: off when not a terminal
         for x, y, _cam in bar:
             x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
             with torch.autocast(device.type, dtype=torch.float16 if device.type == "cuda" else torch.bfloat16, enabled=cfg.amp):
