@@ -122,3 +122,18 @@ def test_lost_frames_are_predicted_through_with_a_frame_period(dataset):
     assert gappy.info["frames_inserted"] == 3
     # without a frame period the gap is one step: the predicted boxes differ after it
     assert [t.box.tolist() for t in c.tracks] != [t.box.tolist() for t in a.tracks]
+
+
+def test_detections_without_scores_are_refused_also_when_the_pipeline_embeds_them(dataset):
+    """Review fix: the embedding step rebuilt the detections with the default score scale, so unscored
+    detections (scores read 1.0) passed a config that filters on scores instead of being refused."""
+    root, det = dataset
+    cfg = get_preset("default").replace(association="two_step", ego_motion=False)  # output_min_score 2.0
+    calib = KittiTracking(root).sequence("0000").calibration()
+    f, d, img = next(iter(_stream(root, det, 1)))
+    unscored = type(d)(d.boxes, None, d.labels, d.boxes2d, d.alphas)
+    assert unscored.score_scale == "none"
+    for embedder in (None, CountingEmbedder()):  # geometry only, and with the appearance branch
+        pipe = Pipeline(cfg, calib=calib, image_size=(1242, 375), embedder=embedder)
+        with pytest.raises(ValueError, match="detections without scores"):
+            pipe.step(SensorFrame(stamp=0.0, detections=unscored, image=img))

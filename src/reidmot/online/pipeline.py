@@ -273,8 +273,8 @@ class Pipeline:
             return dets
         rows = np.full((len(dets), emb.shape[1]), np.nan, dtype=np.float32)
         rows[used] = emb
-        return Detections3D(dets.boxes, dets.scores, dets.labels, dets.boxes2d, dets.alphas, embeddings=rows,
-                            source=dets.source)
+        return Detections3D(dets.boxes, None if dets.score_scale == "none" else dets.scores, dets.labels,
+                            dets.boxes2d, dets.alphas, embeddings=rows, source=dets.source)
 
     def latency_summary(self) -> dict:
         """Mean milliseconds per frame of every stage over the frames seen so far."""
