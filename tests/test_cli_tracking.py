@@ -82,3 +82,36 @@ def test_short_pose_file_is_an_error(synth, tmp_path, capsys):
     assert main(["track", "--kitti-root", str(root), "--detections", str(det), "--split", "0000", "--preset", "default",
                  "--poses", str(poses), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
     assert "10 poses for the 30 frames of sequence 0000" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ review fixes: per-class settings seams
+def test_per_class_appearance_override_gets_embeddings(synth, tmp_path, capsys):
+    """A base geometry-only preset with ``Pedestrian.association=two_step``: the class uses appearance, so
+    --reid-model must feed it (it was reported as 'not used' and no embedding was computed)."""
+    root, det = synth
+    out = tmp_path / "res"
+    rc = main(["track", "--kitti-root", str(root), "--detections", str(det), "--split", "0000", "--preset", "paper",
+               "--set", "Pedestrian.association=two_step", "--reid-model", "color_histogram", "--out", str(out),
+               "--no-progress"])
+    assert rc == 0
+    assert "is not used" not in capsys.readouterr().err
+    state = json.loads((out / "state.json").read_text())["sequences"]["0000"]
+    assert "appearance" in state and state["appearance"]["frames_with_detections"] > 0
+
+
+def test_per_class_emb_threshold_auto_is_resolved(synth, tmp_path, capsys):
+    """``Pedestrian.emb_threshold=auto`` is resolved from the calibration like the base field (it reached the
+    Tracker unresolved and was refused there)."""
+    import yaml
+
+    root, det = synth
+    cal = tmp_path / "hist.calibration.json"
+    cal.write_text(json.dumps({"threshold": 0.625}))
+    out = tmp_path / "res"
+    rc = main(["track", "--kitti-root", str(root), "--detections", str(det), "--split", "0000", "--preset", "paper",
+               "--assoc", "two_step", "--set", "Pedestrian.emb_threshold=auto", "--reid-model", "color_histogram",
+               "--reid-calibration", str(cal), "--out", str(out), "--no-progress"])
+    assert rc == 0, capsys.readouterr().err
+    saved = yaml.safe_load((out / "config.yaml").read_text())["tracker"]
+    assert saved["per_class"]["Pedestrian"]["emb_threshold"] == 0.625 and saved["emb_threshold"] == 0.9
+    assert "emb_threshold auto -> 0.6250" in capsys.readouterr().out

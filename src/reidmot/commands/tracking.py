@@ -200,11 +200,12 @@ def _print_config(cfg: TrackerConfig, checked, classes=None) -> None:
     print(f"detection scores read as {checked.score_scale}\n" + describe_config(cfg, classes))
 
 
-def _check_torch_inputs(args, cfg: TrackerConfig) -> None:
+def _check_torch_inputs(args, cfg: TrackerConfig, classes=None) -> None:
     """torch installed, the device usable, weights and checkpoints readable: before any input is read."""
     from reidmot.commands.common import check_device, check_weights, need_torch
+    from reidmot.tracking.multiclass import uses_appearance
 
-    reid = bool(cfg.uses_appearance and args.reid_model and args.reid_model not in ("color_histogram", "colorhist"))
+    reid = bool(uses_appearance(cfg, classes) and args.reid_model and args.reid_model not in ("color_histogram", "colorhist"))
     if args.detector == "pointpillars":
         need_torch("--detector pointpillars")
     if reid and not str(args.reid_model).endswith(".onnx"):
@@ -232,7 +233,11 @@ def _run_track(args, before_commit=None) -> dict:
         score_scale=args.detector_score_format if args.detector == "pointpillars" else args.score_scale,
     )
     detector = None
-    _check_torch_inputs(args, cfg)
+    from reidmot.online.appearance import emb_threshold_is_auto
+    from reidmot.tracking.multiclass import uses_appearance
+
+    appearance_on = uses_appearance(cfg, settings.classes)  # the base fields or any tracked class's override
+    _check_torch_inputs(args, cfg, settings.classes)
     if args.detector == "file":
         from reidmot.data.detections import detection_folders
 
@@ -246,29 +251,35 @@ def _run_track(args, before_commit=None) -> dict:
         settings.extra["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint,
                                       "score_format": args.detector_score_format}
     hook_factory = None
-    if cfg.uses_appearance and args.reid_model:
+    if appearance_on and args.reid_model:
         from reidmot.online.appearance import appearance_hook_factory, resolve_emb_threshold
 
         app = appearance_settings_from_args(args, args.embed_cache or str(Path(args.out).parent / ".embed-cache"))
         hook_factory = appearance_hook_factory(app, settings)  # refuses an untrained model before any work
-        auto = cfg.emb_threshold == "auto"
+        auto = emb_threshold_is_auto(cfg)
+        before = cfg
         cfg = resolve_emb_threshold(cfg, app)
         settings.extra["reid"] = app.describe()
         if auto:
-            settings.extra["reid"]["emb_threshold_auto"] = cfg.emb_threshold
-            print(f"emb_threshold auto -> {cfg.emb_threshold:.4f} (calibrated)")
-    elif cfg.emb_threshold == "auto":
+            t = cfg.emb_threshold if before.emb_threshold == "auto" else next(
+                o["emb_threshold"] for c, o in cfg.per_class.items()
+                if before.per_class[c].get("emb_threshold") == "auto")
+            settings.extra["reid"]["emb_threshold_auto"] = t
+            print(f"emb_threshold auto -> {t:.4f} (calibrated)")
+    elif emb_threshold_is_auto(cfg):
         from reidmot.online.appearance import resolve_emb_threshold
 
         # geometry-only association: the threshold is unused but still resolved (or refused) for the record
         cfg = resolve_emb_threshold(cfg, appearance_settings_from_args(args, None) if args.reid_model else None)
-    elif cfg.uses_appearance:
+    elif appearance_on:
         print(f"note: association {cfg.association!r} without --reid-model: no embeddings, geometry decides")
     elif args.reid_model:
         from reidmot.log import get_logger
 
-        get_logger(__name__).warning(f"--reid-model {args.reid_model} is not used: association {cfg.association!r} "
-                                     "is geometry only (choose --assoc emb, wsum or two_step)")
+        get_logger(__name__).warning(f"--reid-model {args.reid_model} is not used: no tracked class "
+                                     f"({', '.join(settings.classes)}) feeds embeddings into association (association "
+                                     f"{cfg.association!r}; choose --assoc emb, wsum or two_step, and appearance is "
+                                     "off for non-person classes unless Class.appearance=true)")
 
     def commit(stage):  # the summary first, then (run) the evaluation, then the folder is swapped in
         import json

@@ -285,15 +285,21 @@ def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, emb
     return make
 
 
+def emb_threshold_is_auto(cfg) -> bool:
+    """Whether ``cfg`` asks for the calibrated threshold anywhere: the base field or a class's override
+    (``per_class: {Pedestrian: {emb_threshold: auto}}``)."""
+    return cfg.emb_threshold == "auto" or any(o.get("emb_threshold") == "auto" for o in cfg.per_class.values())
+
+
 def resolve_emb_threshold(cfg, settings: AppearanceSettings | None = None, embedder=None):
     """``cfg`` with ``emb_threshold: auto`` replaced by the embedder's calibrated threshold (a copy), before a
-    Tracker is built; other configs are returned unchanged.
+    Tracker is built, in the base fields and in every class's overrides; other configs are returned unchanged.
 
     The threshold comes from ``embedder.calibration`` when an embedder object is given, else from the
     calibration file of ``settings`` (``settings.calibration`` or the sidecar next to the weights,
     :func:`reidmot.reid.calibration.load_calibration`). No calibration: ``ValueError`` saying how to make one.
     """
-    if cfg.emb_threshold != "auto":
+    if not emb_threshold_is_auto(cfg):
         return cfg
     rec = getattr(embedder, "calibration", None) if embedder is not None else None
     if rec is None and settings is not None:
@@ -306,4 +312,7 @@ def resolve_emb_threshold(cfg, settings: AppearanceSettings | None = None, embed
             + (f" (looked for {settings.weights}.calibration.json)" if settings is not None and settings.weights else ""))
         raise ValueError(f"TrackerConfig.emb_threshold: 'auto' needs a calibrated embedder, but {what}: run "
                          f"'reidmot reid calibrate --model M --weights W --data VALIDATION_CROPS' or give a number")
-    return cfg.replace(emb_threshold=float(rec["threshold"]))
+    t = float(rec["threshold"])
+    per_class = {c: dict(o, emb_threshold=t) if o.get("emb_threshold") == "auto" else dict(o)
+                 for c, o in cfg.per_class.items()}
+    return cfg.replace(per_class=per_class, **({"emb_threshold": t} if cfg.emb_threshold == "auto" else {}))

@@ -47,7 +47,7 @@ from reidmot.data.results import (
 )
 from reidmot.log import WarnOnce, get_logger
 from reidmot.tracking.config import TrackerConfig
-from reidmot.tracking.multiclass import needs_projection, uses_ego_motion
+from reidmot.tracking.multiclass import needs_projection, uses_appearance, uses_ego_motion
 
 #: seconds between KITTI (and simulated) frames: 10 Hz
 FRAME_PERIOD = 0.1
@@ -447,7 +447,8 @@ def track_run(
         raise RunInputError(f"--out {out} exists and is not a results folder (no config.yaml): "
                             "choose a new or empty folder")
     checked = check_inputs(settings, config, kitti, lengths, detector=detector,
-                           appearance=frame_hook_factory is not None and config.uses_appearance)
+                           appearance=frame_hook_factory is not None
+                           and uses_appearance(config, tuple(settings.classes) if settings.classes else None))
     for note in checked.warnings:
         warn(note, note)
     if uses_ego_motion(config, tuple(settings.classes) if settings.classes else None) and settings.poses is None:

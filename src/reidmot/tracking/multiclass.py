@@ -125,6 +125,13 @@ def needs_projection(config: TrackerConfig, classes: Iterable[str] | None) -> bo
     return any(c.box2d_source != "detection" for c in cfgs)
 
 
+def uses_appearance(config: TrackerConfig, classes: Iterable[str] | None) -> bool:
+    """Whether any class's settings feed embeddings into association (and so need the appearance branch):
+    the base config alone may say no (``association: giou``) while a class override says yes, or the reverse."""
+    cfgs = [config] if classes is None else [config.for_class(c) for c in classes]
+    return any(c.uses_appearance for c in cfgs)
+
+
 def uses_ego_motion(config: TrackerConfig, classes: Iterable[str] | None) -> bool:
     """Whether any class's settings compensate ego-motion (and so want poses)."""
     cfgs = [config] if classes is None else [config.for_class(c) for c in classes]
