@@ -195,3 +195,35 @@ def test_study_config_errors_name_file_and_field(tmp_path, capsys):
     with pytest.raises(ValueError, match="field associations: must include giou"):
         load_study_config(bad)
     assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------------------------------ review fixes: study seams
+def test_study_emb_threshold_auto_resolved_per_model_or_refused_at_load(tmp_path):
+    """``tracker: {emb_threshold: auto}``: each model row takes its model's calibrated threshold (the cells
+    built TrackerConfig with 'auto' unresolved and failed in the worker, after simulating); a model without a
+    calibration is an error naming the field when the config is loaded."""
+    from reidmot.tracking.tracker import Tracker
+
+    bad = tmp_path / "study.yaml"
+    bad.write_text("tracker: {emb_threshold: auto}\nmodels: [{label: hist, model: color_histogram}]\n")
+    with pytest.raises(ValueError, match=r"study.yaml: field models\[0\]: hist: emb_threshold auto .*calibration"):
+        load_study_config(bad, quick=True)
+    w = tmp_path / "w.pt"
+    w.write_bytes(b"weights")
+    (tmp_path / "w.pt.calibration.json").write_text(json.dumps({"threshold": 0.7}))
+    bad.write_text(f"tracker: {{emb_threshold: auto}}\nmodels: [{{label: m, model: resnet18, weights: {w}}}]\n")
+    rows = study_rows(load_study_config(bad, quick=True))
+    assert [r.config.emb_threshold for r in rows[1:]] == [0.7] * (len(rows) - 1)
+    assert rows[0].config.emb_threshold == "auto" and rows[0].config.association == "giou"
+    Tracker(rows[0].config)  # geometry only: the threshold is never read, so 'auto' is not refused there
+    with pytest.raises(ValueError, match="resolve"):
+        Tracker(rows[0].config.replace(association="two_step"))
+
+
+def test_study_refuses_an_untrained_model_before_simulating(tmp_path, capsys):
+    cfg = tmp_path / "study.yaml"
+    cfg.write_text("scenarios: [crossing]\nseeds: [100]\nmodels: [{label: r18, model: resnet18}]\n")
+    out = tmp_path / "o"
+    assert main(["study", "simulated", "--config", str(cfg), "--frames", "5", "--out", str(out), "--no-progress"]) == 2
+    assert "untrained appearance model" in capsys.readouterr().err
+    assert not (out / "sim").exists() and not (out / "cells").exists()

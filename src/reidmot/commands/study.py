@@ -54,7 +54,8 @@ def _cmd_simulated_grid(args) -> int:
     seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else None
     cfg = load_study_config(args.config, quick=args.quick, overrides={"frames": args.frames, "seeds": seeds})
     data = run_study(cfg, args.out, backend=args.backend, workers=args.workers, address=args.address,
-                     sim_cache=args.sim_cache, embed_cache=args.embed_cache, progress=not args.no_progress)
+                     sim_cache=args.sim_cache, embed_cache=args.embed_cache, progress=not args.no_progress,
+                     allow_untrained=args.allow_untrained)
     print((Path(args.out) / "study_differences.md").read_text())
     print(f"tables: {args.out}/study_cells.md/.csv, study_differences.md/.csv, study.json "
           f"({len(data['cells'])} cell rows, {len(data['differences'])} paired differences)")

@@ -218,7 +218,24 @@ def load_study_config(path=None, quick: bool = False, overrides: dict | None = N
     if not isinstance(cfg["tracker"], dict):
         raise bad("tracker", "must be a mapping of tracker parameters")
     base = get_preset(cfg["preset"]).to_dict()
-    TrackerConfig.from_dict({**base, **cfg["tracker"]}, where=f"{where}: field tracker: ")
+    tracker = TrackerConfig.from_dict({**base, **cfg["tracker"]}, where=f"{where}: field tracker: ")
+    from reidmot.online.appearance import emb_threshold_is_auto
+
+    if emb_threshold_is_auto(tracker):  # every model row takes its model's calibrated threshold (study_rows)
+        from reidmot.reid.calibration import load_calibration
+
+        for i, m in enumerate(models):
+            if m.train is not None:
+                raise bad(f"models[{i}]", f"{m.label}: emb_threshold auto (field tracker) needs a calibrated model, "
+                                          "but this one is trained by the study and has none: give a number")
+            try:
+                rec = load_calibration(m.model, m.weights)
+            except ValueError as err:
+                raise bad(f"models[{i}]", str(err)) from None
+            if rec is None:
+                raise bad(f"models[{i}]", f"{m.label}: emb_threshold auto (field tracker) needs a calibration, but "
+                                          f"{m.model!r} has none (no {m.weights or 'weights'}.calibration.json): run "
+                                          "'reidmot reid calibrate' or give a number")
     return StudyConfig(name=str(cfg["name"]), frames=int(cfg["frames"]), scenarios=tuple(cfg["scenarios"]),
                        seeds=tuple(int(s) for s in cfg["seeds"]), preset=str(cfg["preset"]),
                        tracker=dict(cfg["tracker"]),
@@ -244,9 +261,13 @@ def study_rows(cfg: StudyConfig) -> list[StudyRow]:
         base = TrackerConfig.from_dict({**base.to_dict(), **cfg.tracker}, where="study config: field tracker: ")
     grid = strategy_memory_grid(base, associations=cfg.associations, memories=cfg.memories, windows=cfg.windows)
     rows = [StudyRow("giou", grid[0].label, grid[0].config, None)]
+    from reidmot.online.appearance import resolve_emb_threshold
+
     for m in cfg.models:
+        app = AppearanceSettings(model=m.model, weights=m.weights)
         for g in grid[1:]:
-            rows.append(StudyRow(f"{m.label}__{g.config.name}", f"{g.label} [{m.label}]", g.config, m))
+            config = resolve_emb_threshold(g.config, app)  # 'auto': this model's calibrated threshold
+            rows.append(StudyRow(f"{m.label}__{g.config.name}", f"{g.label} [{m.label}]", config, m))
     return rows
 
 
@@ -365,7 +386,8 @@ def _machine() -> str:
     return machine_label()
 
 
-def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, backend: str = "local"):
+def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, backend: str = "local",
+                      allow_untrained: bool = False):
     """The study's tasks (simulations, trainings, cells) and the cells already finished.
 
     Returns ``(tasks, finished_cells, cell_paths)``: ``cell_paths[(scenario, seed, row_id)]`` is each cell's
@@ -416,7 +438,7 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
                     if train_name:
                         deps.append(train_name)
                     app = {"model": row.model.model, "weights": row.model.weights, "embedding_dim": row.model.dim,
-                           "cache_dir": embed_cache}
+                           "cache_dir": embed_cache, "allow_untrained": allow_untrained}
                     if row.model.label in first_of_model:
                         deps.append(first_of_model[row.model.label])
                 tracker = row.config.to_dict()
@@ -439,8 +461,12 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
 
 
 def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, address: str | None = None,
-              sim_cache=None, embed_cache=None, progress: bool = True, log=print) -> dict:
-    """Run (or resume) the whole grid, then write the tables; returns the tables' data."""
+              sim_cache=None, embed_cache=None, progress: bool = True, log=print,
+              allow_untrained: bool = False) -> dict:
+    """Run (or resume) the whole grid, then write the tables; returns the tables' data.
+
+    A model given by name/weights (not trained by the study) that is untrained is refused here, before anything
+    is simulated, unless ``allow_untrained`` (timing runs)."""
     import yaml
 
     from reidmot.data.atomic import atomic_write_text
@@ -448,10 +474,15 @@ def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, a
     from reidmot.study.tables import collect_cells, write_study_tables
 
     check_backend(backend, address)
+    from reidmot.reid.weights import check_trained
+
+    for m in cfg.models:
+        if m.train is None:
+            check_trained(m.model, m.weights, allow_untrained, warn=log)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "study_config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-    tasks, finished, cell_paths = build_study_tasks(cfg, out, sim_cache, embed_cache, backend)
+    tasks, finished, cell_paths = build_study_tasks(cfg, out, sim_cache, embed_cache, backend, allow_untrained)
     rows = study_rows(cfg)
     log(f"study {cfg.name}: {len(cfg.scenarios)} scenario(s) × {len(cfg.seeds)} seed(s) × {len(rows)} row(s) = "
         f"{len(cell_paths)} cells; {len(tasks)} task(s) to run, {finished} already finished; backend {backend}")

@@ -99,7 +99,8 @@ class Tracker:
         self.image_size = image_size
         if config.box2d_source != "detection" and self.P2 is None:
             raise ValueError(f"box2d_source={config.box2d_source!r} needs the camera matrix P2")
-        if config.emb_threshold == "auto":  # calibrated threshold (appear-reid): resolved before a Tracker is built
+        if config.emb_threshold == "auto" and config.uses_appearance:  # calibrated threshold (appear-reid):
+            # resolved before a Tracker is built; a geometry-only config never reads it
             raise ValueError("TrackerConfig.emb_threshold='auto' must be resolved from the embedder's calibration "
                              "first (reidmot.online.appearance.resolve_emb_threshold)")
         self.kf = CompactKalman(kalman)
