@@ -115,3 +115,22 @@ def test_per_class_emb_threshold_auto_is_resolved(synth, tmp_path, capsys):
     saved = yaml.safe_load((out / "config.yaml").read_text())["tracker"]
     assert saved["per_class"]["Pedestrian"]["emb_threshold"] == 0.625 and saved["emb_threshold"] == 0.9
     assert "emb_threshold auto -> 0.6250" in capsys.readouterr().out
+
+
+def test_paired_study_resolves_emb_threshold_auto(synth, tmp_path):
+    """reidmot.study.paired ran configs with emb_threshold 'auto' unresolved (refused by the Tracker mid-study)."""
+    from reidmot.online.appearance import AppearanceSettings
+    from reidmot.online.run import RunSettings
+    from reidmot.study.paired import per_sequence_metrics
+    from reidmot.tracking.config import get_preset
+
+    root, det = synth
+    cal = tmp_path / "hist.calibration.json"
+    cal.write_text(json.dumps({"threshold": 0.625}))
+    app = AppearanceSettings(model="color_histogram", calibration=str(cal))
+    cfg = get_preset("paper").replace(association="two_step", emb_threshold="auto", min_hits=1)
+    res = per_sequence_metrics({"s": RunSettings(kitti_root=str(root), detections=str(det), split="0000")},
+                               {"two_step": cfg}, tmp_path / "runs", app, log=lambda s: None)
+    assert set(res["two_step"]) == {"s/0000"}
+    saved = (tmp_path / "runs" / "s" / "two_step" / "config.yaml").read_text()
+    assert "emb_threshold: 0.625" in saved

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory
+from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory, resolve_emb_threshold
 from reidmot.online.run import RunSettings, evaluate_run, track_run
 from reidmot.tracking.config import TrackerConfig
 
@@ -30,9 +30,12 @@ def paired_difference(a, b, confidence: float = 0.95) -> dict:
 
 def per_sequence_metrics(datasets: dict[str, RunSettings], configs: dict[str, TrackerConfig], out_dir,
                          appearance: AppearanceSettings | None, log=print) -> dict[str, dict[str, dict]]:
-    """Run every configuration on every dataset; ``{config: {dataset/seq: metrics}}``."""
+    """Run every configuration on every dataset; ``{config: {dataset/seq: metrics}}``. ``emb_threshold: auto`` is
+    resolved from ``appearance``'s calibration for every configuration before the first run (or refused)."""
     out = Path(out_dir)
     hooks = {name: appearance_hook_factory(appearance, s) for name, s in datasets.items()} if appearance else {}
+    configs = {label: resolve_emb_threshold(cfg, appearance) if cfg.uses_appearance else cfg
+               for label, cfg in configs.items()}
     result: dict[str, dict[str, dict]] = {}
     for label, cfg in configs.items():
         per_seq = result.setdefault(label, {})
