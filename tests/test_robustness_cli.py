@@ -513,3 +513,15 @@ def test_eval_of_a_folder_without_config_needs_a_split(synth, tmp_path, capsys):
     assert main(["eval", "--results", str(out), "--kitti-root", str(root)]) == 2
     _one_line_error(capsys, "no config.yaml", "--split")
     assert main(["eval", "--results", str(out), "--kitti-root", str(root), "--split", "0000,0001"]) == 0
+
+
+@pytest.mark.parametrize("name, good", [("geometry_gating", "before"), ("recovery_update", "reinit"),
+                                        ("recovery_tracks", "confirmed"), ("emb_threshold", "auto")])
+def test_coerce_field_checks_the_choices_of_every_enum_field(name, good):
+    """Review fix: the issue-10 enums (and emb_threshold's 'auto') were missing from FIELD_CHOICES, so --set
+    and per_class accepted any word there and the error came later without the --set/per_class location."""
+    from reidmot.tracking.config import TrackerConfig, coerce_field
+
+    assert coerce_field(TrackerConfig, name, good) == good
+    with pytest.raises(ValueError, match=rf"^--set {name}='bogus': expected .*one of .*{good}"):
+        coerce_field(TrackerConfig, name, "bogus", where="--set ")

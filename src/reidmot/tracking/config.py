@@ -292,6 +292,9 @@ class TrackerConfig:
 FIELD_CHOICES: dict[str, tuple[str, ...]] = {
     "association": ASSOCIATIONS, "geometry_metric": GEOMETRY_METRICS, "matcher": MATCHERS, "memory": MEMORIES,
     "box2d_source": BOX2D_SOURCES, "score_source": ("detection", "mean"), "ema_convention": ("new", "old"),
+    # issue 10 (appear-track) enums and the calibrated threshold's one word (appear-reid)
+    "geometry_gating": GEOMETRY_GATINGS, "recovery_update": RECOVERY_UPDATES, "recovery_tracks": RECOVERY_TRACKS,
+    "emb_threshold": ("auto",),
 }
 _NULL_WORDS = ("null", "none", "~", "")
 _TRUE_WORDS = ("true", "yes", "on", "1")
