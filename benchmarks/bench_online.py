@@ -93,7 +93,8 @@ def main() -> None:
         w = shared_data_dir() / "reid" / "weights" / "osnet_x0_25_market1501.pt"
         weights = str(w) if w.is_file() else None
     embedder = build_embedder("osnet_x0_25", weights=weights, backend="onnx", num_threads=1)
-    app = AppearanceSettings(model="osnet_x0_25", weights=weights, backend="onnx")
+    # without the shared weights the network is untrained: fine for timing, which is all this measures
+    app = AppearanceSettings(model="osnet_x0_25", weights=weights, backend="onnx", allow_untrained=weights is None)
     cfg = get_preset("paper_2_step")
     results = {}
 

@@ -137,3 +137,28 @@ def test_detections_without_scores_are_refused_also_when_the_pipeline_embeds_the
         pipe = Pipeline(cfg, calib=calib, image_size=(1242, 375), embedder=embedder)
         with pytest.raises(ValueError, match="detections without scores"):
             pipe.step(SensorFrame(stamp=0.0, detections=unscored, image=img))
+
+
+class _UntrainedEmbedder(CountingEmbedder):
+    trained = False
+    name = "osnet_x0_25"
+
+
+class _CalibratedEmbedder(CountingEmbedder):
+    calibration = {"threshold": 0.625}
+
+
+def test_pipeline_applies_the_runners_embedder_checks(dataset):
+    """Review fix: the KITTI runner refuses an untrained embedder object and resolves emb_threshold 'auto' from
+    its calibration; the Pipeline did neither (an untrained network was used silently, 'auto' failed later)."""
+    root, det = dataset
+    calib = KittiTracking(root).sequence("0000").calibration()
+    cfg = get_preset("paper").replace(association="two_step", min_hits=1)
+    with pytest.raises(ValueError, match="untrained appearance model 'osnet_x0_25'"):
+        Pipeline(cfg, calib=calib, embedder=_UntrainedEmbedder())
+    allowed = AppearanceSettings(model="osnet_x0_25", allow_untrained=True)
+    Pipeline(cfg, calib=calib, embedder=_UntrainedEmbedder(), appearance=allowed)  # timing runs
+    pipe = Pipeline(cfg.replace(emb_threshold="auto"), calib=calib, embedder=_CalibratedEmbedder())
+    f, d, img = next(iter(_stream(root, det, 1)))
+    pipe.step(SensorFrame(stamp=0.0, detections=d, image=img))
+    assert pipe.tracker.config.emb_threshold == 0.625

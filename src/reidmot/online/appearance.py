@@ -251,6 +251,14 @@ class EmbedderFactory:
         return self._embedder
 
 
+def refuse_untrained_embedder(embedder, settings: AppearanceSettings | None = None) -> None:
+    """``ValueError`` for an embedder object built without trained weights (``embedder.trained is False``) unless
+    ``settings.allow_untrained``: the check of the KITTI runner and of the streaming Pipeline."""
+    if getattr(embedder, "trained", True) is False and not (settings is not None and settings.allow_untrained):
+        raise ValueError(f"untrained appearance model {getattr(embedder, 'name', embedder)!r}: pass trained weights "
+                         f"(or allow_untrained for timing only)")
+
+
 def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, embedder=None, log=print):
     """``f(seq, detections, num_frames) -> AppearanceHook`` for :func:`reidmot.online.run.track_run`.
 
@@ -261,9 +269,8 @@ def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, emb
         from reidmot.reid.weights import check_trained
 
         check_trained(settings.model, settings.weights, settings.allow_untrained, warn=log)
-    elif getattr(embedder, "trained", True) is False and not settings.allow_untrained:
-        raise ValueError(f"untrained appearance model {getattr(embedder, 'name', embedder)!r}: pass trained weights "
-                         f"(or allow_untrained for timing only)")
+    else:
+        refuse_untrained_embedder(embedder, settings)
     factory = EmbedderFactory(settings)
 
     def make(seq: Sequence, detections: SequenceDetections, num_frames: int) -> AppearanceHook:

@@ -134,6 +134,11 @@ class Pipeline:
             from reidmot.online.appearance import AppearanceSettings
 
             self.appearance = AppearanceSettings(model="none")
+        if self.embedder is not None:  # the KITTI runner's checks: no untrained network, 'auto' from its calibration
+            from reidmot.online.appearance import refuse_untrained_embedder, resolve_emb_threshold
+
+            refuse_untrained_embedder(self.embedder, self.appearance)
+            self.config = resolve_emb_threshold(self.config, None, self.embedder)
         if self.image_size is None and self.calib is not None and needs_projection(self.config, self.classes):
             self.image_size = (1242, 375)
         self.tracker = None
