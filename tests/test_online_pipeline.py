@@ -162,3 +162,21 @@ def test_pipeline_applies_the_runners_embedder_checks(dataset):
     f, d, img = next(iter(_stream(root, det, 1)))
     pipe.step(SensorFrame(stamp=0.0, detections=d, image=img))
     assert pipe.tracker.config.emb_threshold == 0.625
+
+
+def test_pipeline_without_classes_warns_that_per_class_settings_are_not_applied():
+    """Review fix: Pipeline(classes=None) (bag replay, the ROS node) tracks every detection with the base settings;
+    per_class overrides of a detected class (--set Car.max_age=2, default's Car appearance off) were ignored
+    silently."""
+    from reidmot.data.detections import Detections3D
+
+    boxes = np.array([[0.0, 1.6, 10.0, 0.0, 4.0, 1.7, 1.5], [3.0, 1.7, 12.0, 0.0, 0.8, 0.6, 1.7]])
+    dets = Detections3D(boxes, np.array([3.0, 3.0]), np.array(["Car", "Pedestrian"], dtype=object))
+    cfg = get_preset("paper").with_class_override("Car", max_age=2).with_class_override("Pedestrian", max_age=10)
+    pipe = Pipeline(cfg)
+    with pytest.warns(UserWarning, match=r"class Car: its per_class settings \(max_age\) are not applied"):
+        pipe.step(SensorFrame(stamp=0.0, detections=dets))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once per class; Pedestrian's override equals the base: nothing to say
+        pipe.step(SensorFrame(stamp=0.1, detections=dets))
+        Pipeline(cfg, classes=("Car", "Pedestrian")).step(SensorFrame(stamp=0.0, detections=dets))

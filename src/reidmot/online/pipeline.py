@@ -205,6 +205,8 @@ class Pipeline:
             self.info["frames_geometry_only"] += 1
 
         # 4. track (first through frames lost upstream, when a frame period is set)
+        if self.classes is None and self.config.per_class and len(dets):
+            self._check_unapplied_class_settings(dets)
         t0 = clock()
         gap = self._missing_frames(stamp)
         for _ in range(gap):
@@ -218,6 +220,22 @@ class Pipeline:
         self._last_stamp = stamp
         return FrameResult(index, stamp, tracks, dets, {k: 1000.0 * v for k, v in lat.items()},
                            status == "used", status)
+
+    def _check_unapplied_class_settings(self, dets: Detections3D) -> None:
+        """Without ``classes`` one tracker with the base settings tracks every detection: a class whose
+        ``per_class`` overrides would change its settings is warned about once (they are not applied)."""
+        base = self.config
+        for label in sorted(set(dets.labels.tolist())):
+            if f"per_class:{label}" in self._warned:
+                continue
+            own = base.for_class(label)
+            changed = [k for k, v in base.per_class.get(label, {}).items() if k != "appearance" and v != getattr(base, k)]
+            if own.uses_appearance != base.uses_appearance:
+                changed.append("appearance")
+            if changed:
+                self._warn_once(f"per_class:{label}", f"detections of class {label}: its per_class settings "
+                                f"({', '.join(changed)}) are not applied, since the pipeline tracks every detection "
+                                "with the base settings (Pipeline(classes=...) tracks each class with its own)")
 
     def _missing_frames(self, stamp: float) -> int:
         if not self.frame_period or self._last_stamp is None:
