@@ -410,3 +410,13 @@ def test_per_class_yaml_round_trip_and_resolution_property(per_class, base_age):
             if k != "appearance" or v is not None:
                 assert getattr(c, k) == v, (cls, k)
         assert c.appearance in (True, False)
+
+
+def test_a_base_field_change_reaches_pedestrians_under_the_ab3dmot_presets():
+    """Review fix: the presets carried a Pedestrian entry equal to the base fields, so ``--preset ab3dmot --set
+    max_age=8`` (or ``reidmot tune`` of any of those fields) silently left pedestrians at max_age 4."""
+    for name in ("ab3dmot", "ab3dmot_filtered"):
+        cfg = get_preset(name).replace(max_age=8, min_hits=2, matcher="hungarian", post_min_mean_score=None)
+        ped = cfg.for_class("Pedestrian")
+        assert (ped.max_age, ped.min_hits, ped.matcher, ped.post_min_mean_score) == (8, 2, "hungarian", None), name
+        assert cfg.for_class("Car").max_age == 2 and cfg.for_class("Cyclist").min_hits == 3  # their own rows

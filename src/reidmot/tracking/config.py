@@ -3,8 +3,8 @@
 Every field has a unit and a meaning; presets are plain instances:
 
 * ``ab3dmot`` — AB3DMOT's Pedestrian settings (greedy matching, GIoU3D ≥ −0.4, min_hits 1, max_age 4),
-  its output rule and its stale 2D box; reproduces the public implementation exactly. Its ``per_class``
-  table holds AB3DMOT's KITTI PointRCNN settings for Car, Pedestrian and Cyclist.
+  its output rule and its stale 2D box; reproduces the public implementation exactly. With its ``per_class``
+  table (Car and Cyclist; the base fields are the Pedestrian row) it holds AB3DMOT's KITTI PointRCNN settings.
 * ``ab3dmot_filtered`` — the same plus AB3DMOT's own post-hoc filter (drop tracks whose mean
   detection score is below 2.683133, its PointRCNN Pedestrian threshold; Car 3.240738, Cyclist 3.645319).
 * ``paper`` — the paper's Implementation Details (Hungarian, GIoU3D ≥ 0, min_hits 5, max_age 10),
@@ -440,9 +440,13 @@ AB3DMOT_KITTI_POINTRCNN: dict[str, dict] = {
 # AB3DMOT's post-processing thresholds on the mean track score (AB3DMOT_libs/utils.py, get_threshold, KITTI
 # pointrcnn), the offline filter of ``ab3dmot_filtered``.
 AB3DMOT_POINTRCNN_SCORE_THRESHOLDS: dict[str, float] = {"Car": 3.240738, "Pedestrian": 2.683133, "Cyclist": 3.645319}
-PRESETS["ab3dmot"] = _AB3DMOT.replace(per_class={c: dict(v) for c, v in AB3DMOT_KITTI_POINTRCNN.items()})
+# The base fields are the table's Pedestrian row already, so Pedestrian gets no entry of its own: one would shadow
+# every later change of a base field for pedestrians (``--preset ab3dmot --set max_age=8``, ``reidmot tune``) silently.
+PRESETS["ab3dmot"] = _AB3DMOT.replace(per_class={c: dict(v) for c, v in AB3DMOT_KITTI_POINTRCNN.items()
+                                                 if c != "Pedestrian"})
 PRESETS["ab3dmot_filtered"] = PRESETS["ab3dmot_filtered"].replace(per_class={
-    c: dict(v, post_min_mean_score=AB3DMOT_POINTRCNN_SCORE_THRESHOLDS[c]) for c, v in AB3DMOT_KITTI_POINTRCNN.items()})
+    c: dict(v, post_min_mean_score=AB3DMOT_POINTRCNN_SCORE_THRESHOLDS[c]) for c, v in AB3DMOT_KITTI_POINTRCNN.items()
+    if c != "Pedestrian"})
 
 # reidmot's own default (chosen on the KITTI *train* split and the simulator's long_occlusion scenario,
 # confirmed on KITTI val; see the README): the paper's Hungarian / GIoU3D >= 0 association, plus
