@@ -122,3 +122,61 @@ def test_lost_frames_are_predicted_through_with_a_frame_period(dataset):
     assert gappy.info["frames_inserted"] == 3
     # without a frame period the gap is one step: the predicted boxes differ after it
     assert [t.box.tolist() for t in c.tracks] != [t.box.tolist() for t in a.tracks]
+
+
+def test_detections_without_scores_are_refused_also_when_the_pipeline_embeds_them(dataset):
+    """Review fix: the embedding step rebuilt the detections with the default score scale, so unscored
+    detections (scores read 1.0) passed a config that filters on scores instead of being refused."""
+    root, det = dataset
+    cfg = get_preset("default").replace(association="two_step", ego_motion=False)  # output_min_score 2.0
+    calib = KittiTracking(root).sequence("0000").calibration()
+    f, d, img = next(iter(_stream(root, det, 1)))
+    unscored = type(d)(d.boxes, None, d.labels, d.boxes2d, d.alphas)
+    assert unscored.score_scale == "none"
+    for embedder in (None, CountingEmbedder()):  # geometry only, and with the appearance branch
+        pipe = Pipeline(cfg, calib=calib, image_size=(1242, 375), embedder=embedder)
+        with pytest.raises(ValueError, match="detections without scores"):
+            pipe.step(SensorFrame(stamp=0.0, detections=unscored, image=img))
+
+
+class _UntrainedEmbedder(CountingEmbedder):
+    trained = False
+    name = "osnet_x0_25"
+
+
+class _CalibratedEmbedder(CountingEmbedder):
+    calibration = {"threshold": 0.625}
+
+
+def test_pipeline_applies_the_runners_embedder_checks(dataset):
+    """Review fix: the KITTI runner refuses an untrained embedder object and resolves emb_threshold 'auto' from
+    its calibration; the Pipeline did neither (an untrained network was used silently, 'auto' failed later)."""
+    root, det = dataset
+    calib = KittiTracking(root).sequence("0000").calibration()
+    cfg = get_preset("paper").replace(association="two_step", min_hits=1)
+    with pytest.raises(ValueError, match="untrained appearance model 'osnet_x0_25'"):
+        Pipeline(cfg, calib=calib, embedder=_UntrainedEmbedder())
+    allowed = AppearanceSettings(model="osnet_x0_25", allow_untrained=True)
+    Pipeline(cfg, calib=calib, embedder=_UntrainedEmbedder(), appearance=allowed)  # timing runs
+    pipe = Pipeline(cfg.replace(emb_threshold="auto"), calib=calib, embedder=_CalibratedEmbedder())
+    f, d, img = next(iter(_stream(root, det, 1)))
+    pipe.step(SensorFrame(stamp=0.0, detections=d, image=img))
+    assert pipe.tracker.config.emb_threshold == 0.625
+
+
+def test_pipeline_without_classes_warns_that_per_class_settings_are_not_applied():
+    """Review fix: Pipeline(classes=None) (bag replay, the ROS node) tracks every detection with the base settings;
+    per_class overrides of a detected class (--set Car.max_age=2, default's Car appearance off) were ignored
+    silently."""
+    from reidmot.data.detections import Detections3D
+
+    boxes = np.array([[0.0, 1.6, 10.0, 0.0, 4.0, 1.7, 1.5], [3.0, 1.7, 12.0, 0.0, 0.8, 0.6, 1.7]])
+    dets = Detections3D(boxes, np.array([3.0, 3.0]), np.array(["Car", "Pedestrian"], dtype=object))
+    cfg = get_preset("paper").with_class_override("Car", max_age=2).with_class_override("Pedestrian", max_age=10)
+    pipe = Pipeline(cfg)
+    with pytest.warns(UserWarning, match=r"class Car: its per_class settings \(max_age\) are not applied"):
+        pipe.step(SensorFrame(stamp=0.0, detections=dets))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once per class; Pedestrian's override equals the base: nothing to say
+        pipe.step(SensorFrame(stamp=0.1, detections=dets))
+        Pipeline(cfg, classes=("Car", "Pedestrian")).step(SensorFrame(stamp=0.0, detections=dets))

@@ -251,6 +251,14 @@ class EmbedderFactory:
         return self._embedder
 
 
+def refuse_untrained_embedder(embedder, settings: AppearanceSettings | None = None) -> None:
+    """``ValueError`` for an embedder object built without trained weights (``embedder.trained is False``) unless
+    ``settings.allow_untrained``: the check of the KITTI runner and of the streaming Pipeline."""
+    if getattr(embedder, "trained", True) is False and not (settings is not None and settings.allow_untrained):
+        raise ValueError(f"untrained appearance model {getattr(embedder, 'name', embedder)!r}: pass trained weights "
+                         f"(or allow_untrained for timing only)")
+
+
 def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, embedder=None, log=print):
     """``f(seq, detections, num_frames) -> AppearanceHook`` for :func:`reidmot.online.run.track_run`.
 
@@ -261,9 +269,8 @@ def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, emb
         from reidmot.reid.weights import check_trained
 
         check_trained(settings.model, settings.weights, settings.allow_untrained, warn=log)
-    elif getattr(embedder, "trained", True) is False and not settings.allow_untrained:
-        raise ValueError(f"untrained appearance model {getattr(embedder, 'name', embedder)!r}: pass trained weights "
-                         f"(or allow_untrained for timing only)")
+    else:
+        refuse_untrained_embedder(embedder, settings)
     factory = EmbedderFactory(settings)
 
     def make(seq: Sequence, detections: SequenceDetections, num_frames: int) -> AppearanceHook:
@@ -285,15 +292,21 @@ def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, emb
     return make
 
 
+def emb_threshold_is_auto(cfg) -> bool:
+    """Whether ``cfg`` asks for the calibrated threshold anywhere: the base field or a class's override
+    (``per_class: {Pedestrian: {emb_threshold: auto}}``)."""
+    return cfg.emb_threshold == "auto" or any(o.get("emb_threshold") == "auto" for o in cfg.per_class.values())
+
+
 def resolve_emb_threshold(cfg, settings: AppearanceSettings | None = None, embedder=None):
     """``cfg`` with ``emb_threshold: auto`` replaced by the embedder's calibrated threshold (a copy), before a
-    Tracker is built; other configs are returned unchanged.
+    Tracker is built, in the base fields and in every class's overrides; other configs are returned unchanged.
 
     The threshold comes from ``embedder.calibration`` when an embedder object is given, else from the
     calibration file of ``settings`` (``settings.calibration`` or the sidecar next to the weights,
     :func:`reidmot.reid.calibration.load_calibration`). No calibration: ``ValueError`` saying how to make one.
     """
-    if cfg.emb_threshold != "auto":
+    if not emb_threshold_is_auto(cfg):
         return cfg
     rec = getattr(embedder, "calibration", None) if embedder is not None else None
     if rec is None and settings is not None:
@@ -306,4 +319,7 @@ def resolve_emb_threshold(cfg, settings: AppearanceSettings | None = None, embed
             + (f" (looked for {settings.weights}.calibration.json)" if settings is not None and settings.weights else ""))
         raise ValueError(f"TrackerConfig.emb_threshold: 'auto' needs a calibrated embedder, but {what}: run "
                          f"'reidmot reid calibrate --model M --weights W --data VALIDATION_CROPS' or give a number")
-    return cfg.replace(emb_threshold=float(rec["threshold"]))
+    t = float(rec["threshold"])
+    per_class = {c: dict(o, emb_threshold=t) if o.get("emb_threshold") == "auto" else dict(o)
+                 for c, o in cfg.per_class.items()}
+    return cfg.replace(per_class=per_class, **({"emb_threshold": t} if cfg.emb_threshold == "auto" else {}))

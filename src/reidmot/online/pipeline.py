@@ -134,6 +134,11 @@ class Pipeline:
             from reidmot.online.appearance import AppearanceSettings
 
             self.appearance = AppearanceSettings(model="none")
+        if self.embedder is not None:  # the KITTI runner's checks: no untrained network, 'auto' from its calibration
+            from reidmot.online.appearance import refuse_untrained_embedder, resolve_emb_threshold
+
+            refuse_untrained_embedder(self.embedder, self.appearance)
+            self.config = resolve_emb_threshold(self.config, None, self.embedder)
         if self.image_size is None and self.calib is not None and needs_projection(self.config, self.classes):
             self.image_size = (1242, 375)
         self.tracker = None
@@ -200,6 +205,8 @@ class Pipeline:
             self.info["frames_geometry_only"] += 1
 
         # 4. track (first through frames lost upstream, when a frame period is set)
+        if self.classes is None and self.config.per_class and len(dets):
+            self._check_unapplied_class_settings(dets)
         t0 = clock()
         gap = self._missing_frames(stamp)
         for _ in range(gap):
@@ -213,6 +220,22 @@ class Pipeline:
         self._last_stamp = stamp
         return FrameResult(index, stamp, tracks, dets, {k: 1000.0 * v for k, v in lat.items()},
                            status == "used", status)
+
+    def _check_unapplied_class_settings(self, dets: Detections3D) -> None:
+        """Without ``classes`` one tracker with the base settings tracks every detection: a class whose
+        ``per_class`` overrides would change its settings is warned about once (they are not applied)."""
+        base = self.config
+        for label in sorted(set(dets.labels.tolist())):
+            if f"per_class:{label}" in self._warned:
+                continue
+            own = base.for_class(label)
+            changed = [k for k, v in base.per_class.get(label, {}).items() if k != "appearance" and v != getattr(base, k)]
+            if own.uses_appearance != base.uses_appearance:
+                changed.append("appearance")
+            if changed:
+                self._warn_once(f"per_class:{label}", f"detections of class {label}: its per_class settings "
+                                f"({', '.join(changed)}) are not applied, since the pipeline tracks every detection "
+                                "with the base settings (Pipeline(classes=...) tracks each class with its own)")
 
     def _missing_frames(self, stamp: float) -> int:
         if not self.frame_period or self._last_stamp is None:
@@ -273,8 +296,8 @@ class Pipeline:
             return dets
         rows = np.full((len(dets), emb.shape[1]), np.nan, dtype=np.float32)
         rows[used] = emb
-        return Detections3D(dets.boxes, dets.scores, dets.labels, dets.boxes2d, dets.alphas, embeddings=rows,
-                            source=dets.source)
+        return Detections3D(dets.boxes, None if dets.score_scale == "none" else dets.scores, dets.labels,
+                            dets.boxes2d, dets.alphas, embeddings=rows, source=dets.source)
 
     def latency_summary(self) -> dict:
         """Mean milliseconds per frame of every stage over the frames seen so far."""
