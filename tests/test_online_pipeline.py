@@ -122,3 +122,20 @@ def test_lost_frames_are_predicted_through_with_a_frame_period(dataset):
     assert gappy.info["frames_inserted"] == 3
     # without a frame period the gap is one step: the predicted boxes differ after it
     assert [t.box.tolist() for t in c.tracks] != [t.box.tolist() for t in a.tracks]
+
+
+def test_embedding_keeps_the_score_scale_of_unscored_detections(dataset):
+    """Attaching embeddings must not turn detections without scores into scored ones (score 1.0 as a logit):
+    the tracker's refusal of unscored detections under a score threshold has to survive the ReID branch."""
+    from reidmot.data.detections import Detections3D
+
+    root, det = dataset
+    cfg = get_preset("paper").replace(association="two_step", min_hits=1, output_min_score=0.0)
+    calib = KittiTracking(root).sequence("0000").calibration()
+    _, d, img = next(iter(_stream(root, det, 1)))
+    unscored = Detections3D(d.boxes, labels=d.labels)
+    assert unscored.score_scale == "none"
+    pipe = Pipeline(cfg, calib=calib, embedder=CountingEmbedder())
+    with pytest.raises(ValueError, match="detections without scores"):
+        pipe.step(SensorFrame(stamp=0.0, detections=unscored, image=img))
+    assert pipe.tracker.frame_count == 1  # the embedder ran, then the tracker refused

@@ -89,6 +89,36 @@ def cut_detection_crops(image: np.ndarray, boxes2d: np.ndarray, valid: np.ndarra
     return crop_boxes(image, boxes2d[used]), used
 
 
+def embed_frame(embedder, image: np.ndarray, boxes: np.ndarray, P2: np.ndarray, settings: AppearanceSettings):
+    """The appearance branch of one frame, shared by the KITTI runner and the streaming pipeline: project the
+    3D ``boxes`` through ``P2``, clip, cut at ``settings.crop_aspect``, skip crops under ``min_crop_height ×
+    min_crop_width`` and embed the rest in **one** ``embedder.embed`` call.
+
+    Returns ``(rows, used, crop_seconds, embed_seconds)``: ``rows`` ``(n, d)`` float32 with NaN rows for the
+    skipped detections (``None`` when no crop was embedded), ``used`` the mask of embedded detections.
+    """
+    t0 = time.perf_counter()
+    h, w = image.shape[:2]
+    boxes2d, valid = project_boxes_to_image(boxes, P2, (w, h))
+    if settings.crop_aspect is not None and valid.any():
+        boxes2d[valid] = normalize_aspect(boxes2d[valid], settings.crop_aspect)
+    crops, used = cut_detection_crops(image, boxes2d, valid, settings.min_crop_height, settings.min_crop_width)
+    t1 = time.perf_counter()
+    emb = embedder.embed(crops) if crops else None
+    t2 = time.perf_counter()
+    rows = None
+    if emb is not None:
+        rows = np.full((len(boxes), emb.shape[1]), np.nan, dtype=np.float32)
+        rows[used] = emb
+    return rows, used, t1 - t0, t2 - t1
+
+
+def attach_embeddings(dets: Detections3D, embeddings: np.ndarray) -> Detections3D:
+    """``dets`` with ``embeddings`` attached; everything else (scores and their scale included) unchanged."""
+    return Detections3D(dets.boxes, dets.scores, dets.labels, dets.boxes2d, dets.alphas, embeddings=embeddings,
+                        source=dets.source, score_scale=dets.score_scale)
+
+
 def _read_image(path: Path, unreadable: list | None = None) -> np.ndarray | None:
     """The RGB image, or ``None`` when the file is missing or unreadable (truncated, not an image); an
     unreadable file's path and reason are appended to ``unreadable``."""
@@ -154,8 +184,7 @@ class AppearanceHook:
         e = self.embeddings.get(frame)
         if e is None or len(dets) == 0:
             return dets
-        return Detections3D(dets.boxes, dets.scores, dets.labels, dets.boxes2d, dets.alphas, embeddings=e,
-                            source=dets.source, score_scale=dets.score_scale)
+        return attach_embeddings(dets, e)
 
 
 def compute_sequence_embeddings(
@@ -183,22 +212,14 @@ def compute_sequence_embeddings(
         if image is None:
             missing += 1
             continue
-        h, w = image.shape[:2]
-        boxes2d, valid = project_boxes_to_image(dets.boxes, calib.P2, (w, h))
-        if settings.crop_aspect is not None and valid.any():
-            boxes2d[valid] = normalize_aspect(boxes2d[valid], settings.crop_aspect)
-        crops, used = cut_detection_crops(image, boxes2d, valid, settings.min_crop_height, settings.min_crop_width)
-        t1 = time.perf_counter()
-        emb = embedder.embed(crops) if crops else None
-        t2 = time.perf_counter()
-        t_crop += t1 - t0
-        t_emb += t2 - t1
+        t_read = time.perf_counter() - t0  # reading the image counts as projection/cropping here
+        rows, used, crop_s, emb_s = embed_frame(embedder, image, dets.boxes, calib.P2, settings)
+        t_crop += t_read + crop_s
+        t_emb += emb_s
         skipped += int(len(dets) - used.sum())
         embedded += int(used.sum())
-        if emb is not None:
-            dim = emb.shape[1]
-            rows = np.full((len(dets), dim), np.nan, dtype=np.float32)
-            rows[used] = emb
+        if rows is not None:
+            dim = rows.shape[1]
             out[f] = rows
     frames_with_dets = sum(1 for f in range(num_frames) if len(detections[f]))
     if unreadable:

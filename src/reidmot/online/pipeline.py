@@ -250,31 +250,14 @@ class Pipeline:
         return "used"
 
     def _embed(self, image: np.ndarray, dets: Detections3D, lat: dict) -> Detections3D:
-        from reidmot.data.kitti_reid import normalize_aspect
-        from reidmot.geometry.projection import project_boxes_to_image
-        from reidmot.online.appearance import cut_detection_crops
+        from reidmot.online.appearance import attach_embeddings, embed_frame
 
-        s = self.appearance
-        clock = time.perf_counter
-        t0 = clock()
-        h, w = image.shape[:2]
-        boxes2d, valid = project_boxes_to_image(dets.boxes, self.calib.P2, (w, h))
-        if s.crop_aspect is not None and valid.any():
-            boxes2d[valid] = normalize_aspect(boxes2d[valid], s.crop_aspect)
-        crops, used = cut_detection_crops(image, boxes2d, valid, s.min_crop_height, s.min_crop_width)
-        t1 = clock()
-        emb = self.embedder.embed(crops) if crops else None
-        t2 = clock()
-        lat["project_crop"] = t1 - t0
-        lat["embed"] = t2 - t1
+        rows, used, crop_s, emb_s = embed_frame(self.embedder, image, dets.boxes, self.calib.P2, self.appearance)
+        lat["project_crop"] = crop_s
+        lat["embed"] = emb_s
         self.info["crops_embedded"] += int(used.sum())
         self.info["crops_skipped"] += int(len(dets) - used.sum())
-        if emb is None:
-            return dets
-        rows = np.full((len(dets), emb.shape[1]), np.nan, dtype=np.float32)
-        rows[used] = emb
-        return Detections3D(dets.boxes, dets.scores, dets.labels, dets.boxes2d, dets.alphas, embeddings=rows,
-                            source=dets.source)
+        return dets if rows is None else attach_embeddings(dets, rows)
 
     def latency_summary(self) -> dict:
         """Mean milliseconds per frame of every stage over the frames seen so far."""
