@@ -175,3 +175,53 @@ def test_bag_with_a_duplicate_stamp_rejects_that_frame(tmp_path):
     rows = (tmp_path / "out" / "data" / "0000.txt").read_text().splitlines()
     assert [r.split()[:2] for r in rows] == [["0", "1"], ["1", "1"], ["2", "1"]]
     assert json.loads((tmp_path / "out" / "timing.json").read_text())["frames_rejected"] == 1
+
+
+def test_bag_run_tracks_the_given_classes_with_their_own_settings(tmp_path):
+    """``bag run --classes``: only those classes are tracked (a Car is not tracked as a pedestrian by default),
+    several classes get one tracker each with their per-class settings (``--set Car.…``)."""
+    from reidmot.data.detections import Detections3D
+
+    boxes = np.array([[1.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75], [-4.0, 1.6, 15.0, 0.0, 4.0, 1.7, 1.5]])
+    d = Detections3D(boxes, scores=[5.0, 5.0], labels=["Pedestrian", "Car"],
+                     boxes2d=[[500, 100, 540, 200], [200, 120, 330, 190]])
+    w = BagWriter(tmp_path / "two", "sqlite3")
+    for f in range(4):
+        s = f * 100_000_000
+        w.write("/dets", M.POINTCLOUD2, M.detections_to_cloud(d, s), s + 1)
+    w.close()
+
+    def types(out):
+        return sorted({r.split()[2] for r in (out / "data" / "0000.txt").read_text().splitlines()})
+
+    base = ["bag", "run", "--bag", str(tmp_path / "two"), "--detections-topic", "/dets", "--preset", "paper",
+            "--set", "min_hits=1"]
+    assert main([*base, "--out", str(tmp_path / "ped")]) == 0
+    assert types(tmp_path / "ped") == ["Pedestrian"]
+    assert main([*base, "--classes", "Pedestrian,Car", "--set", "Car.output_min_score=9.0",
+                 "--out", str(tmp_path / "both")]) == 0
+    assert types(tmp_path / "both") == ["Pedestrian"]  # the Car's own threshold (9 > its score 5) hides it
+    assert main([*base, "--classes", "Pedestrian,Car", "--out", str(tmp_path / "both2")]) == 0
+    assert types(tmp_path / "both2") == ["Car", "Pedestrian"]
+
+
+def test_bag_run_passes_the_detector_options_and_classes(tmp_path, monkeypatch, capsys):
+    """``bag run --detector pointpillars`` builds the detector with --detector-backend, --nms-overlap and the
+    tracked classes, like ``reidmot run``."""
+    pytest.importorskip("torch")
+    import reidmot.detection.detector as det_mod
+
+    seen = {}
+
+    class Recorder:
+        def __init__(self, **kw):
+            seen.update(kw)
+            raise ValueError("detector built")
+
+    monkeypatch.setattr(det_mod, "PointPillarsDetector", Recorder)
+    rc = main(["bag", "run", "--bag", str(tmp_path / "none"), "--lidar-topic", "/points", "--detector",
+               "pointpillars", "--detector-backend", "torch", "--nms-overlap", "exact", "--classes",
+               "Pedestrian,Cyclist", "--out", str(tmp_path / "o")])
+    assert rc == 2 and "detector built" in capsys.readouterr().err
+    assert seen["backend"] == "torch" and seen["nms_overlap"] == "exact"
+    assert tuple(seen["classes"]) == ("Pedestrian", "Cyclist")

@@ -17,7 +17,11 @@ def add_tracker_arguments(p: argparse.ArgumentParser) -> None:
     t = p.add_argument_group("tracker")
     t.add_argument("--preset", default="default", choices=sorted(PRESETS), help="named tracker settings")
     t.add_argument("--config", help="YAML file with TrackerConfig fields (instead of --preset)")
-    t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a TrackerConfig field (repeatable)")
+    t.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a TrackerConfig field (repeatable); Class.KEY=VALUE for one class (Car.max_age=2)")
+    t.add_argument("--classes", default="Pedestrian",
+                   help="comma-separated detection classes tracked (others are dropped); several: one tracker each, "
+                        "with its per-class settings")
     a = p.add_argument_group("appearance (ReID)")
     a.add_argument("--assoc", choices=("giou", "emb", "wsum", "two_step"), help="association strategy")
     a.add_argument("--memory", choices=("window", "cma", "ema"), help="appearance memory")
@@ -27,11 +31,22 @@ def add_tracker_arguments(p: argparse.ArgumentParser) -> None:
     d.add_argument("--detector", default="none", choices=("none", "pointpillars"),
                    help="pointpillars: detect in the LiDAR topic (else the detections topic is used)")
     d.add_argument("--checkpoint", help="PointPillars checkpoint (OpenPCDet pointpillar_7728.pth)")
+    from reidmot.commands.detect import add_detector_runtime_args  # --detector-backend, --nms-overlap
+
+    add_detector_runtime_args(d)
     p.add_argument("--max-image-delay", type=float, default=0.05,
                    help="largest |image stamp - LiDAR stamp| (seconds) at which the image is used")
     p.add_argument("--frame-period", type=float, default=0.1,
                    help="sensor period (s) of the motion model: when stamps jump by k >= 2 periods the tracker predicts "
                         "through the lost frames (0: off)")
+
+
+def parse_classes(text: str) -> tuple[str, ...]:
+    """``--classes``: comma-separated class names (at least one)."""
+    classes = tuple(c.strip() for c in (text or "").split(",") if c.strip())
+    if not classes:
+        raise ValueError(f"--classes {text!r}: expected comma-separated class names (e.g. Pedestrian,Car)")
+    return classes
 
 
 def build_components(args):
@@ -40,7 +55,14 @@ def build_components(args):
     from reidmot.online.appearance import AppearanceSettings, resolve_emb_threshold
 
     cfg = config_from_args(args)
-    info = {}
+    classes = parse_classes(args.classes)
+    info = {"classes": list(classes)}
+    if args.detector == "pointpillars":  # before the ReID network is built
+        from reidmot.commands.common import check_device, check_weights, need_torch
+
+        need_torch("--detector pointpillars")
+        check_device(args.device)
+        check_weights(args.checkpoint, "detector checkpoint")
     detector = embedder = None
     app = AppearanceSettings(model="none")
     if args.reid_model:
@@ -57,8 +79,10 @@ def build_components(args):
     if args.detector == "pointpillars":
         from reidmot.detection.detector import PointPillarsDetector
 
-        detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, score_format="logit")
-        info["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint}
+        detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=classes,
+                                        score_format="logit", backend=args.detector_backend,
+                                        nms_overlap=args.nms_overlap)
+        info["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint, "backend": args.detector_backend}
     return cfg, detector, embedder, app, info
 
 
@@ -89,13 +113,13 @@ def cmd_run(args) -> int:
         observer = rec.observe
     run_bag(args.bag, topics, cfg, args.out, seq_name=args.seq, detector=detector, embedder=embedder, appearance=app,
             max_image_delay=args.max_image_delay, calib=_read_calib(args.calib), observer=observer, run_info=info,
-            frame_period=args.frame_period)
+            frame_period=args.frame_period, classes=tuple(info["classes"]))
     if rec is not None:
         print(f"rerun recording: {rec.close()}")
     if args.kitti_root:
         from reidmot.commands.tracking import _run_eval
 
-        _run_eval(args.out, args.kitti_root, args.split or args.seq, ("pedestrian",))
+        _run_eval(args.out, args.kitti_root, args.split or args.seq, tuple(c.lower() for c in info["classes"]))
     return 0
 
 

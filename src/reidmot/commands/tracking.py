@@ -240,7 +240,7 @@ def _run_track(args, before_commit=None) -> dict:
     if args.detector == "pointpillars":
         from reidmot.detection.detector import PointPillarsDetector
 
-        detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device,
+        detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=settings.classes,
                                         score_format=args.detector_score_format, backend=args.detector_backend,
                                         nms_overlap=args.nms_overlap)
         settings.extra["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint,

@@ -106,8 +106,9 @@ class Pipeline:
         embedder: object with ``embed(list of crops) -> (k, d)`` (``reidmot.reid.build_embedder``).
         appearance: crop settings (``min_crop_height``, ``min_crop_width``, ``crop_aspect``).
         max_image_delay: largest ``|image_stamp − stamp|`` (seconds) at which the image is still used.
-        classes: detection classes tracked, each with its own settings (``config.for_class``); ``None``: one
-            tracker with ``config`` as given.
+        classes: detection classes tracked, each with its own settings (``config.for_class``); detections of
+            other classes are dropped (as the detection-file readers do). ``None``: every detection, one tracker
+            with ``config`` as given.
         frame_period: the sensor period the tracker's motion model assumes (seconds; ``None``: off). When the
             stamps jump by ``k ≥ 2`` periods (frames lost upstream, e.g. best-effort QoS), the tracker first steps
             through the ``k − 1`` missing frames without detections (at most ``max_gap_frames``), so predictions
@@ -190,6 +191,10 @@ class Pipeline:
                     self._warn_once("no_detector", "frames carry LiDAR points but the pipeline has no detector "
                                     "and the frames no detections: nothing is tracked")
                 dets = Detections3D.empty()
+        if self.classes is not None and len(dets):
+            keep = np.isin(dets.labels.astype(str), list(self.classes))
+            if not keep.all():
+                dets = dets.subset(keep)
         lat["detect"] = clock() - t0
 
         # 2-3. appearance

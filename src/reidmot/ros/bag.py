@@ -309,8 +309,11 @@ def _check_replay(bag_path, info: BagFrames, config, detector, embedder) -> None
 def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", detector=None, embedder=None,
             appearance=None, max_image_delay: float = 0.05, tr_velo_to_cam=None, calib=None, frame_rate: float = 10.0,
             frame_period: float | None = 0.1,
-            observer=None, log=print, run_info: dict | None = None) -> dict:
-    """Replay a bag through the pipeline; write the results folder and ``tracks/``. Returns the timing summary."""
+            observer=None, log=print, run_info: dict | None = None, classes: tuple[str, ...] | None = None) -> dict:
+    """Replay a bag through the pipeline; write the results folder and ``tracks/``. Returns the timing summary.
+
+    ``classes``: the detection classes tracked (others are dropped), each with its per-class settings
+    (:class:`~reidmot.online.pipeline.Pipeline`); ``None``: every detection, one tracker with ``config`` as given."""
     import warnings
 
     import yaml
@@ -333,7 +336,8 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
         info.close()
         raise
     pipe = Pipeline(config, calib=info.calib, image_size=info.image_size, detector=detector, embedder=embedder,
-                    appearance=appearance, max_image_delay=max_image_delay, frame_period=frame_period or None)
+                    appearance=appearance, max_image_delay=max_image_delay, frame_period=frame_period or None,
+                    classes=None if classes is None else tuple(classes))
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.yaml", yaml.safe_dump(
         {"tracker": config.to_dict(), "run": {"bag": str(bag_path), "topics": topics.__dict__, "sequence": seq_name,
