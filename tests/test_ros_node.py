@@ -182,3 +182,35 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
         assert colours[m.id] == (m.color.r, m.color.g, m.color.b)
     assert set(colours) == {id_a, id_b} and any(m.ns == "label" and m.text == str(id_a) for ma in markers
                                                  for m in ma.markers)
+
+
+def test_node_passes_classes_and_detector_options(monkeypatch):
+    """The node's ``classes`` reach the Pipeline (per-class trackers) and the detector, with
+    ``detector_backend``/``nms_overlap``, as ``reidmot run``/``bag run`` pass them."""
+    import rclpy
+
+    import reidmot.detection.detector as det_mod
+    from reidmot.ros.node import TrackerNode
+
+    seen = {}
+
+    class Recorder:
+        def __init__(self, **kw):
+            seen.update(kw)
+            raise ValueError("detector built")
+
+    monkeypatch.setattr(det_mod, "PointPillarsDetector", Recorder)
+    rclpy.init(domain_id=100 + os.getpid() % 100)
+    try:
+        with pytest.raises(ValueError, match="detector built"):
+            TrackerNode(lidar_topic=f"{NS}/points", detector_backend="torch", nms_overlap="exact",
+                        classes="Pedestrian,Cyclist")
+        assert seen["backend"] == "torch" and seen["nms_overlap"] == "exact"
+        assert tuple(seen["classes"]) == ("Pedestrian", "Cyclist")
+        node = TrackerNode(detections_topic=f"{NS}/dets", classes="Car,Pedestrian", box2d_source="detection")
+        try:
+            assert node._ensure_pipeline() and node.pipeline.classes == ("Car", "Pedestrian")
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown()

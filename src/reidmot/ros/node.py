@@ -65,6 +65,9 @@ _NODE_PARAMS = {
     "reid_threads": 1,
     "allow_untrained": False,  # a ReID model without trained weights is refused unless this is set (timing only)
     "checkpoint": "",
+    "detector_backend": "auto",  # auto | torch | onnxruntime | openvino (as --detector-backend)
+    "nms_overlap": "",  # openpcdet | exact ("": the checkpoint's)
+    "classes": "Pedestrian",  # comma-separated classes tracked (others dropped); several: per-class trackers
 }
 
 
@@ -109,6 +112,9 @@ class TrackerNode(Node):
         self.config = config_from_parameters(lambda n: p(n).value)
         self.get_logger().info(f"tracker: {self.config.to_dict()}")
         self.frame_rate = float(p("frame_rate").value)
+        self.classes = tuple(c.strip() for c in str(p("classes").value or "").split(",") if c.strip())
+        if not self.classes:
+            raise ValueError(f"parameter classes: expected comma-separated class names, got {p('classes').value!r}")
         self.calib = None
         self.image_size = None
         self.tr_velo_to_cam = None
@@ -144,7 +150,9 @@ class TrackerNode(Node):
         if lidar_topic is not None:
             from reidmot.detection.detector import PointPillarsDetector
 
-            self.detector = PointPillarsDetector(checkpoint=p("checkpoint").value or None, score_format="logit")
+            self.detector = PointPillarsDetector(checkpoint=p("checkpoint").value or None, classes=self.classes,
+                                                 score_format="logit", backend=p("detector_backend").value,
+                                                 nms_overlap=p("nms_overlap").value or None)
         self.uses_detections = self.driving == (p("detections_topic").value or None)
         self.pipeline = None
         self.sync = FrameSync(slop_ns=int(round(float(p("sync_slop").value) * 1e9)))
@@ -259,7 +267,7 @@ class TrackerNode(Node):
 
         self.pipeline = Pipeline(self.config, calib=self.calib, image_size=self.image_size, detector=self.detector,
                                  embedder=self.embedder, appearance=self.appearance,
-                                 max_image_delay=self.sync.slop * 1e-9,
+                                 max_image_delay=self.sync.slop * 1e-9, classes=self.classes,
                                  frame_period=float(self.get_parameter("frame_period").value) or None)
         return True
 
