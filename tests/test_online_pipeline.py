@@ -3,7 +3,7 @@ missing or late images fall back to geometry."""
 
 from __future__ import annotations
 
-import warnings
+import logging
 
 import numpy as np
 import pytest
@@ -33,7 +33,7 @@ def _stream(root, det, n=30):
         yield f, dets[f], _read_image(seq.image_path(f))
 
 
-def test_streaming_with_images_equals_the_kitti_runner(dataset, tmp_path):
+def test_streaming_with_images_equals_the_kitti_runner(dataset, tmp_path, caplog):
     root, det = dataset
     cfg = get_preset("default").replace(association="two_step", memory="ema", min_hits=1, ego_motion=False)
     app = AppearanceSettings(model="color_histogram")
@@ -45,8 +45,7 @@ def test_streaming_with_images_equals_the_kitti_runner(dataset, tmp_path):
     emb = CountingEmbedder()
     pipe = Pipeline(cfg, calib=calib, image_size=(1242, 375), embedder=emb, appearance=app)
     rows, statuses = [], []
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
         for f, d, img in _stream(root, det):
             res = pipe.step(SensorFrame(stamp=100.0 + 0.1 * f, detections=d, image=img))
             assert res.index == f and set(res.latency) == set(STAGES)
@@ -57,19 +56,24 @@ def test_streaming_with_images_equals_the_kitti_runner(dataset, tmp_path):
     assert emb.calls == 28  # one batched call per frame that has an image
     assert statuses[5] == statuses[6] == "none" and statuses.count("used") == 28
     assert pipe.info["images_missing"] == 2 and pipe.info["frames_geometry_only"] == 2
-    assert sum("no camera image" in str(w.message) for w in caught) == 1  # one warning per condition
+    assert sum("no camera image" in r.getMessage() for r in caplog.records) == 1  # one warning per condition
     assert pipe.stage_seconds["embed"] > 0 and pipe.stage_seconds["track"] > 0
 
 
-def test_late_image_falls_back_to_geometry(dataset):
+def _warned(caplog, text):
+    return [r.getMessage() for r in caplog.records if r.name.startswith("reidmot") and text in r.getMessage()]
+
+
+def test_late_image_falls_back_to_geometry(dataset, caplog):
     root, det = dataset
     cfg = get_preset("paper").replace(association="two_step", min_hits=1)
     calib = KittiTracking(root).sequence("0000").calibration()
     emb = CountingEmbedder()
     pipe = Pipeline(cfg, calib=calib, embedder=emb, max_image_delay=0.05)
     frames = list(_stream(root, det, 3))
-    with pytest.warns(UserWarning, match="away from the LiDAR frame"):
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
         late = pipe.step(SensorFrame(stamp=0.0, detections=frames[0][1], image=frames[0][2], image_stamp=0.06))
+    assert len(_warned(caplog, "away from the LiDAR frame")) == 1
     assert late.image_status == "stale" and late.detections.embeddings is None and emb.calls == 0
     ok = pipe.step(SensorFrame(stamp=0.1, detections=frames[1][1], image=frames[1][2], image_stamp=0.14))
     assert ok.image_status == "used" and ok.detections.embeddings is not None and emb.calls == 1
@@ -93,14 +97,18 @@ def test_duplicate_and_out_of_order_stamps_are_rejected_without_changing_state(d
     assert res.index == 2 and {t.track_id for t in res.tracks} == {t.track_id for t in first.tracks}
 
 
-def test_points_without_detector_warn_and_track_nothing():
-    pipe = Pipeline(get_preset("paper"))
-    with pytest.warns(UserWarning, match="no detector"):
-        res = pipe.step(SensorFrame(stamp=0.0, points=np.zeros((10, 4), np.float32)))
-    assert res.tracks == [] and len(res.detections) == 0
+def test_points_without_detector_warn_and_track_nothing(caplog):
+    for _ in range(2):  # every pipeline warns once (a second one in the same process too)
+        pipe = Pipeline(get_preset("paper"))
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="reidmot"):
+            res = pipe.step(SensorFrame(stamp=0.0, points=np.zeros((10, 4), np.float32)))
+            pipe.step(SensorFrame(stamp=0.1, points=np.zeros((10, 4), np.float32)))
+        assert res.tracks == [] and len(res.detections) == 0
+        assert len(_warned(caplog, "no detector")) == 1
 
 
-def test_lost_frames_are_predicted_through_with_a_frame_period(dataset):
+def test_lost_frames_are_predicted_through_with_a_frame_period(dataset, caplog):
     root, det = dataset
     cfg = get_preset("paper").replace(min_hits=1)
     frames = list(_stream(root, det, 20))
@@ -110,7 +118,7 @@ def test_lost_frames_are_predicted_through_with_a_frame_period(dataset):
     plain = Pipeline(cfg)
     from reidmot.data.detections import Detections3D
 
-    with pytest.warns(UserWarning, match="stamps jumped by 4 frame periods"):
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
         for f, d, _ in frames:
             a = full.step(SensorFrame(stamp=0.1 * f, detections=Detections3D.empty() if f in lost else d))
             if f in lost:
@@ -120,6 +128,7 @@ def test_lost_frames_are_predicted_through_with_a_frame_period(dataset):
             assert [(t.track_id, t.box.tolist(), t.age) for t in b.tracks] == \
                    [(t.track_id, t.box.tolist(), t.age) for t in a.tracks]
     assert gappy.info["frames_inserted"] == 3
+    assert len(_warned(caplog, "stamps jumped by 4 frame periods")) == 1
     # without a frame period the gap is one step: the predicted boxes differ after it
     assert [t.box.tolist() for t in c.tracks] != [t.box.tolist() for t in a.tracks]
 

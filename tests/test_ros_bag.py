@@ -156,7 +156,7 @@ def test_lidar_extrinsic_from_tf_static_or_a_clear_error(sim_bag, tmp_path, caps
     assert not (tmp_path / "o").exists()
 
 
-def test_bag_with_a_duplicate_stamp_rejects_that_frame(tmp_path):
+def test_bag_with_a_duplicate_stamp_rejects_that_frame(tmp_path, caplog):
     import json
 
     from reidmot.data.detections import Detections3D
@@ -168,9 +168,13 @@ def test_bag_with_a_duplicate_stamp_rejects_that_frame(tmp_path):
     for i, s in enumerate((0, 0, 100_000_000, 200_000_000)):
         w.write("/dets", M.POINTCLOUD2, M.detections_to_cloud(d, s), i + 1)  # log times increase; stamp 0 twice
     w.close()
-    with pytest.warns(UserWarning, match=r"/dets: duplicate frame stamp 0\.000000000 s"):
+    import logging
+
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
         timing = run_bag(tmp_path / "dup", BagTopics(detections="/dets"), get_preset("paper").replace(min_hits=1),
                          tmp_path / "out", log=lambda s: None)
+    dup = "/dets: duplicate frame stamp 0.000000000 s"
+    assert [r for r in caplog.records if r.name.startswith("reidmot") and dup in r.getMessage()]
     assert timing["frames"] == 3 and timing["frames_rejected"] == 1
     rows = (tmp_path / "out" / "data" / "0000.txt").read_text().splitlines()
     assert [r.split()[:2] for r in rows] == [["0", "1"], ["1", "1"], ["2", "1"]]

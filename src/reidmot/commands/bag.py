@@ -67,7 +67,11 @@ def build_components(args):
     app = AppearanceSettings(model="none")
     if args.reid_model:
         if not cfg.uses_appearance:
-            print(f"note: --reid-model with association {cfg.association!r}: embeddings are computed but unused")
+            from reidmot.log import get_logger
+
+            get_logger(__name__).warning(f"--reid-model {args.reid_model}: association {cfg.association!r} is "
+                                         "geometry only, embeddings are computed but unused (choose --assoc emb, "
+                                         "wsum or two_step)")
         from reidmot.online.appearance import EmbedderFactory
         from reidmot.reid.weights import check_trained
 

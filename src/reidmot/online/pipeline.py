@@ -12,8 +12,9 @@
 Each stage's wall time of the last frame is in :attr:`FrameResult.latency` (milliseconds) and summed over
 all frames in :attr:`Pipeline.stage_seconds`. A frame without an image, or whose image is older/newer than
 ``max_image_delay`` seconds, is tracked on geometry alone (counted in :attr:`Pipeline.info`; one warning per
-condition). Stamps must strictly increase: a duplicate or out-of-order stamp raises :class:`StampError`
-before anything is changed, so a caller (the ROS node) can drop that frame and carry on.
+condition and pipeline, through the ``reidmot`` logger). Stamps must strictly increase: a duplicate or
+out-of-order stamp raises :class:`StampError` before anything is changed, so a caller (the ROS node) can drop
+that frame and carry on.
 
 The tracker steps one frame per call (its Kalman model is in metres per *frame*): feed frames at the rate
 the presets assume (10 Hz for KITTI and the simulator); stamps order frames and pair images, they do not
@@ -25,7 +26,6 @@ through this class; the tracker is built in one place, :func:`make_tracker`.
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -151,9 +151,12 @@ class Pipeline:
         self.tracker = make_tracker(self.config, self.classes, P2=P2, image_size=self.image_size)
 
     def _warn_once(self, key: str, message: str) -> None:
+        """One warning per condition and pipeline, through the project's logger (``reidmot.log``)."""
         if key not in self._warned:
             self._warned.add(key)
-            warnings.warn(message, stacklevel=3)
+            from reidmot.log import get_logger
+
+            get_logger(__name__).warning(message)
 
     def check_stamp(self, stamp: float) -> None:
         """Raise :class:`StampError` unless ``stamp`` is finite and after the previous frame's."""

@@ -314,8 +314,6 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
 
     ``classes``: the detection classes tracked (others are dropped), each with its per-class settings
     (:class:`~reidmot.online.pipeline.Pipeline`); ``None``: every detection, one tracker with ``config`` as given."""
-    import warnings
-
     import yaml
 
     from reidmot.data.atomic import atomic_write_json, atomic_write_text
@@ -325,6 +323,7 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
         rows_from_tracks,
         write_tracking_results,
     )
+    from reidmot.log import get_logger
     from reidmot.online.pipeline import STAGES, Pipeline, StampError
     from reidmot.ros.markers import MarkerBuilder
 
@@ -356,7 +355,7 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
             try:
                 res = pipe.step(frame)
             except StampError as err:
-                warnings.warn(f"{bag_path}: {topics.driving}: {err}", stacklevel=2)
+                get_logger(__name__).warning(f"{bag_path}: {topics.driving}: {err}")
                 info.skipped.append(frame.stamp)
                 continue
             index += 1
