@@ -229,3 +229,52 @@ def test_bag_run_passes_the_detector_options_and_classes(tmp_path, monkeypatch, 
     assert rc == 2 and "detector built" in capsys.readouterr().err
     assert seen["backend"] == "torch" and seen["nms_overlap"] == "exact"
     assert tuple(seen["classes"]) == ("Pedestrian", "Cyclist")
+
+
+def test_from_kitti_writes_logits_whatever_the_file_scale(tmp_path):
+    """A detection file of probabilities (declared by its header, or by --score-scale) becomes logits in the bag
+    (the unit bag run and the node read); scores that are all in [0, 1] without a declaration are refused."""
+    from helpers_synth import make_dataset
+
+    from reidmot.data.detections import Detections3D, logit, read_detections, write_ab3dmot_detections
+    from reidmot.ros.bag import kitti_to_bag
+
+    root, det = make_dataset(tmp_path / "kitti", frames=5, people=2, seed=1, miss=0.0)
+    sd = read_detections(det / "0000.txt")
+    probs = {f: Detections3D(d.boxes, scores=np.linspace(0.2, 0.9, len(d)), labels=d.labels, boxes2d=d.boxes2d,
+                             alphas=d.alphas, score_scale="probability") for f, d in sd.frames.items()}
+    p = tmp_path / "prob.txt"
+    write_ab3dmot_detections(p, {f: Detections3D(d.boxes, scores=np.linspace(0.2, 0.9, len(d)), labels=d.labels,
+                                                 boxes2d=d.boxes2d, alphas=d.alphas) for f, d in sd.frames.items()},
+                             score_scale="probability")
+    kitti_to_bag(root, "0000", tmp_path / "bag", detections=p, images=False, lidar=False)
+    _, frames = read_bag_frames(tmp_path / "bag", BagTopics(detections=DEFAULT_TOPICS["detections"]))
+    got = [fr.detections.scores for fr in frames]
+    assert len(got) == 5
+    for f, s in enumerate(got):
+        np.testing.assert_allclose(s, probs[f].scores, rtol=1e-9)
+        np.testing.assert_allclose(s, logit(np.linspace(0.2, 0.9, len(s))), rtol=1e-9)
+    # the same scores without the header: ambiguous, refused before the bag is written
+    bare = tmp_path / "bare.txt"
+    bare.write_text("".join(line + "\n" for line in p.read_text().splitlines() if not line.startswith("#")))
+    with pytest.raises(ValueError, match="cannot be told"):
+        kitti_to_bag(root, "0000", tmp_path / "bag2", detections=bare, images=False, lidar=False)
+    assert not (tmp_path / "bag2").exists()
+    assert main(["bag", "from-kitti", "--kitti-root", str(root), "--seq", "0000", "--detections", str(bare),
+                 "--score-scale", "probability", "--no-images", "--no-lidar", "--quiet",
+                 "--out", str(tmp_path / "bag3")]) == 0
+    _, frames = read_bag_frames(tmp_path / "bag3", BagTopics(detections=DEFAULT_TOPICS["detections"]))
+    np.testing.assert_allclose(next(iter(frames)).detections.scores, probs[0].scores, rtol=1e-9)
+
+
+def test_a_detections_table_without_scores_is_unscored():
+    """No ``score`` field: the detections carry no scores (a tracker with a score threshold refuses them),
+    instead of every detection reading as logit 1.0."""
+    from reidmot.data.detections import Detections3D
+
+    boxes = np.array([[1.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75]])
+    msg = M.table_to_cloud(boxes, ("x", "y", "z", "ry", "l", "w", "h"), 0)
+    d = M.cloud_to_detections(msg)
+    assert d.score_scale == "none" and len(d) == 1
+    full = M.cloud_to_detections(M.detections_to_cloud(Detections3D(boxes, scores=[2.5]), 0))
+    assert full.score_scale == "logit" and full.scores.tolist() == [2.5]

@@ -132,7 +132,7 @@ def cmd_from_kitti(args) -> int:
 
     path = kitti_to_bag(args.kitti_root, args.seq, args.out, detections=args.detections, poses=args.poses,
                         storage=args.storage, images=not args.no_images, lidar=not args.no_lidar,
-                        num_frames=args.frames, progress=not args.quiet)
+                        num_frames=args.frames, progress=not args.quiet, score_scale=args.score_scale)
     print(f"bag: {path}")
     return 0
 
@@ -171,6 +171,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="bag folder to write")
     p.add_argument("--detections", default=None, help="detection file of the sequence (written as detections)")
     p.add_argument("--poses", default=None, help="pose file of the sequence (written as odometry)")
+    p.add_argument("--score-scale", default="auto", choices=("auto", "logit", "probability"),
+                   help="scale of the detection file's scores (written to the bag as logits): auto = the file's "
+                        "'# score_scale:' header, else logit when a score lies outside [0, 1], else an error")
     p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"), help="bag storage format (default: mcap)")
     p.add_argument("--frames", type=int, default=None, help="first N frames only")
     p.add_argument("--no-images", action="store_true", help="leave the camera images out of the bag")

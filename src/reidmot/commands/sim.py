@@ -82,7 +82,8 @@ def run(args) -> int:
         from reidmot.ros.bag import kitti_to_bag
         bag = kitti_to_bag(res.root, args.seq, args.bag or Path(args.out) / "bags" / args.seq,
                            detections=res.detections_path, poses=res.poses_path, storage=args.storage,
-                           images=not args.no_images, lidar=not args.no_lidar, num_frames=args.frames)
+                           images=not args.no_images, lidar=not args.no_lidar, num_frames=args.frames,
+                           score_scale="logit")  # the simulated detector's scores are logits
         print(f"  rosbag2     {bag} ({args.storage})")
     if args.rerun is not None:
         from reidmot.viz.rerun_log import log_kitti_sequence

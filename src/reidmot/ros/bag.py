@@ -1,6 +1,6 @@
 """rosbag2 (MCAP or sqlite3) replay and writing with ``rosbags`` — no ROS installation needed.
 
-* :func:`write_bag` / :func:`kitti_to_bag`: a KITTI-layout sequence (real or simulated) → a rosbag2 with
+* :class:`BagWriter` / :func:`kitti_to_bag`: a KITTI-layout sequence (real or simulated) → a rosbag2 with
   LiDAR clouds, camera images, CameraInfo, precomputed detections, odometry and the static LiDAR→camera
   transform (topics :data:`DEFAULT_TOPICS`; encodings in :mod:`reidmot.ros.messages`).
 * :func:`run_bag`: replay a bag through the :class:`~reidmot.online.pipeline.Pipeline` and write the usual
@@ -24,7 +24,7 @@ import numpy as np
 from reidmot.ros import messages as M
 from reidmot.ros.sync import FrameSync
 
-#: topics written by :func:`write_bag` (and the defaults of ``reidmot bag run``)
+#: topics written by :func:`kitti_to_bag` (and the defaults of ``reidmot bag run``)
 DEFAULT_TOPICS = {
     "lidar": "/reidmot/points",
     "detections": "/reidmot/detections",
@@ -82,11 +82,14 @@ class BagWriter:
 
 def kitti_to_bag(kitti_root, seq_name: str, out, detections=None, poses=None, storage: str = "mcap",
                  images: bool = True, lidar: bool = True, num_frames: int | None = None, period: float = 0.1,
-                 progress: bool = False) -> Path:
+                 progress: bool = False, score_scale: str = "auto") -> Path:
     """Convert one KITTI-layout sequence (``training/{calib,image_02,velodyne}``) to a rosbag2.
 
     Args:
         detections: detection file (AB3DMOT or KITTI+score) written as the detections topic, or ``None``.
+            Its scores are written as logits (the unit of every score threshold, what ``bag run`` and the node
+            read): ``score_scale`` says what the file holds (``auto``: its ``# score_scale:`` header, else logits
+            when a score lies outside [0, 1], else an error asking which — as ``reidmot track --score-scale``).
         poses: pose file (3×4 per line, camera → first frame) written as odometry, or ``None``.
     """
     from reidmot.data.detections import read_detections
@@ -98,6 +101,14 @@ def kitti_to_bag(kitti_root, seq_name: str, out, detections=None, poses=None, st
     calib = seq.calibration()
     n = num_frames if num_frames is not None else seq.num_frames()
     dets = read_detections(detections, max_frame=n - 1) if detections else None
+    if dets is not None:
+        from reidmot.data.detections import read_score_scale_header
+        from reidmot.online.run import _resolve_score_scale, to_logit_scale
+
+        head = read_score_scale_header(detections)
+        scale = _resolve_score_scale(score_scale, {seq_name: dets}, str(detections),
+                                     {str(detections): head} if head else None)
+        dets = to_logit_scale(dets, scale)
     pose_arr = read_poses(poses) if poses else None
     if pose_arr is not None and len(pose_arr) < n:
         raise ValueError(f"{poses}: {len(pose_arr)} poses for the {n} frames of sequence {seq_name}")

@@ -174,7 +174,7 @@ def cloud_to_detections(msg, source: str = ""):
     n = len(cols["x"])
     boxes = np.column_stack([cols[c] for c in ("x", "y", "z", "ry", "l", "w", "h")]) if n else np.zeros((0, 7))
     nan = np.full(n, np.nan)
-    scores = cols.get("score", np.ones(n))
+    scores = cols.get("score")  # no score field: unscored (a tracker with a score threshold refuses them)
     b2 = np.column_stack([cols.get(c, nan) for c in ("x1", "y1", "x2", "y2")]) if n else np.zeros((0, 4))
     labels = [CLASS_NAMES.get(int(c), "Pedestrian") for c in cols.get("class", np.ones(n))]
     return Detections3D(boxes, scores=scores, labels=labels, boxes2d=b2, alphas=cols.get("alpha", nan), source=source)
