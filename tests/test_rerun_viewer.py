@@ -61,3 +61,23 @@ def test_sim_recording_holds_ground_truth(tmp_path, capsys):
         for f, lab in zip(b.column("frame").to_pylist(), b.column("Boxes3D:labels").to_pylist(), strict=True):
             logged[f] = sorted(int(x) for x in (lab or []))
     assert logged == {f: sorted(v) for f, v in gt.items()}
+
+
+def test_recording_inside_the_results_folder_survives_the_swap(tmp_path):
+    """``--rerun OUT/view.rrd --out OUT``: the results folder is staged and swapped in, the recording is moved in
+    after it (it was refused as 'not a results folder', or deleted with the old folder on a rerun); a failed run
+    writes no recording."""
+    from helpers_synth import make_dataset
+
+    root, det = make_dataset(tmp_path / "kitti", frames=8, people=2, seed=2, miss=0.0)
+    out = tmp_path / "res"
+    args = ["track", "--kitti-root", str(root), "--detections", str(det), "--split", "0000", "--preset", "default",
+            "--out", str(out), "--no-progress", "--rerun", str(out / "view.rrd")]
+    for _ in range(2):  # the second run replaces an existing results folder
+        assert main(args) == 0
+        assert (out / "data" / "0000.txt").is_file()
+        assert read_entities(out / "view.rrd")["/world/tracks"]["frames"] == set(range(8))
+    failed = tmp_path / "failed.rrd"
+    assert main(["track", "--kitti-root", str(root), "--detections", str(tmp_path / "nothing"), "--split", "0000",
+                 "--out", str(tmp_path / "res2"), "--no-progress", "--rerun", str(failed)]) == 2
+    assert not failed.exists()

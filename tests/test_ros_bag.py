@@ -278,3 +278,39 @@ def test_a_detections_table_without_scores_is_unscored():
     assert d.score_scale == "none" and len(d) == 1
     full = M.cloud_to_detections(M.detections_to_cloud(Detections3D(boxes, scores=[2.5]), 0))
     assert full.score_scale == "logit" and full.scores.tolist() == [2.5]
+
+
+def test_a_failed_replay_leaves_the_previous_results_folder(tmp_path):
+    """bag run writes its results folder complete or not at all: an error (or Ctrl-C) mid-replay leaves the
+    previous folder as it was and no partial folder; a folder that is not a results folder is refused."""
+    from reidmot.data.detections import Detections3D
+    from reidmot.ros.bag import run_bag
+    from reidmot.tracking.config import get_preset
+
+    d = Detections3D(np.array([[1.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75]]), scores=[5.0], boxes2d=[[500, 100, 540, 200]])
+    w = BagWriter(tmp_path / "b", "sqlite3")
+    for f in range(5):
+        w.write("/dets", M.POINTCLOUD2, M.detections_to_cloud(d, f * 100_000_000), f + 1)
+    w.close()
+    out = tmp_path / "out"
+    run_bag(tmp_path / "b", BagTopics(detections="/dets"), get_preset("paper").replace(min_hits=1), out,
+            log=lambda s: None)
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert {"config.yaml", "timing.json", "data/0000.txt"} <= {str(p) for p in before}
+
+    def boom(res, frame, pipe):
+        if res.index == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_bag(tmp_path / "b", BagTopics(detections="/dets"), get_preset("paper").replace(min_hits=3), out,
+                observer=boom, log=lambda s: None)
+    after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b", "out"]  # no staging folder left
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "todo.txt").write_text("mine")
+    with pytest.raises(ValueError, match="not a results folder"):
+        run_bag(tmp_path / "b", BagTopics(detections="/dets"), get_preset("paper"), other, log=lambda s: None)
+    assert [p.name for p in other.iterdir()] == ["todo.txt"]

@@ -115,9 +115,14 @@ def cmd_run(args) -> int:
 
         rec = rerun_logger(args.rerun, app_id="reidmot bag run")
         observer = rec.observe
-    run_bag(args.bag, topics, cfg, args.out, seq_name=args.seq, detector=detector, embedder=embedder, appearance=app,
-            max_image_delay=args.max_image_delay, calib=_read_calib(args.calib), observer=observer, run_info=info,
-            frame_period=args.frame_period, classes=tuple(info["classes"]))
+    try:
+        run_bag(args.bag, topics, cfg, args.out, seq_name=args.seq, detector=detector, embedder=embedder,
+                appearance=app, max_image_delay=args.max_image_delay, calib=_read_calib(args.calib), observer=observer,
+                run_info=info, frame_period=args.frame_period, classes=tuple(info["classes"]))
+    except BaseException:
+        if rec is not None:
+            rec.abort()
+        raise
     if rec is not None:
         print(f"rerun recording: {rec.close()}")
     if args.kitti_root:

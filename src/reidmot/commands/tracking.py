@@ -282,10 +282,15 @@ def _run_track(args, before_commit=None) -> dict:
         from reidmot.viz import rerun_logger
 
         rec = rerun_logger(args.rerun, app_id="reidmot run")
-    timing = track_run(settings, cfg, args.out, detector=detector, frame_hook_factory=hook_factory,
-                       resume=args.resume, progress=show_progress(args), before_commit=commit,
-                       on_checked=lambda checked: _print_config(cfg, checked, settings.classes),
-                       frame_observer_factory=rec.kitti_observer if rec is not None else None)
+    try:
+        timing = track_run(settings, cfg, args.out, detector=detector, frame_hook_factory=hook_factory,
+                           resume=args.resume, progress=show_progress(args), before_commit=commit,
+                           on_checked=lambda checked: _print_config(cfg, checked, settings.classes),
+                           frame_observer_factory=rec.kitti_observer if rec is not None else None)
+    except BaseException:
+        if rec is not None:
+            rec.abort()
+        raise
     if rec is not None:
         print(f"rerun recording: {rec.close()}")
     print(f"results: {args.out}/data/")

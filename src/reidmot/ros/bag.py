@@ -323,6 +323,9 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
             observer=None, log=print, run_info: dict | None = None, classes: tuple[str, ...] | None = None) -> dict:
     """Replay a bag through the pipeline; write the results folder and ``tracks/``. Returns the timing summary.
 
+    The folder is written into a staging folder and swapped in complete (a failed or interrupted replay leaves
+    ``out`` as it was); an existing ``out`` that is not a results folder is refused before any work.
+
     ``classes``: the detection classes tracked (others are dropped), each with its per-class settings
     (:class:`~reidmot.online.pipeline.Pipeline`); ``None``: every detection, one tracker with ``config`` as given."""
     import yaml
@@ -336,9 +339,13 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
     )
     from reidmot.log import get_logger
     from reidmot.online.pipeline import STAGES, Pipeline, StampError
+    from reidmot.online.run import _is_results_folder, _staging_dir, _swap_in
     from reidmot.ros.markers import MarkerBuilder
 
     out = Path(out)
+    if not _is_results_folder(out):
+        raise ValueError(f"--out {out} exists and is not a results folder (no config.yaml): choose a new or empty "
+                         "folder")
     info, frames = read_bag_frames(bag_path, topics, max_image_delay, tr_velo_to_cam, calib)
     try:
         _check_replay(bag_path, info, config, detector, embedder)
@@ -348,52 +355,63 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
     pipe = Pipeline(config, calib=info.calib, image_size=info.image_size, detector=detector, embedder=embedder,
                     appearance=appearance, max_image_delay=max_image_delay, frame_period=frame_period or None,
                     classes=None if classes is None else tuple(classes))
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "config.yaml", yaml.safe_dump(
-        {"tracker": config.to_dict(), "run": {"bag": str(bag_path), "topics": topics.__dict__, "sequence": seq_name,
-                                               "max_image_delay": max_image_delay, "frame_period": frame_period,
-                                               **(run_info or {})}},
-        sort_keys=False))
-    markers = MarkerBuilder(frame_rate=frame_rate)
-    tracks_bag = BagWriter(out / "tracks", "mcap")
-    rows, per_frame = [], {k: [] for k in (*STAGES, "total")}
-    index = 0
-    t0 = time.perf_counter()
-    done = False
+    final, stage = out, _staging_dir(out)  # everything is written into a staging folder, swapped in at the end
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True)
+    out = stage
     try:
-        for frame in frames:
-            frame.index = index
-            try:
-                res = pipe.step(frame)
-            except StampError as err:
-                get_logger(__name__).warning(f"{bag_path}: {topics.driving}: {err}")
-                info.skipped.append(frame.stamp)
-                continue
-            index += 1
-            rows.extend(rows_from_tracks(res.index, res.tracks))
-            for k, v in res.latency.items():
-                per_frame[k].append(v)
-            per_frame["total"].append(res.total_ms)
-            s = int(round(res.stamp * 1e9))
-            tracks_bag.write(TRACK_TOPICS["markers"], M.MARKER_ARRAY, markers.build(res.tracks, s), s)
-            tracks_bag.write(TRACK_TOPICS["tracks"], M.POINTCLOUD2,
-                             M.table_to_cloud(M.tracks_to_table(res.tracks), M.TRACK_FIELDS, s), s)
-            if observer is not None:
-                observer(res, frame, pipe)
-        done = True
-    finally:
-        if done:
-            tracks_bag.close()
-        else:
-            tracks_bag.abort()
-    wall = time.perf_counter() - t0
-    rows = filter_by_mean_score(rows, config.post_min_mean_score)
-    rows = drop_rows_without_box2d(rows)
-    write_tracking_results(out / "data" / f"{seq_name}.txt", rows)
-    timing = {"frames": index, "frames_rejected": len(info.skipped), "wall_seconds": wall,
-              "latency_ms": {k: percentiles(v) for k, v in per_frame.items()}, "pipeline": dict(pipe.info),
-              "ms_per_frame": pipe.latency_summary()}
-    atomic_write_json(out / "timing.json", timing)
+        atomic_write_text(out / "config.yaml", yaml.safe_dump(
+            {"tracker": config.to_dict(), "run": {"bag": str(bag_path), "topics": topics.__dict__, "sequence": seq_name,
+                                                   "max_image_delay": max_image_delay, "frame_period": frame_period,
+                                                   **(run_info or {})}},
+            sort_keys=False))
+        markers = MarkerBuilder(frame_rate=frame_rate)
+        tracks_bag = BagWriter(out / "tracks", "mcap")
+        rows, per_frame = [], {k: [] for k in (*STAGES, "total")}
+        index = 0
+        t0 = time.perf_counter()
+        done = False
+        try:
+            for frame in frames:
+                frame.index = index
+                try:
+                    res = pipe.step(frame)
+                except StampError as err:
+                    get_logger(__name__).warning(f"{bag_path}: {topics.driving}: {err}")
+                    info.skipped.append(frame.stamp)
+                    continue
+                index += 1
+                rows.extend(rows_from_tracks(res.index, res.tracks))
+                for k, v in res.latency.items():
+                    per_frame[k].append(v)
+                per_frame["total"].append(res.total_ms)
+                s = int(round(res.stamp * 1e9))
+                tracks_bag.write(TRACK_TOPICS["markers"], M.MARKER_ARRAY, markers.build(res.tracks, s), s)
+                tracks_bag.write(TRACK_TOPICS["tracks"], M.POINTCLOUD2,
+                                 M.table_to_cloud(M.tracks_to_table(res.tracks), M.TRACK_FIELDS, s), s)
+                if observer is not None:
+                    observer(res, frame, pipe)
+            done = True
+        finally:
+            if done:
+                tracks_bag.close()
+            else:
+                tracks_bag.abort()
+        wall = time.perf_counter() - t0
+        rows = filter_by_mean_score(rows, config.post_min_mean_score)
+        rows = drop_rows_without_box2d(rows)
+        write_tracking_results(out / "data" / f"{seq_name}.txt", rows)
+        timing = {"frames": index, "frames_rejected": len(info.skipped), "wall_seconds": wall,
+                  "latency_ms": {k: percentiles(v) for k, v in per_frame.items()}, "pipeline": dict(pipe.info),
+                  "ms_per_frame": pipe.latency_summary()}
+        atomic_write_json(out / "timing.json", timing)
+    except BaseException:  # an error or Ctrl-C: the previous results stay as they were, no partial folder
+        info.close()
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    _swap_in(stage, final)
+    out = final
     log(f"replayed {index} frames of {bag_path} ({len(info.skipped)} rejected) in {wall:.1f} s; "
         f"results {out / 'data' / (seq_name + '.txt')}, tracks bag {out / 'tracks'}")
     pi = pipe.info

@@ -9,11 +9,16 @@ Entities, all on the ``frame`` timeline (and ``stamp`` in seconds), 3D in the KI
 * ``camera/image``       Image, with ``camera/image/tracks`` (Boxes2D: the tracks projected through ``P2``);
 * ``bev/trails``         LineStrips2D, each track's bird's-eye-view path ``(x, z)`` so far; ``bev/tracks`` Points2D.
 
-Open with ``rerun FILE.rrd``.
+Open with ``rerun FILE.rrd``. The recording is written to a temporary file and moved to ``FILE.rrd`` by
+:meth:`RerunLogger.close` (atomically; :meth:`RerunLogger.abort` drops it), so a ``FILE.rrd`` inside a results
+folder survives the folder being staged and swapped in, and a failed run leaves no partial recording.
 """
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -41,9 +46,9 @@ class RerunLogger:
 
     def __init__(self, path, app_id: str = "reidmot", calib=None):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmpdir = Path(tempfile.mkdtemp(prefix="reidmot-rerun-"))
         self.rec = rr.RecordingStream(app_id)
-        self.rec.save(str(self.path))
+        self.rec.save(str(self._tmpdir / self.path.name))
         self.calib = calib
         self.trails: dict[int, list] = {}
 
@@ -97,9 +102,22 @@ class RerunLogger:
         return observe
 
     def close(self) -> Path:
+        """Finish the recording and move it to ``path`` (atomically); returns ``path``."""
         self.rec.flush()
         self.rec.disconnect()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        partial = self.path.with_name(f".{self.path.name}.partial")
+        shutil.move(str(self._tmpdir / self.path.name), partial)  # a copy when the temp folder is on another disk
+        os.replace(partial, self.path)
+        shutil.rmtree(self._tmpdir, ignore_errors=True)
         return self.path
+
+    def abort(self) -> None:
+        """Drop the recording (a failed run): nothing is written at ``path``."""
+        try:
+            self.rec.disconnect()
+        finally:
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
 
 
 def log_kitti_sequence(root, seq_name: str, path, num_frames: int | None = None) -> Path:
