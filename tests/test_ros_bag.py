@@ -314,3 +314,26 @@ def test_a_failed_replay_leaves_the_previous_results_folder(tmp_path):
     with pytest.raises(ValueError, match="not a results folder"):
         run_bag(tmp_path / "b", BagTopics(detections="/dets"), get_preset("paper"), other, log=lambda s: None)
     assert [p.name for p in other.iterdir()] == ["todo.txt"]
+
+
+def test_bag_run_checks_the_evaluation_and_calibration_inputs_first(tmp_path, capsys):
+    """A --kitti-root without labels for the replayed sequence, or a missing --calib file, is one line (exit 2)
+    before the replay: no results folder appears."""
+    from reidmot.data.detections import Detections3D
+
+    d = Detections3D(np.array([[1.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75]]), scores=[5.0], boxes2d=[[500, 100, 540, 200]])
+    w = BagWriter(tmp_path / "b", "sqlite3")
+    for f in range(3):
+        w.write("/dets", M.POINTCLOUD2, M.detections_to_cloud(d, f * 100_000_000), f + 1)
+    w.close()
+    kitti = tmp_path / "kitti" / "training"
+    (kitti / "calib").mkdir(parents=True)
+    (kitti / "label_02").mkdir()
+    (kitti / "calib" / "0000.txt").write_text("")
+    base = ["bag", "run", "--bag", str(tmp_path / "b"), "--detections-topic", "/dets", "--preset", "paper"]
+    assert main([*base, "--kitti-root", str(tmp_path / "kitti"), "--out", str(tmp_path / "o1")]) == 2
+    err = capsys.readouterr().err
+    assert "no labels to evaluate against" in err and "label_02/0000.txt" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "o1").exists()
+    assert main([*base, "--calib", str(tmp_path / "nope.txt"), "--out", str(tmp_path / "o2")]) == 2
+    assert "nope.txt" in capsys.readouterr().err and not (tmp_path / "o2").exists()

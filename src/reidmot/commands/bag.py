@@ -98,15 +98,30 @@ def _read_calib(path):
     return read_calibration(path)
 
 
+def _check_eval_inputs(args) -> None:
+    """``--kitti-root``: the labels of the evaluated sequences exist (checked before the replay, not after it)."""
+    from reidmot.data.kitti import KittiTracking
+
+    kitti = KittiTracking(args.kitti_root)
+    split = args.split or args.seq
+    names = kitti.split(split) if args.split else [args.seq]
+    missing = [str(kitti.sequence(n).label_path) for n in names if not kitti.sequence(n).has_labels()]
+    if missing:
+        raise FileNotFoundError(f"--kitti-root {args.kitti_root}: no labels to evaluate against: {', '.join(missing)}")
+
+
 def cmd_run(args) -> int:
     from reidmot.ros.bag import BagTopics, run_bag
 
-    cfg, detector, embedder, app, info = build_components(args)
     if args.detector == "pointpillars" and not args.lidar_topic:
         raise ValueError("--detector pointpillars needs --lidar-topic")
     if args.detector == "none" and not args.detections_topic:
         raise ValueError("give --detections-topic (precomputed 3D detections), or --lidar-topic with "
                          "--detector pointpillars")
+    calib = _read_calib(args.calib)
+    if args.kitti_root:
+        _check_eval_inputs(args)
+    cfg, detector, embedder, app, info = build_components(args)  # builds the networks: after the cheap checks
     topics = BagTopics(lidar=args.lidar_topic, detections=args.detections_topic if args.detector == "none" else None,
                        image=args.image_topic, camera_info=args.camera_info_topic, pose=args.pose_topic)
     observer, rec = None, None
@@ -117,7 +132,7 @@ def cmd_run(args) -> int:
         observer = rec.observe
     try:
         run_bag(args.bag, topics, cfg, args.out, seq_name=args.seq, detector=detector, embedder=embedder,
-                appearance=app, max_image_delay=args.max_image_delay, calib=_read_calib(args.calib), observer=observer,
+                appearance=app, max_image_delay=args.max_image_delay, calib=calib, observer=observer,
                 run_info=info, frame_period=args.frame_period, classes=tuple(info["classes"]))
     except BaseException:
         if rec is not None:
