@@ -53,8 +53,10 @@ def test_cli_run_refuses_untrained_model_unless_allowed(small_dataset, tmp_path,
     assert len(err.strip().splitlines()) == 1 and "untrained appearance model" in err and "mobilenet_v3_small" in err
     assert not (tmp_path / "refused" / "data").exists()  # refused before any work
     assert main(args + ["--out", str(tmp_path / "timing"), "--allow-untrained", "--reid-threads", "1"]) == 0
-    out = capsys.readouterr().out
-    assert "untrained appearance model allowed" in out and (tmp_path / "timing" / "data" / "0000.txt").is_file()
+    cap = capsys.readouterr()
+    # one warning line through the project's logger (stderr), not a print on stdout
+    assert "warning: untrained appearance model allowed" in cap.err and "model allowed" not in cap.out
+    assert (tmp_path / "timing" / "data" / "0000.txt").is_file()
 
 
 def test_untrained_export_is_marked_and_refused(tmp_path):

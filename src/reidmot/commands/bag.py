@@ -76,7 +76,7 @@ def build_components(args):
         from reidmot.reid.weights import check_trained
 
         app = appearance_settings_from_args(args, None)
-        check_trained(app.model, app.weights, app.allow_untrained, warn=print)  # refuse a random network first
+        check_trained(app.model, app.weights, app.allow_untrained)  # refuse a random network first
         embedder = EmbedderFactory(app).get()
         info["reid"] = app.describe()
     cfg = resolve_emb_threshold(cfg, app if args.reid_model else None, embedder)

@@ -201,7 +201,7 @@ def cmd_calibrate(args) -> int:
     from reidmot.reid.embedder import build_embedder
     from reidmot.reid.weights import check_trained
 
-    check_trained(args.model, args.weights, args.allow_untrained, warn=print)
+    check_trained(args.model, args.weights, args.allow_untrained)  # warns through the logger
     seqs = ()
     if args.data_format == "kitti":
         if not args.kitti_cache:

@@ -272,11 +272,12 @@ class EmbedderFactory:
         return self._embedder
 
 
-def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, embedder=None, log=print):
+def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, embedder=None, log=None):
     """``f(seq, detections, num_frames) -> AppearanceHook`` for :func:`reidmot.online.run.track_run`.
 
     ``embedder`` overrides the one built from ``settings`` (any object with ``embed(crops)``). An untrained
-    model is refused here, before any sequence is read, unless ``settings.allow_untrained``.
+    model is refused here, before any sequence is read, unless ``settings.allow_untrained`` (then a warning,
+    through ``log(line)`` when given, else the project's logger).
     """
     if embedder is None:
         from reidmot.reid.weights import check_trained

@@ -112,14 +112,19 @@ def untrained_reason(model: str, weights=None) -> str | None:
 
 def check_trained(model: str, weights=None, allow_untrained: bool = False, warn=None) -> str | None:
     """Raise ``ValueError`` when the model is untrained, unless ``allow_untrained`` (then return the reason and
-    print it once through ``warn``)."""
+    warn once: through ``warn(line)`` when given, else through the project's logger)."""
     reason = untrained_reason(model, weights)
     if reason is None:
         return None
     if not allow_untrained:
         raise ValueError(f"untrained appearance model: {reason}")
+    text = f"untrained appearance model allowed (--allow-untrained): {reason}"
     if warn is not None:
-        warn(f"warning: untrained appearance model allowed (--allow-untrained): {reason}")
+        warn(f"warning: {text}")
+    else:
+        from reidmot.log import get_logger
+
+        get_logger(__name__).warning(text)
     return reason
 
 
