@@ -121,3 +121,17 @@ def test_real_scan_kitti_model_equals_pytorch(shared_data):
         got = NetworkRunner(model, backend, onnx=graph)(pillars)
         for g, w in zip(got, want, strict=True):
             assert float((g - w).abs().max()) <= TOL, backend
+
+
+def test_a_missing_runtime_is_refused_when_the_detector_is_built(monkeypatch):
+    """``--detector-backend openvino`` without OpenVINO: a one-line ValueError when the detector is built (before
+    any scan), not an ImportError at the first scan."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name in ("openvino", "onnxruntime")
+                        else real(name, *a))
+    for backend, extra in (("openvino", "openvino"), ("onnxruntime", "reid")):
+        with pytest.raises(ValueError, match=rf"needs {backend}, which is not installed: pip install 'reidmot\[{extra}\]'"):
+            resolve_backend(backend, "cpu")
+    assert resolve_backend("auto", "cpu") == "torch" and resolve_backend("torch", "cpu") == "torch"

@@ -179,6 +179,13 @@ def resolve_backend(backend: str, device) -> str:
         return "torch"
     if backend != "torch" and device.type != "cpu":
         raise ValueError(f"detector backend {backend!r} runs on the CPU only; use backend='torch' on {device}")
+    if backend != "torch":  # missing here, not at the first scan (mid-run, as an ImportError traceback)
+        import importlib.util
+
+        if importlib.util.find_spec(backend) is None:
+            extra = "openvino" if backend == "openvino" else "reid"
+            raise ValueError(f"detector backend {backend!r} needs {backend}, which is not installed: "
+                             f"pip install 'reidmot[{extra}]' (or --detector-backend torch)")
     return backend
 
 
