@@ -89,3 +89,26 @@ def test_detect_synth_and_errors(tmp_path, capsys):
     assert rc == 2 and "checkpoint not found" in capsys.readouterr().err
     with pytest.raises(FileNotFoundError):
         PrecomputedDetections(tmp_path / "nope")
+
+
+def test_detect_run_names_sequences_without_scans_before_work(synth_root, tmp_path, capsys):
+    """A sequence without velodyne scans is one logger warning naming it (on stderr, not a print among the
+    results); no scans at all is a one-line error before the network is built."""
+    import shutil
+
+    root = tmp_path / "data"
+    shutil.copytree(synth_root, root)
+    train = KittiTracking(root).split_root
+    shutil.rmtree(train / "velodyne" / "0001")
+    ckpt = tiny_checkpoint(tmp_path / "tiny.pth")
+    rc = main(["detect", "run", "--data", str(root), "--checkpoint", str(ckpt), "--out", str(tmp_path / "d"),
+               "--split", "0000,0001", "--quiet"])
+    cap = capsys.readouterr()
+    assert rc == 0 and (tmp_path / "d" / "0000.txt").is_file() and not (tmp_path / "d" / "0001.txt").exists()
+    warned = [line for line in cap.err.splitlines() if line.startswith("warning:") and "0001" in line]
+    assert len(warned) == 1 and "skipped" in warned[0] and "0001" not in cap.out
+    shutil.rmtree(train / "velodyne")
+    rc = main(["detect", "run", "--data", str(root), "--checkpoint", str(ckpt), "--out", str(tmp_path / "e"),
+               "--split", "0000,0001", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no sequence with velodyne scans" in err and len(err.strip().splitlines()) == 1

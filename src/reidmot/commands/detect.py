@@ -69,30 +69,33 @@ def _cmd_run(args) -> int:
         torch.set_num_threads(args.threads)
     ds = KittiTracking(args.data)
     seqs = ds.split(args.split) if args.split else ds.sequences()
+    without = [name for name in seqs if not (ds.sequence(name).root / "velodyne" / ds.sequence(name).name).is_dir()]
+    if len(without) == len(seqs):  # before the network is built
+        raise FileNotFoundError(f"no sequence with velodyne scans under {ds.split_root} "
+                                f"(looked for velodyne/<seq>/ of {', '.join(seqs) or 'no sequence'})")
+    if without:
+        from reidmot.log import get_logger
+
+        get_logger(__name__).warning(f"detect run: no velodyne scans under {ds.split_root / 'velodyne'} for "
+                                     f"sequence(s) {', '.join(without)}: skipped")
+    seqs = [name for name in seqs if name not in without]
     det = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=_parse_list(args.classes),
                                score_thresh=args.score_thresh, default_image_size=(1242, 375),
                                score_format=args.score_format, backend=args.detector_backend,
                                nms_overlap=args.nms_overlap)
     out = Path(args.out)
     frames = _parse_frames(args.frames)
-    written = 0
     for name in seqs:
         seq = ds.sequence(name)
         vdir = seq.root / "velodyne" / seq.name
-        if not vdir.is_dir():
-            print(f"detect run: sequence {seq.name}: no velodyne scans under {vdir}, skipped")
-            continue
         avail = sorted(int(p.stem) for p in vdir.glob("*.bin") if p.stem.isdigit())
         if frames is not None:
             avail = [f for f in avail if f in set(frames)]
         dets = det.detect_sequence(seq, frames=avail, progress=not args.quiet)
         write_ab3dmot_detections(out / f"{seq.name}.txt", dets, score_scale=args.score_format)
-        written += 1
         print(f"detect run: {seq.name}: {len(dets)} detections in {len(avail)} scans → {out / (seq.name + '.txt')}")
     times = det.times.ms_per_scan()
     print("detect run: per scan " + ", ".join(f"{k} {v:.1f}" for k, v in times.items()))
-    if written == 0:
-        raise FileNotFoundError(f"no sequence with velodyne scans under {ds.split_root}")
     return 0
 
 
