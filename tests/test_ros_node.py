@@ -148,6 +148,7 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
         except subprocess.TimeoutExpired:
             node_proc.kill()
         log.close()
+    assert node_proc.returncode == 130, (tmp_path / "node.log").read_text()  # Ctrl-C: summary, then exit 130
 
     tables = [got[BASE + f * 100_000_000] for f in range(FRAMES)]
     from reidmot.reid.embedder import ColorHistogramEmbedder

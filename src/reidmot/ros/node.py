@@ -312,10 +312,13 @@ def main(args=None, **overrides) -> int:
 
     rclpy.init(args=args)
     node = None
+    rc = 0
     try:
         node = TrackerNode(**overrides)
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except KeyboardInterrupt:  # Ctrl-C: the summary, then exit code 130 like every reidmot command
+        rc = 130
+    except ExternalShutdownException:  # shut down from outside (e.g. a launch system): a normal end
         pass
     finally:
         if node is not None:
@@ -323,4 +326,4 @@ def main(args=None, **overrides) -> int:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
-    return 0
+    return rc
