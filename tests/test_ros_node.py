@@ -215,3 +215,14 @@ def test_node_passes_classes_and_detector_options(monkeypatch):
             node.destroy_node()
     finally:
         rclpy.shutdown()
+
+
+def test_a_bad_ros_parameter_is_one_line(capsys):
+    """``-p input_depth:=abc`` (wrong type) or an invalid topic name: one line, exit 2, no traceback."""
+    from reidmot.cli import main
+
+    for arg, what in (("input_depth:=abc", "input_depth"), ("detections_topic:=bad topic", "bad topic")):
+        rc = main(["ros2", "--ros-args", "-p", arg])
+        err = capsys.readouterr().err
+        assert rc == 2 and "reidmot ros2: error: ROS parameter" in err and what in err, err
+        assert len(err.strip().splitlines()) == 1, err

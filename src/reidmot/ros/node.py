@@ -308,13 +308,17 @@ class TrackerNode(Node):
 
 
 def main(args=None, **overrides) -> int:
+    from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=args)
     node = None
     rc = 0
     try:
-        node = TrackerNode(**overrides)
+        try:
+            node = TrackerNode(**overrides)
+        except (ParameterException, NameValidationException) as err:  # a bad -p value or topic name: one line
+            raise ValueError(f"ROS parameter: {' '.join(str(err).split())}") from None
         rclpy.spin(node)
     except KeyboardInterrupt:  # Ctrl-C: the summary, then exit code 130 like every reidmot command
         rc = 130
