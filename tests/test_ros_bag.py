@@ -223,6 +223,7 @@ def test_bag_run_passes_the_detector_options_and_classes(tmp_path, monkeypatch, 
             raise ValueError("detector built")
 
     monkeypatch.setattr(det_mod, "PointPillarsDetector", Recorder)
+    (tmp_path / "none").mkdir()
     rc = main(["bag", "run", "--bag", str(tmp_path / "none"), "--lidar-topic", "/points", "--detector",
                "pointpillars", "--detector-backend", "torch", "--nms-overlap", "exact", "--classes",
                "Pedestrian,Cyclist", "--out", str(tmp_path / "o")])
@@ -337,3 +338,22 @@ def test_bag_run_checks_the_evaluation_and_calibration_inputs_first(tmp_path, ca
     assert not (tmp_path / "o1").exists()
     assert main([*base, "--calib", str(tmp_path / "nope.txt"), "--out", str(tmp_path / "o2")]) == 2
     assert "nope.txt" in capsys.readouterr().err and not (tmp_path / "o2").exists()
+
+
+def test_bag_run_checks_the_device_before_building_networks(tmp_path, capsys):
+    """``--device cuda`` without a GPU (ReID on torch) is one line, exit 2 — it was a CUDA traceback from the
+    network build; a missing --bag is named before any network is built."""
+    torch = pytest.importorskip("torch")
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    d = tmp_path / "b"
+    d.mkdir()
+    rc = main(["bag", "run", "--bag", str(d), "--detections-topic", "/d", "--reid-model", "osnet_x0_25",
+               "--reid-backend", "torch", "--device", "cuda:0", "--assoc", "two_step", "--allow-untrained",
+               "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--device cuda:0: no CUDA GPU" in err and len(err.strip().splitlines()) == 1, err
+    rc = main(["bag", "run", "--bag", str(tmp_path / "missing"), "--detections-topic", "/d", "--reid-model",
+               "osnet_x0_25", "--assoc", "two_step", "--allow-untrained", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--bag" in err and "missing: not found" in err and "warning" not in err, err

@@ -57,12 +57,9 @@ def build_components(args):
     cfg = config_from_args(args)
     classes = parse_classes(args.classes)
     info = {"classes": list(classes)}
-    if args.detector == "pointpillars":  # before the ReID network is built
-        from reidmot.commands.common import check_device, check_weights, need_torch
+    from reidmot.commands.tracking import _check_torch_inputs
 
-        need_torch("--detector pointpillars")
-        check_device(args.device)
-        check_weights(args.checkpoint, "detector checkpoint")
+    _check_torch_inputs(args, cfg)  # torch, --device, weights and checkpoint usable: before any network is built
     detector = embedder = None
     app = AppearanceSettings(model="none")
     if args.reid_model:
@@ -118,6 +115,8 @@ def cmd_run(args) -> int:
     if args.detector == "none" and not args.detections_topic:
         raise ValueError("give --detections-topic (precomputed 3D detections), or --lidar-topic with "
                          "--detector pointpillars")
+    if not Path(args.bag).exists():
+        raise FileNotFoundError(f"--bag {args.bag}: not found")
     calib = _read_calib(args.calib)
     if args.kitti_root:
         _check_eval_inputs(args)
