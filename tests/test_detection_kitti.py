@@ -126,7 +126,7 @@ def test_real_scans_end_to_end(kitti_object):
     assert det.times.scans == 3 and t["network_ms"] > 0 and t["pillarize_ms"] > 0
 
 
-def test_detect_scan_filters_classes(kitti_object):
+def test_detect_scan_filters_classes(kitti_object, caplog):
     torch.manual_seed(1)
     det = PointPillarsDetector(classes=("Pedestrian",), score_thresh=0.0, backend="torch")
     d = det.detect_scan(kitti_object.velodyne(0), kitti_object.calibration(0), kitti_object.image_size(0))
@@ -136,8 +136,12 @@ def test_detect_scan_filters_classes(kitti_object):
     d2 = logit.detect_scan(kitti_object.velodyne(0), kitti_object.calibration(0), kitti_object.image_size(0))
     np.testing.assert_allclose(d2.boxes, d.boxes)
     np.testing.assert_allclose(d2.scores, np.log(d.scores / (1 - d.scores)), rtol=1e-6)
-    with pytest.warns(UserWarning, match="random weights"):
+    import logging
+
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="reidmot"):  # through the project's logger
         PointPillarsDetector()
+    assert [r for r in caplog.records if r.name.startswith("reidmot") and "random weights" in r.getMessage()]
     with pytest.raises(ValueError, match="score_format"):
         PointPillarsDetector(score_format="raw")
     with pytest.raises(ValueError, match="not predicted"):

@@ -128,3 +128,24 @@ def test_tracker_results_are_byte_identical_with_and_without_numba(preset, share
     match, mismatch, errors = filecmp.cmpfiles(tmp_path / "numba" / "data", tmp_path / "numpy" / "data", files,
                                                shallow=False)
     assert mismatch == [] and errors == [] and len(match) == 11
+
+
+def test_an_unusable_numba_install_warns_through_the_logger_and_falls_back(monkeypatch, caplog):
+    """numba installed but the kernel module cannot be imported (e.g. built for another NumPy): one warning
+    through the project's logger, and the NumPy engine answers."""
+    import logging
+    import sys
+    import types
+
+    from reidmot.geometry import iou
+
+    monkeypatch.delenv("REIDMOT_NO_NUMBA", raising=False)
+    monkeypatch.setitem(sys.modules, "reidmot.geometry._iou_numba", types.ModuleType("reidmot.geometry._iou_numba"))
+    iou._import_numba_overlaps.cache_clear()
+    try:
+        with caplog.at_level(logging.WARNING, logger="reidmot"):
+            assert iou.overlap_engine() == "numpy"
+        hits = [r for r in caplog.records if r.name.startswith("reidmot") and "cannot be imported" in r.getMessage()]
+        assert len(hits) == 1
+    finally:
+        iou._import_numba_overlaps.cache_clear()

@@ -242,10 +242,10 @@ class PointPillarsDetector:
             raise ValueError(f"score_format must be 'probability' or 'logit', got {score_format!r}")
         self.score_format = score_format
         if checkpoint is None:
-            import warnings
+            from reidmot.log import get_logger
 
-            warnings.warn("PointPillarsDetector without a checkpoint has random weights: its detections are "
-                          "meaningless (fine for tests and before training)", UserWarning, stacklevel=2)
+            get_logger(__name__).warning("PointPillarsDetector without a checkpoint has random weights: its "
+                                         "detections are meaningless (fine for tests and before training)")
         ckpt = None
         if checkpoint is not None:
             ckpt = read_checkpoint(checkpoint) if isinstance(checkpoint, (str, Path)) else dict(checkpoint)

@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import functools
 import os
-import warnings
 
 import numpy as np
 
@@ -476,8 +475,10 @@ def _import_numba_overlaps():
     except ModuleNotFoundError:
         return None
     except ImportError as exc:  # installed but unusable (e.g. built for another NumPy)
-        warnings.warn(f"numba is installed but cannot be imported ({exc}); using the NumPy overlap engine",
-                      RuntimeWarning, stacklevel=4)
+        from reidmot.log import get_logger
+
+        get_logger(__name__).warning(f"numba is installed but cannot be imported ({exc}); using the NumPy overlap "
+                                     "engine")
         return None
     return overlaps
 
