@@ -2,7 +2,8 @@
 
 Every command lives in ``reidmot.commands.<module>`` (each module exposes ``register(subparsers)``),
 so this file stays small: ``track``, ``eval``, ``run``, ``tune``, ``demo`` (tracking/eval), ``sim`` (simulator),
-``detect`` (LiDAR detector), ``reid`` (ReID training/evaluation/export/benchmarks), ``study``.
+``detect`` (LiDAR detector), ``reid`` (ReID training/evaluation/export/benchmarks), ``study``, ``bag`` (rosbag2
+replay/conversion, extra ``bag``) and ``ros2`` (the ROS 2 node, extra ``ros``).
 Building the parser imports no torch (``reidmot --help`` stays fast); a command imports what it needs when it runs.
 Errors are one line on stderr with exit code 2; Ctrl-C is one line with exit code 130.
 """

@@ -11,7 +11,9 @@ with per-ID colours, ID labels, velocity arrows, DELETE for tracks that died) an
 table, PointCloud2 with :data:`~reidmot.ros.messages.TRACK_FIELDS`).
 
 Every :class:`~reidmot.tracking.config.TrackerConfig` field is a ROS parameter of the same name (start from
-``preset``); ``"none"`` sets an optional field to None. Extrinsics: ``p``/``r`` of CameraInfo give ``P2`` and
+``preset``); ``"none"`` sets an optional field to None. ``classes`` (comma-separated, default ``Pedestrian``)
+picks the tracked classes (others are dropped; several: one tracker each with its ``per_class`` settings).
+Extrinsics: ``p``/``r`` of CameraInfo give ``P2`` and
 ``R0_rect``; the LiDAR→camera transform comes from ``Tr_velo_to_cam`` (12 numbers, row-major 3×4) or
 ``calib_file`` (a KITTI calibration file, which also replaces CameraInfo).
 
