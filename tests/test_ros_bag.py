@@ -357,3 +357,26 @@ def test_bag_run_checks_the_device_before_building_networks(tmp_path, capsys):
                "osnet_x0_25", "--assoc", "two_step", "--allow-untrained", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert rc == 2 and "--bag" in err and "missing: not found" in err and "warning" not in err, err
+
+
+def test_an_interrupted_conversion_leaves_nothing(tmp_path, monkeypatch):
+    """Ctrl-C (or an error) while ``bag from-kitti`` writes: no bag and no temporary folder are left."""
+    from helpers_synth import make_dataset
+
+    from reidmot.ros.bag import kitti_to_bag
+
+    root, det = make_dataset(tmp_path / "kitti", frames=5, people=2, seed=1, miss=0.0)
+    real = M.detections_to_cloud
+    calls = []
+
+    def interrupt(d, s, *a):
+        calls.append(s)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(d, s, *a)
+
+    monkeypatch.setattr(M, "detections_to_cloud", interrupt)
+    out = tmp_path / "bags" / "0000"
+    with pytest.raises(KeyboardInterrupt):
+        kitti_to_bag(root, "0000", out, detections=det / "0000.txt", images=False, lidar=False)
+    assert list((tmp_path / "bags").iterdir()) == []

@@ -120,21 +120,25 @@ def kitti_to_bag(kitti_root, seq_name: str, out, detections=None, poses=None, st
         from tqdm import tqdm
 
         frames = tqdm(frames, desc=f"bag {seq_name}", unit="frame")
-    for f in frames:
-        s = BASE_STAMP_NS + f * step
-        if f == 0:
-            w.write(DEFAULT_TOPICS["tf_static"], M.TF_MESSAGE, M.tf_static_msg(calib.Tr_velo_to_cam, s), s)
-        w.write(DEFAULT_TOPICS["camera_info"], M.CAMERA_INFO, M.camera_info_msg(calib, size, s), s)
-        if pose_arr is not None:
-            w.write(DEFAULT_TOPICS["pose"], M.ODOMETRY, M.odometry_msg(pose_arr[f], s), s)
-        if images:
-            img = _read_image(seq.image_path(f))
-            if img is not None:
-                w.write(DEFAULT_TOPICS["image"], M.IMAGE, M.image_to_msg(img, s), s)
-        if lidar and seq.velodyne_path(f).is_file():
-            w.write(DEFAULT_TOPICS["lidar"], M.POINTCLOUD2, M.points_to_cloud(seq.read_velodyne(f), s), s)
-        if dets is not None:
-            w.write(DEFAULT_TOPICS["detections"], M.POINTCLOUD2, M.detections_to_cloud(dets[f], s), s)
+    try:
+        for f in frames:
+            s = BASE_STAMP_NS + f * step
+            if f == 0:
+                w.write(DEFAULT_TOPICS["tf_static"], M.TF_MESSAGE, M.tf_static_msg(calib.Tr_velo_to_cam, s), s)
+            w.write(DEFAULT_TOPICS["camera_info"], M.CAMERA_INFO, M.camera_info_msg(calib, size, s), s)
+            if pose_arr is not None:
+                w.write(DEFAULT_TOPICS["pose"], M.ODOMETRY, M.odometry_msg(pose_arr[f], s), s)
+            if images:
+                img = _read_image(seq.image_path(f))
+                if img is not None:
+                    w.write(DEFAULT_TOPICS["image"], M.IMAGE, M.image_to_msg(img, s), s)
+            if lidar and seq.velodyne_path(f).is_file():
+                w.write(DEFAULT_TOPICS["lidar"], M.POINTCLOUD2, M.points_to_cloud(seq.read_velodyne(f), s), s)
+            if dets is not None:
+                w.write(DEFAULT_TOPICS["detections"], M.POINTCLOUD2, M.detections_to_cloud(dets[f], s), s)
+    except BaseException:  # an error or Ctrl-C: no partial bag and no temporary folder left behind
+        w.abort()
+        raise
     return w.close()
 
 
