@@ -226,3 +226,26 @@ def test_a_bad_ros_parameter_is_one_line(capsys):
         err = capsys.readouterr().err
         assert rc == 2 and "reidmot ros2: error: ROS parameter" in err and what in err, err
         assert len(err.strip().splitlines()) == 1, err
+
+
+def test_node_resolves_emb_threshold_auto_from_a_calibration_file(tmp_path):
+    """``-p emb_threshold:=auto -p reid_calibration:=FILE``: the node's tracker uses the calibrated threshold
+    (the node had no way to name a calibration file that is not the weights' sidecar)."""
+    import json
+
+    import rclpy
+
+    from reidmot.ros.node import TrackerNode
+
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"threshold": 0.7312}))
+    rclpy.init(domain_id=100 + os.getpid() % 100)
+    try:
+        node = TrackerNode(detections_topic=f"{NS}/dets", reid_model="color_histogram", emb_threshold="auto",
+                           association="two_step", reid_calibration=str(cal))
+        try:
+            assert node.config.emb_threshold == 0.7312
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown()

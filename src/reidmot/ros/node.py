@@ -65,6 +65,9 @@ _NODE_PARAMS = {
     "reid_weights": "",
     "reid_backend": "auto",
     "reid_threads": 1,
+    "reid_dim": 0,  # embedding size d of a freshly built head (0: the weights' d), as --reid-dim
+    "reid_calibration": "",  # calibration JSON for emb_threshold auto ("": the sidecar next to the weights)
+    "device": "cpu",  # torch device of the ReID network and the detector, as --device
     "allow_untrained": False,  # a ReID model without trained weights is refused unless this is set (timing only)
     "checkpoint": "",
     "detector_backend": "auto",  # auto | torch | onnxruntime | openvino (as --detector-backend)
@@ -138,6 +141,9 @@ class TrackerNode(Node):
             self.appearance = AppearanceSettings(model=p("reid_model").value, weights=p("reid_weights").value or None,
                                                  backend=p("reid_backend").value,
                                                  num_threads=int(p("reid_threads").value),
+                                                 embedding_dim=int(p("reid_dim").value) or None,
+                                                 calibration=p("reid_calibration").value or None,
+                                                 device=str(p("device").value),
                                                  allow_untrained=bool(p("allow_untrained").value))
             check_trained(self.appearance.model, self.appearance.weights, self.appearance.allow_untrained)
             self.embedder = EmbedderFactory(self.appearance).get()
@@ -153,6 +159,7 @@ class TrackerNode(Node):
             from reidmot.detection.detector import PointPillarsDetector
 
             self.detector = PointPillarsDetector(checkpoint=p("checkpoint").value or None, classes=self.classes,
+                                                 device=str(p("device").value),
                                                  score_format="logit", backend=p("detector_backend").value,
                                                  nms_overlap=p("nms_overlap").value or None)
         self.uses_detections = self.driving == (p("detections_topic").value or None)
