@@ -3,7 +3,7 @@ missing or late images fall back to geometry."""
 
 from __future__ import annotations
 
-import warnings
+import logging
 
 import numpy as np
 import pytest
@@ -33,7 +33,7 @@ def _stream(root, det, n=30):
         yield f, dets[f], _read_image(seq.image_path(f))
 
 
-def test_streaming_with_images_equals_the_kitti_runner(dataset, tmp_path):
+def test_streaming_with_images_equals_the_kitti_runner(dataset, tmp_path, caplog):
     root, det = dataset
     cfg = get_preset("default").replace(association="two_step", memory="ema", min_hits=1, ego_motion=False)
     app = AppearanceSettings(model="color_histogram")
@@ -45,8 +45,7 @@ def test_streaming_with_images_equals_the_kitti_runner(dataset, tmp_path):
     emb = CountingEmbedder()
     pipe = Pipeline(cfg, calib=calib, image_size=(1242, 375), embedder=emb, appearance=app)
     rows, statuses = [], []
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
         for f, d, img in _stream(root, det):
             res = pipe.step(SensorFrame(stamp=100.0 + 0.1 * f, detections=d, image=img))
             assert res.index == f and set(res.latency) == set(STAGES)
@@ -57,19 +56,24 @@ def test_streaming_with_images_equals_the_kitti_runner(dataset, tmp_path):
     assert emb.calls == 28  # one batched call per frame that has an image
     assert statuses[5] == statuses[6] == "none" and statuses.count("used") == 28
     assert pipe.info["images_missing"] == 2 and pipe.info["frames_geometry_only"] == 2
-    assert sum("no camera image" in str(w.message) for w in caught) == 1  # one warning per condition
+    assert sum("no camera image" in r.getMessage() for r in caplog.records) == 1  # one warning per condition
     assert pipe.stage_seconds["embed"] > 0 and pipe.stage_seconds["track"] > 0
 
 
-def test_late_image_falls_back_to_geometry(dataset):
+def _warned(caplog, text):
+    return [r.getMessage() for r in caplog.records if r.name.startswith("reidmot") and text in r.getMessage()]
+
+
+def test_late_image_falls_back_to_geometry(dataset, caplog):
     root, det = dataset
     cfg = get_preset("paper").replace(association="two_step", min_hits=1)
     calib = KittiTracking(root).sequence("0000").calibration()
     emb = CountingEmbedder()
     pipe = Pipeline(cfg, calib=calib, embedder=emb, max_image_delay=0.05)
     frames = list(_stream(root, det, 3))
-    with pytest.warns(UserWarning, match="away from the LiDAR frame"):
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
         late = pipe.step(SensorFrame(stamp=0.0, detections=frames[0][1], image=frames[0][2], image_stamp=0.06))
+    assert len(_warned(caplog, "away from the LiDAR frame")) == 1
     assert late.image_status == "stale" and late.detections.embeddings is None and emb.calls == 0
     ok = pipe.step(SensorFrame(stamp=0.1, detections=frames[1][1], image=frames[1][2], image_stamp=0.14))
     assert ok.image_status == "used" and ok.detections.embeddings is not None and emb.calls == 1
@@ -93,14 +97,18 @@ def test_duplicate_and_out_of_order_stamps_are_rejected_without_changing_state(d
     assert res.index == 2 and {t.track_id for t in res.tracks} == {t.track_id for t in first.tracks}
 
 
-def test_points_without_detector_warn_and_track_nothing():
-    pipe = Pipeline(get_preset("paper"))
-    with pytest.warns(UserWarning, match="no detector"):
-        res = pipe.step(SensorFrame(stamp=0.0, points=np.zeros((10, 4), np.float32)))
-    assert res.tracks == [] and len(res.detections) == 0
+def test_points_without_detector_warn_and_track_nothing(caplog):
+    for _ in range(2):  # every pipeline warns once (a second one in the same process too)
+        pipe = Pipeline(get_preset("paper"))
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="reidmot"):
+            res = pipe.step(SensorFrame(stamp=0.0, points=np.zeros((10, 4), np.float32)))
+            pipe.step(SensorFrame(stamp=0.1, points=np.zeros((10, 4), np.float32)))
+        assert res.tracks == [] and len(res.detections) == 0
+        assert len(_warned(caplog, "no detector")) == 1
 
 
-def test_lost_frames_are_predicted_through_with_a_frame_period(dataset):
+def test_lost_frames_are_predicted_through_with_a_frame_period(dataset, caplog):
     root, det = dataset
     cfg = get_preset("paper").replace(min_hits=1)
     frames = list(_stream(root, det, 20))
@@ -110,7 +118,7 @@ def test_lost_frames_are_predicted_through_with_a_frame_period(dataset):
     plain = Pipeline(cfg)
     from reidmot.data.detections import Detections3D
 
-    with pytest.warns(UserWarning, match="stamps jumped by 4 frame periods"):
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
         for f, d, _ in frames:
             a = full.step(SensorFrame(stamp=0.1 * f, detections=Detections3D.empty() if f in lost else d))
             if f in lost:
@@ -120,6 +128,7 @@ def test_lost_frames_are_predicted_through_with_a_frame_period(dataset):
             assert [(t.track_id, t.box.tolist(), t.age) for t in b.tracks] == \
                    [(t.track_id, t.box.tolist(), t.age) for t in a.tracks]
     assert gappy.info["frames_inserted"] == 3
+    assert len(_warned(caplog, "stamps jumped by 4 frame periods")) == 1
     # without a frame period the gap is one step: the predicted boxes differ after it
     assert [t.box.tolist() for t in c.tracks] != [t.box.tolist() for t in a.tracks]
 
@@ -164,7 +173,7 @@ def test_pipeline_applies_the_runners_embedder_checks(dataset):
     assert pipe.tracker.config.emb_threshold == 0.625
 
 
-def test_pipeline_without_classes_warns_that_per_class_settings_are_not_applied():
+def test_pipeline_without_classes_warns_that_per_class_settings_are_not_applied(caplog):
     """Review fix: Pipeline(classes=None) (bag replay, the ROS node) tracks every detection with the base settings;
     per_class overrides of a detected class (--set Car.max_age=2, default's Car appearance off) were ignored
     silently."""
@@ -174,9 +183,27 @@ def test_pipeline_without_classes_warns_that_per_class_settings_are_not_applied(
     dets = Detections3D(boxes, np.array([3.0, 3.0]), np.array(["Car", "Pedestrian"], dtype=object))
     cfg = get_preset("paper").with_class_override("Car", max_age=2).with_class_override("Pedestrian", max_age=10)
     pipe = Pipeline(cfg)
-    with pytest.warns(UserWarning, match=r"class Car: its per_class settings \(max_age\) are not applied"):
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
         pipe.step(SensorFrame(stamp=0.0, detections=dets))
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # once per class; Pedestrian's override equals the base: nothing to say
-        pipe.step(SensorFrame(stamp=0.1, detections=dets))
+        pipe.step(SensorFrame(stamp=0.1, detections=dets))  # once per class
         Pipeline(cfg, classes=("Car", "Pedestrian")).step(SensorFrame(stamp=0.0, detections=dets))
+    msgs = _warned(caplog, "per_class settings")
+    assert len(msgs) == 1 and "class Car: its per_class settings (max_age) are not applied" in msgs[0]
+    # Pedestrian's override equals the base: nothing to say; with classes given, nothing either
+
+
+def test_embedding_keeps_the_score_scale_of_unscored_detections(dataset):
+    """Attaching embeddings must not turn detections without scores into scored ones (score 1.0 as a logit):
+    the tracker's refusal of unscored detections under a score threshold has to survive the ReID branch."""
+    from reidmot.data.detections import Detections3D
+
+    root, det = dataset
+    cfg = get_preset("paper").replace(association="two_step", min_hits=1, output_min_score=0.0)
+    calib = KittiTracking(root).sequence("0000").calibration()
+    _, d, img = next(iter(_stream(root, det, 1)))
+    unscored = Detections3D(d.boxes, labels=d.labels)
+    assert unscored.score_scale == "none"
+    pipe = Pipeline(cfg, calib=calib, embedder=CountingEmbedder())
+    with pytest.raises(ValueError, match="detections without scores"):
+        pipe.step(SensorFrame(stamp=0.0, detections=unscored, image=img))
+    assert pipe.tracker.frame_count == 1  # the embedder ran, then the tracker refused

@@ -156,7 +156,7 @@ def test_lidar_extrinsic_from_tf_static_or_a_clear_error(sim_bag, tmp_path, caps
     assert not (tmp_path / "o").exists()
 
 
-def test_bag_with_a_duplicate_stamp_rejects_that_frame(tmp_path):
+def test_bag_with_a_duplicate_stamp_rejects_that_frame(tmp_path, caplog):
     import json
 
     from reidmot.data.detections import Detections3D
@@ -168,10 +168,215 @@ def test_bag_with_a_duplicate_stamp_rejects_that_frame(tmp_path):
     for i, s in enumerate((0, 0, 100_000_000, 200_000_000)):
         w.write("/dets", M.POINTCLOUD2, M.detections_to_cloud(d, s), i + 1)  # log times increase; stamp 0 twice
     w.close()
-    with pytest.warns(UserWarning, match=r"/dets: duplicate frame stamp 0\.000000000 s"):
+    import logging
+
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
         timing = run_bag(tmp_path / "dup", BagTopics(detections="/dets"), get_preset("paper").replace(min_hits=1),
                          tmp_path / "out", log=lambda s: None)
+    dup = "/dets: duplicate frame stamp 0.000000000 s"
+    assert [r for r in caplog.records if r.name.startswith("reidmot") and dup in r.getMessage()]
     assert timing["frames"] == 3 and timing["frames_rejected"] == 1
     rows = (tmp_path / "out" / "data" / "0000.txt").read_text().splitlines()
     assert [r.split()[:2] for r in rows] == [["0", "1"], ["1", "1"], ["2", "1"]]
     assert json.loads((tmp_path / "out" / "timing.json").read_text())["frames_rejected"] == 1
+
+
+def test_bag_run_tracks_the_given_classes_with_their_own_settings(tmp_path):
+    """``bag run --classes``: only those classes are tracked (a Car is not tracked as a pedestrian by default),
+    several classes get one tracker each with their per-class settings (``--set Car.…``)."""
+    from reidmot.data.detections import Detections3D
+
+    boxes = np.array([[1.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75], [-4.0, 1.6, 15.0, 0.0, 4.0, 1.7, 1.5]])
+    d = Detections3D(boxes, scores=[5.0, 5.0], labels=["Pedestrian", "Car"],
+                     boxes2d=[[500, 100, 540, 200], [200, 120, 330, 190]])
+    w = BagWriter(tmp_path / "two", "sqlite3")
+    for f in range(4):
+        s = f * 100_000_000
+        w.write("/dets", M.POINTCLOUD2, M.detections_to_cloud(d, s), s + 1)
+    w.close()
+
+    def types(out):
+        return sorted({r.split()[2] for r in (out / "data" / "0000.txt").read_text().splitlines()})
+
+    base = ["bag", "run", "--bag", str(tmp_path / "two"), "--detections-topic", "/dets", "--preset", "paper",
+            "--set", "min_hits=1"]
+    assert main([*base, "--out", str(tmp_path / "ped")]) == 0
+    assert types(tmp_path / "ped") == ["Pedestrian"]
+    assert main([*base, "--classes", "Pedestrian,Car", "--set", "Car.output_min_score=9.0",
+                 "--out", str(tmp_path / "both")]) == 0
+    assert types(tmp_path / "both") == ["Pedestrian"]  # the Car's own threshold (9 > its score 5) hides it
+    assert main([*base, "--classes", "Pedestrian,Car", "--out", str(tmp_path / "both2")]) == 0
+    assert types(tmp_path / "both2") == ["Car", "Pedestrian"]
+
+
+def test_bag_run_passes_the_detector_options_and_classes(tmp_path, monkeypatch, capsys):
+    """``bag run --detector pointpillars`` builds the detector with --detector-backend, --nms-overlap and the
+    tracked classes, like ``reidmot run``."""
+    pytest.importorskip("torch")
+    import reidmot.detection.detector as det_mod
+
+    seen = {}
+
+    class Recorder:
+        def __init__(self, **kw):
+            seen.update(kw)
+            raise ValueError("detector built")
+
+    monkeypatch.setattr(det_mod, "PointPillarsDetector", Recorder)
+    (tmp_path / "none").mkdir()
+    rc = main(["bag", "run", "--bag", str(tmp_path / "none"), "--lidar-topic", "/points", "--detector",
+               "pointpillars", "--detector-backend", "torch", "--nms-overlap", "exact", "--classes",
+               "Pedestrian,Cyclist", "--out", str(tmp_path / "o")])
+    assert rc == 2 and "detector built" in capsys.readouterr().err
+    assert seen["backend"] == "torch" and seen["nms_overlap"] == "exact"
+    assert tuple(seen["classes"]) == ("Pedestrian", "Cyclist")
+
+
+def test_from_kitti_writes_logits_whatever_the_file_scale(tmp_path):
+    """A detection file of probabilities (declared by its header, or by --score-scale) becomes logits in the bag
+    (the unit bag run and the node read); scores that are all in [0, 1] without a declaration are refused."""
+    from helpers_synth import make_dataset
+
+    from reidmot.data.detections import Detections3D, logit, read_detections, write_ab3dmot_detections
+    from reidmot.ros.bag import kitti_to_bag
+
+    root, det = make_dataset(tmp_path / "kitti", frames=5, people=2, seed=1, miss=0.0)
+    sd = read_detections(det / "0000.txt")
+    probs = {f: Detections3D(d.boxes, scores=np.linspace(0.2, 0.9, len(d)), labels=d.labels, boxes2d=d.boxes2d,
+                             alphas=d.alphas, score_scale="probability") for f, d in sd.frames.items()}
+    p = tmp_path / "prob.txt"
+    write_ab3dmot_detections(p, {f: Detections3D(d.boxes, scores=np.linspace(0.2, 0.9, len(d)), labels=d.labels,
+                                                 boxes2d=d.boxes2d, alphas=d.alphas) for f, d in sd.frames.items()},
+                             score_scale="probability")
+    kitti_to_bag(root, "0000", tmp_path / "bag", detections=p, images=False, lidar=False)
+    _, frames = read_bag_frames(tmp_path / "bag", BagTopics(detections=DEFAULT_TOPICS["detections"]))
+    got = [fr.detections.scores for fr in frames]
+    assert len(got) == 5
+    for f, s in enumerate(got):
+        np.testing.assert_allclose(s, probs[f].scores, rtol=1e-9)
+        np.testing.assert_allclose(s, logit(np.linspace(0.2, 0.9, len(s))), rtol=1e-9)
+    # the same scores without the header: ambiguous, refused before the bag is written
+    bare = tmp_path / "bare.txt"
+    bare.write_text("".join(line + "\n" for line in p.read_text().splitlines() if not line.startswith("#")))
+    with pytest.raises(ValueError, match="cannot be told"):
+        kitti_to_bag(root, "0000", tmp_path / "bag2", detections=bare, images=False, lidar=False)
+    assert not (tmp_path / "bag2").exists()
+    assert main(["bag", "from-kitti", "--kitti-root", str(root), "--seq", "0000", "--detections", str(bare),
+                 "--score-scale", "probability", "--no-images", "--no-lidar", "--quiet",
+                 "--out", str(tmp_path / "bag3")]) == 0
+    _, frames = read_bag_frames(tmp_path / "bag3", BagTopics(detections=DEFAULT_TOPICS["detections"]))
+    np.testing.assert_allclose(next(iter(frames)).detections.scores, probs[0].scores, rtol=1e-9)
+
+
+def test_a_detections_table_without_scores_is_unscored():
+    """No ``score`` field: the detections carry no scores (a tracker with a score threshold refuses them),
+    instead of every detection reading as logit 1.0."""
+    from reidmot.data.detections import Detections3D
+
+    boxes = np.array([[1.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75]])
+    msg = M.table_to_cloud(boxes, ("x", "y", "z", "ry", "l", "w", "h"), 0)
+    d = M.cloud_to_detections(msg)
+    assert d.score_scale == "none" and len(d) == 1
+    full = M.cloud_to_detections(M.detections_to_cloud(Detections3D(boxes, scores=[2.5]), 0))
+    assert full.score_scale == "logit" and full.scores.tolist() == [2.5]
+
+
+def test_a_failed_replay_leaves_the_previous_results_folder(tmp_path):
+    """bag run writes its results folder complete or not at all: an error (or Ctrl-C) mid-replay leaves the
+    previous folder as it was and no partial folder; a folder that is not a results folder is refused."""
+    from reidmot.data.detections import Detections3D
+    from reidmot.ros.bag import run_bag
+    from reidmot.tracking.config import get_preset
+
+    d = Detections3D(np.array([[1.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75]]), scores=[5.0], boxes2d=[[500, 100, 540, 200]])
+    w = BagWriter(tmp_path / "b", "sqlite3")
+    for f in range(5):
+        w.write("/dets", M.POINTCLOUD2, M.detections_to_cloud(d, f * 100_000_000), f + 1)
+    w.close()
+    out = tmp_path / "out"
+    run_bag(tmp_path / "b", BagTopics(detections="/dets"), get_preset("paper").replace(min_hits=1), out,
+            log=lambda s: None)
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert {"config.yaml", "timing.json", "data/0000.txt"} <= {str(p) for p in before}
+
+    def boom(res, frame, pipe):
+        if res.index == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_bag(tmp_path / "b", BagTopics(detections="/dets"), get_preset("paper").replace(min_hits=3), out,
+                observer=boom, log=lambda s: None)
+    after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b", "out"]  # no staging folder left
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "todo.txt").write_text("mine")
+    with pytest.raises(ValueError, match="not a results folder"):
+        run_bag(tmp_path / "b", BagTopics(detections="/dets"), get_preset("paper"), other, log=lambda s: None)
+    assert [p.name for p in other.iterdir()] == ["todo.txt"]
+
+
+def test_bag_run_checks_the_evaluation_and_calibration_inputs_first(tmp_path, capsys):
+    """A --kitti-root without labels for the replayed sequence, or a missing --calib file, is one line (exit 2)
+    before the replay: no results folder appears."""
+    from reidmot.data.detections import Detections3D
+
+    d = Detections3D(np.array([[1.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.75]]), scores=[5.0], boxes2d=[[500, 100, 540, 200]])
+    w = BagWriter(tmp_path / "b", "sqlite3")
+    for f in range(3):
+        w.write("/dets", M.POINTCLOUD2, M.detections_to_cloud(d, f * 100_000_000), f + 1)
+    w.close()
+    kitti = tmp_path / "kitti" / "training"
+    (kitti / "calib").mkdir(parents=True)
+    (kitti / "label_02").mkdir()
+    (kitti / "calib" / "0000.txt").write_text("")
+    base = ["bag", "run", "--bag", str(tmp_path / "b"), "--detections-topic", "/dets", "--preset", "paper"]
+    assert main([*base, "--kitti-root", str(tmp_path / "kitti"), "--out", str(tmp_path / "o1")]) == 2
+    err = capsys.readouterr().err
+    assert "no labels to evaluate against" in err and "label_02/0000.txt" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "o1").exists()
+    assert main([*base, "--calib", str(tmp_path / "nope.txt"), "--out", str(tmp_path / "o2")]) == 2
+    assert "nope.txt" in capsys.readouterr().err and not (tmp_path / "o2").exists()
+
+
+def test_bag_run_checks_the_device_before_building_networks(tmp_path, capsys):
+    """``--device cuda`` without a GPU (ReID on torch) is one line, exit 2 — it was a CUDA traceback from the
+    network build; a missing --bag is named before any network is built."""
+    torch = pytest.importorskip("torch")
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    d = tmp_path / "b"
+    d.mkdir()
+    rc = main(["bag", "run", "--bag", str(d), "--detections-topic", "/d", "--reid-model", "osnet_x0_25",
+               "--reid-backend", "torch", "--device", "cuda:0", "--assoc", "two_step", "--allow-untrained",
+               "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--device cuda:0: no CUDA GPU" in err and len(err.strip().splitlines()) == 1, err
+    rc = main(["bag", "run", "--bag", str(tmp_path / "missing"), "--detections-topic", "/d", "--reid-model",
+               "osnet_x0_25", "--assoc", "two_step", "--allow-untrained", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--bag" in err and "missing: not found" in err and "warning" not in err, err
+
+
+def test_an_interrupted_conversion_leaves_nothing(tmp_path, monkeypatch):
+    """Ctrl-C (or an error) while ``bag from-kitti`` writes: no bag and no temporary folder are left."""
+    from helpers_synth import make_dataset
+
+    from reidmot.ros.bag import kitti_to_bag
+
+    root, det = make_dataset(tmp_path / "kitti", frames=5, people=2, seed=1, miss=0.0)
+    real = M.detections_to_cloud
+    calls = []
+
+    def interrupt(d, s, *a):
+        calls.append(s)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(d, s, *a)
+
+    monkeypatch.setattr(M, "detections_to_cloud", interrupt)
+    out = tmp_path / "bags" / "0000"
+    with pytest.raises(KeyboardInterrupt):
+        kitti_to_bag(root, "0000", out, detections=det / "0000.txt", images=False, lidar=False)
+    assert list((tmp_path / "bags").iterdir()) == []

@@ -148,6 +148,7 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
         except subprocess.TimeoutExpired:
             node_proc.kill()
         log.close()
+    assert node_proc.returncode == 130, (tmp_path / "node.log").read_text()  # Ctrl-C: summary, then exit 130
 
     tables = [got[BASE + f * 100_000_000] for f in range(FRAMES)]
     from reidmot.reid.embedder import ColorHistogramEmbedder
@@ -182,3 +183,69 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
         assert colours[m.id] == (m.color.r, m.color.g, m.color.b)
     assert set(colours) == {id_a, id_b} and any(m.ns == "label" and m.text == str(id_a) for ma in markers
                                                  for m in ma.markers)
+
+
+def test_node_passes_classes_and_detector_options(monkeypatch):
+    """The node's ``classes`` reach the Pipeline (per-class trackers) and the detector, with
+    ``detector_backend``/``nms_overlap``, as ``reidmot run``/``bag run`` pass them."""
+    import rclpy
+
+    import reidmot.detection.detector as det_mod
+    from reidmot.ros.node import TrackerNode
+
+    seen = {}
+
+    class Recorder:
+        def __init__(self, **kw):
+            seen.update(kw)
+            raise ValueError("detector built")
+
+    monkeypatch.setattr(det_mod, "PointPillarsDetector", Recorder)
+    rclpy.init(domain_id=100 + os.getpid() % 100)
+    try:
+        with pytest.raises(ValueError, match="detector built"):
+            TrackerNode(lidar_topic=f"{NS}/points", detector_backend="torch", nms_overlap="exact",
+                        classes="Pedestrian,Cyclist")
+        assert seen["backend"] == "torch" and seen["nms_overlap"] == "exact"
+        assert tuple(seen["classes"]) == ("Pedestrian", "Cyclist")
+        node = TrackerNode(detections_topic=f"{NS}/dets", classes="Car,Pedestrian", box2d_source="detection")
+        try:
+            assert node._ensure_pipeline() and node.pipeline.classes == ("Car", "Pedestrian")
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown()
+
+
+def test_a_bad_ros_parameter_is_one_line(capsys):
+    """``-p input_depth:=abc`` (wrong type) or an invalid topic name: one line, exit 2, no traceback."""
+    from reidmot.cli import main
+
+    for arg, what in (("input_depth:=abc", "input_depth"), ("detections_topic:=bad topic", "bad topic")):
+        rc = main(["ros2", "--ros-args", "-p", arg])
+        err = capsys.readouterr().err
+        assert rc == 2 and "reidmot ros2: error: ROS parameter" in err and what in err, err
+        assert len(err.strip().splitlines()) == 1, err
+
+
+def test_node_resolves_emb_threshold_auto_from_a_calibration_file(tmp_path):
+    """``-p emb_threshold:=auto -p reid_calibration:=FILE``: the node's tracker uses the calibrated threshold
+    (the node had no way to name a calibration file that is not the weights' sidecar)."""
+    import json
+
+    import rclpy
+
+    from reidmot.ros.node import TrackerNode
+
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"threshold": 0.7312}))
+    rclpy.init(domain_id=100 + os.getpid() % 100)
+    try:
+        node = TrackerNode(detections_topic=f"{NS}/dets", reid_model="color_histogram", emb_threshold="auto",
+                           association="two_step", reid_calibration=str(cal))
+        try:
+            assert node.config.emb_threshold == 0.7312
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown()

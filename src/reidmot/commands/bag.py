@@ -17,7 +17,11 @@ def add_tracker_arguments(p: argparse.ArgumentParser) -> None:
     t = p.add_argument_group("tracker")
     t.add_argument("--preset", default="default", choices=sorted(PRESETS), help="named tracker settings")
     t.add_argument("--config", help="YAML file with TrackerConfig fields (instead of --preset)")
-    t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a TrackerConfig field (repeatable)")
+    t.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a TrackerConfig field (repeatable); Class.KEY=VALUE for one class (Car.max_age=2)")
+    t.add_argument("--classes", default="Pedestrian",
+                   help="comma-separated detection classes tracked (others are dropped); several: one tracker each, "
+                        "with its per-class settings")
     a = p.add_argument_group("appearance (ReID)")
     a.add_argument("--assoc", choices=("giou", "emb", "wsum", "two_step"), help="association strategy")
     a.add_argument("--memory", choices=("window", "cma", "ema"), help="appearance memory")
@@ -27,11 +31,22 @@ def add_tracker_arguments(p: argparse.ArgumentParser) -> None:
     d.add_argument("--detector", default="none", choices=("none", "pointpillars"),
                    help="pointpillars: detect in the LiDAR topic (else the detections topic is used)")
     d.add_argument("--checkpoint", help="PointPillars checkpoint (OpenPCDet pointpillar_7728.pth)")
+    from reidmot.commands.detect import add_detector_runtime_args  # --detector-backend, --nms-overlap
+
+    add_detector_runtime_args(d)
     p.add_argument("--max-image-delay", type=float, default=0.05,
                    help="largest |image stamp - LiDAR stamp| (seconds) at which the image is used")
     p.add_argument("--frame-period", type=float, default=0.1,
                    help="sensor period (s) of the motion model: when stamps jump by k >= 2 periods the tracker predicts "
                         "through the lost frames (0: off)")
+
+
+def parse_classes(text: str) -> tuple[str, ...]:
+    """``--classes``: comma-separated class names (at least one)."""
+    classes = tuple(c.strip() for c in (text or "").split(",") if c.strip())
+    if not classes:
+        raise ValueError(f"--classes {text!r}: expected comma-separated class names (e.g. Pedestrian,Car)")
+    return classes
 
 
 def build_components(args):
@@ -40,25 +55,35 @@ def build_components(args):
     from reidmot.online.appearance import AppearanceSettings, resolve_emb_threshold
 
     cfg = config_from_args(args)
-    info = {}
+    classes = parse_classes(args.classes)
+    info = {"classes": list(classes)}
+    from reidmot.commands.tracking import _check_torch_inputs
+
+    _check_torch_inputs(args, cfg)  # torch, --device, weights and checkpoint usable: before any network is built
     detector = embedder = None
     app = AppearanceSettings(model="none")
     if args.reid_model:
         if not cfg.uses_appearance:
-            print(f"note: --reid-model with association {cfg.association!r}: embeddings are computed but unused")
+            from reidmot.log import get_logger
+
+            get_logger(__name__).warning(f"--reid-model {args.reid_model}: association {cfg.association!r} is "
+                                         "geometry only, embeddings are computed but unused (choose --assoc emb, "
+                                         "wsum or two_step)")
         from reidmot.online.appearance import EmbedderFactory
         from reidmot.reid.weights import check_trained
 
         app = appearance_settings_from_args(args, None)
-        check_trained(app.model, app.weights, app.allow_untrained, warn=print)  # refuse a random network first
+        check_trained(app.model, app.weights, app.allow_untrained)  # refuse a random network first
         embedder = EmbedderFactory(app).get()
         info["reid"] = app.describe()
     cfg = resolve_emb_threshold(cfg, app if args.reid_model else None, embedder)
     if args.detector == "pointpillars":
         from reidmot.detection.detector import PointPillarsDetector
 
-        detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, score_format="logit")
-        info["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint}
+        detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=classes,
+                                        score_format="logit", backend=args.detector_backend,
+                                        nms_overlap=args.nms_overlap)
+        info["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint, "backend": args.detector_backend}
     return cfg, detector, embedder, app, info
 
 
@@ -70,15 +95,32 @@ def _read_calib(path):
     return read_calibration(path)
 
 
+def _check_eval_inputs(args) -> None:
+    """``--kitti-root``: the labels of the evaluated sequences exist (checked before the replay, not after it)."""
+    from reidmot.data.kitti import KittiTracking
+
+    kitti = KittiTracking(args.kitti_root)
+    split = args.split or args.seq
+    names = kitti.split(split) if args.split else [args.seq]
+    missing = [str(kitti.sequence(n).label_path) for n in names if not kitti.sequence(n).has_labels()]
+    if missing:
+        raise FileNotFoundError(f"--kitti-root {args.kitti_root}: no labels to evaluate against: {', '.join(missing)}")
+
+
 def cmd_run(args) -> int:
     from reidmot.ros.bag import BagTopics, run_bag
 
-    cfg, detector, embedder, app, info = build_components(args)
     if args.detector == "pointpillars" and not args.lidar_topic:
         raise ValueError("--detector pointpillars needs --lidar-topic")
     if args.detector == "none" and not args.detections_topic:
         raise ValueError("give --detections-topic (precomputed 3D detections), or --lidar-topic with "
                          "--detector pointpillars")
+    if not Path(args.bag).exists():
+        raise FileNotFoundError(f"--bag {args.bag}: not found")
+    calib = _read_calib(args.calib)
+    if args.kitti_root:
+        _check_eval_inputs(args)
+    cfg, detector, embedder, app, info = build_components(args)  # builds the networks: after the cheap checks
     topics = BagTopics(lidar=args.lidar_topic, detections=args.detections_topic if args.detector == "none" else None,
                        image=args.image_topic, camera_info=args.camera_info_topic, pose=args.pose_topic)
     observer, rec = None, None
@@ -87,15 +129,20 @@ def cmd_run(args) -> int:
 
         rec = rerun_logger(args.rerun, app_id="reidmot bag run")
         observer = rec.observe
-    run_bag(args.bag, topics, cfg, args.out, seq_name=args.seq, detector=detector, embedder=embedder, appearance=app,
-            max_image_delay=args.max_image_delay, calib=_read_calib(args.calib), observer=observer, run_info=info,
-            frame_period=args.frame_period)
+    try:
+        run_bag(args.bag, topics, cfg, args.out, seq_name=args.seq, detector=detector, embedder=embedder,
+                appearance=app, max_image_delay=args.max_image_delay, calib=calib, observer=observer,
+                run_info=info, frame_period=args.frame_period, classes=tuple(info["classes"]))
+    except BaseException:
+        if rec is not None:
+            rec.abort()
+        raise
     if rec is not None:
         print(f"rerun recording: {rec.close()}")
     if args.kitti_root:
         from reidmot.commands.tracking import _run_eval
 
-        _run_eval(args.out, args.kitti_root, args.split or args.seq, ("pedestrian",))
+        _run_eval(args.out, args.kitti_root, args.split or args.seq, tuple(c.lower() for c in info["classes"]))
     return 0
 
 
@@ -104,7 +151,7 @@ def cmd_from_kitti(args) -> int:
 
     path = kitti_to_bag(args.kitti_root, args.seq, args.out, detections=args.detections, poses=args.poses,
                         storage=args.storage, images=not args.no_images, lidar=not args.no_lidar,
-                        num_frames=args.frames, progress=not args.quiet)
+                        num_frames=args.frames, progress=not args.quiet, score_scale=args.score_scale)
     print(f"bag: {path}")
     return 0
 
@@ -143,6 +190,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="bag folder to write")
     p.add_argument("--detections", default=None, help="detection file of the sequence (written as detections)")
     p.add_argument("--poses", default=None, help="pose file of the sequence (written as odometry)")
+    p.add_argument("--score-scale", default="auto", choices=("auto", "logit", "probability"),
+                   help="scale of the detection file's scores (written to the bag as logits): auto = the file's "
+                        "'# score_scale:' header, else logit when a score lies outside [0, 1], else an error")
     p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"), help="bag storage format (default: mcap)")
     p.add_argument("--frames", type=int, default=None, help="first N frames only")
     p.add_argument("--no-images", action="store_true", help="leave the camera images out of the bag")

@@ -245,7 +245,7 @@ def _run_track(args, before_commit=None) -> dict:
     if args.detector == "pointpillars":
         from reidmot.detection.detector import PointPillarsDetector
 
-        detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device,
+        detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=settings.classes,
                                         score_format=args.detector_score_format, backend=args.detector_backend,
                                         nms_overlap=args.nms_overlap)
         settings.extra["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint,
@@ -293,10 +293,15 @@ def _run_track(args, before_commit=None) -> dict:
         from reidmot.viz import rerun_logger
 
         rec = rerun_logger(args.rerun, app_id="reidmot run")
-    timing = track_run(settings, cfg, args.out, detector=detector, frame_hook_factory=hook_factory,
-                       resume=args.resume, progress=show_progress(args), before_commit=commit,
-                       on_checked=lambda checked: _print_config(cfg, checked, settings.classes),
-                       frame_observer_factory=rec.kitti_observer if rec is not None else None)
+    try:
+        timing = track_run(settings, cfg, args.out, detector=detector, frame_hook_factory=hook_factory,
+                           resume=args.resume, progress=show_progress(args), before_commit=commit,
+                           on_checked=lambda checked: _print_config(cfg, checked, settings.classes),
+                           frame_observer_factory=rec.kitti_observer if rec is not None else None)
+    except BaseException:
+        if rec is not None:
+            rec.abort()
+        raise
     if rec is not None:
         print(f"rerun recording: {rec.close()}")
     print(f"results: {args.out}/data/")

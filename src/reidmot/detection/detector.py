@@ -179,6 +179,13 @@ def resolve_backend(backend: str, device) -> str:
         return "torch"
     if backend != "torch" and device.type != "cpu":
         raise ValueError(f"detector backend {backend!r} runs on the CPU only; use backend='torch' on {device}")
+    if backend != "torch":  # missing here, not at the first scan (mid-run, as an ImportError traceback)
+        import importlib.util
+
+        if importlib.util.find_spec(backend) is None:
+            extra = "openvino" if backend == "openvino" else "reid"
+            raise ValueError(f"detector backend {backend!r} needs {backend}, which is not installed: "
+                             f"pip install 'reidmot[{extra}]' (or --detector-backend torch)")
     return backend
 
 
@@ -235,10 +242,10 @@ class PointPillarsDetector:
             raise ValueError(f"score_format must be 'probability' or 'logit', got {score_format!r}")
         self.score_format = score_format
         if checkpoint is None:
-            import warnings
+            from reidmot.log import get_logger
 
-            warnings.warn("PointPillarsDetector without a checkpoint has random weights: its detections are "
-                          "meaningless (fine for tests and before training)", UserWarning, stacklevel=2)
+            get_logger(__name__).warning("PointPillarsDetector without a checkpoint has random weights: its "
+                                         "detections are meaningless (fine for tests and before training)")
         ckpt = None
         if checkpoint is not None:
             ckpt = read_checkpoint(checkpoint) if isinstance(checkpoint, (str, Path)) else dict(checkpoint)

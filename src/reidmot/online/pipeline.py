@@ -12,8 +12,9 @@
 Each stage's wall time of the last frame is in :attr:`FrameResult.latency` (milliseconds) and summed over
 all frames in :attr:`Pipeline.stage_seconds`. A frame without an image, or whose image is older/newer than
 ``max_image_delay`` seconds, is tracked on geometry alone (counted in :attr:`Pipeline.info`; one warning per
-condition). Stamps must strictly increase: a duplicate or out-of-order stamp raises :class:`StampError`
-before anything is changed, so a caller (the ROS node) can drop that frame and carry on.
+condition and pipeline, through the ``reidmot`` logger). Stamps must strictly increase: a duplicate or
+out-of-order stamp raises :class:`StampError` before anything is changed, so a caller (the ROS node) can drop
+that frame and carry on.
 
 The tracker steps one frame per call (its Kalman model is in metres per *frame*): feed frames at the rate
 the presets assume (10 Hz for KITTI and the simulator); stamps order frames and pair images, they do not
@@ -25,7 +26,6 @@ through this class; the tracker is built in one place, :func:`make_tracker`.
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -106,8 +106,9 @@ class Pipeline:
         embedder: object with ``embed(list of crops) -> (k, d)`` (``reidmot.reid.build_embedder``).
         appearance: crop settings (``min_crop_height``, ``min_crop_width``, ``crop_aspect``).
         max_image_delay: largest ``|image_stamp − stamp|`` (seconds) at which the image is still used.
-        classes: detection classes tracked, each with its own settings (``config.for_class``); ``None``: one
-            tracker with ``config`` as given.
+        classes: detection classes tracked, each with its own settings (``config.for_class``); detections of
+            other classes are dropped (as the detection-file readers do). ``None``: every detection, one tracker
+            with ``config`` as given.
         frame_period: the sensor period the tracker's motion model assumes (seconds; ``None``: off). When the
             stamps jump by ``k ≥ 2`` periods (frames lost upstream, e.g. best-effort QoS), the tracker first steps
             through the ``k − 1`` missing frames without detections (at most ``max_gap_frames``), so predictions
@@ -155,9 +156,12 @@ class Pipeline:
         self.tracker = make_tracker(self.config, self.classes, P2=P2, image_size=self.image_size)
 
     def _warn_once(self, key: str, message: str) -> None:
+        """One warning per condition and pipeline, through the project's logger (``reidmot.log``)."""
         if key not in self._warned:
             self._warned.add(key)
-            warnings.warn(message, stacklevel=3)
+            from reidmot.log import get_logger
+
+            get_logger(__name__).warning(message)
 
     def check_stamp(self, stamp: float) -> None:
         """Raise :class:`StampError` unless ``stamp`` is finite and after the previous frame's."""
@@ -195,6 +199,10 @@ class Pipeline:
                     self._warn_once("no_detector", "frames carry LiDAR points but the pipeline has no detector "
                                     "and the frames no detections: nothing is tracked")
                 dets = Detections3D.empty()
+        if self.classes is not None and len(dets):
+            keep = np.isin(dets.labels.astype(str), list(self.classes))
+            if not keep.all():
+                dets = dets.subset(keep)
         lat["detect"] = clock() - t0
 
         # 2-3. appearance
@@ -273,31 +281,14 @@ class Pipeline:
         return "used"
 
     def _embed(self, image: np.ndarray, dets: Detections3D, lat: dict) -> Detections3D:
-        from reidmot.data.kitti_reid import normalize_aspect
-        from reidmot.geometry.projection import project_boxes_to_image
-        from reidmot.online.appearance import cut_detection_crops
+        from reidmot.online.appearance import attach_embeddings, embed_frame
 
-        s = self.appearance
-        clock = time.perf_counter
-        t0 = clock()
-        h, w = image.shape[:2]
-        boxes2d, valid = project_boxes_to_image(dets.boxes, self.calib.P2, (w, h))
-        if s.crop_aspect is not None and valid.any():
-            boxes2d[valid] = normalize_aspect(boxes2d[valid], s.crop_aspect)
-        crops, used = cut_detection_crops(image, boxes2d, valid, s.min_crop_height, s.min_crop_width)
-        t1 = clock()
-        emb = self.embedder.embed(crops) if crops else None
-        t2 = clock()
-        lat["project_crop"] = t1 - t0
-        lat["embed"] = t2 - t1
+        rows, used, crop_s, emb_s = embed_frame(self.embedder, image, dets.boxes, self.calib.P2, self.appearance)
+        lat["project_crop"] = crop_s
+        lat["embed"] = emb_s
         self.info["crops_embedded"] += int(used.sum())
         self.info["crops_skipped"] += int(len(dets) - used.sum())
-        if emb is None:
-            return dets
-        rows = np.full((len(dets), emb.shape[1]), np.nan, dtype=np.float32)
-        rows[used] = emb
-        return Detections3D(dets.boxes, None if dets.score_scale == "none" else dets.scores, dets.labels,
-                            dets.boxes2d, dets.alphas, embeddings=rows, source=dets.source)
+        return dets if rows is None else attach_embeddings(dets, rows)
 
     def latency_summary(self) -> dict:
         """Mean milliseconds per frame of every stage over the frames seen so far."""

@@ -1,6 +1,6 @@
 """rosbag2 (MCAP or sqlite3) replay and writing with ``rosbags`` — no ROS installation needed.
 
-* :func:`write_bag` / :func:`kitti_to_bag`: a KITTI-layout sequence (real or simulated) → a rosbag2 with
+* :class:`BagWriter` / :func:`kitti_to_bag`: a KITTI-layout sequence (real or simulated) → a rosbag2 with
   LiDAR clouds, camera images, CameraInfo, precomputed detections, odometry and the static LiDAR→camera
   transform (topics :data:`DEFAULT_TOPICS`; encodings in :mod:`reidmot.ros.messages`).
 * :func:`run_bag`: replay a bag through the :class:`~reidmot.online.pipeline.Pipeline` and write the usual
@@ -24,7 +24,7 @@ import numpy as np
 from reidmot.ros import messages as M
 from reidmot.ros.sync import FrameSync
 
-#: topics written by :func:`write_bag` (and the defaults of ``reidmot bag run``)
+#: topics written by :func:`kitti_to_bag` (and the defaults of ``reidmot bag run``)
 DEFAULT_TOPICS = {
     "lidar": "/reidmot/points",
     "detections": "/reidmot/detections",
@@ -82,11 +82,14 @@ class BagWriter:
 
 def kitti_to_bag(kitti_root, seq_name: str, out, detections=None, poses=None, storage: str = "mcap",
                  images: bool = True, lidar: bool = True, num_frames: int | None = None, period: float = 0.1,
-                 progress: bool = False) -> Path:
+                 progress: bool = False, score_scale: str = "auto") -> Path:
     """Convert one KITTI-layout sequence (``training/{calib,image_02,velodyne}``) to a rosbag2.
 
     Args:
         detections: detection file (AB3DMOT or KITTI+score) written as the detections topic, or ``None``.
+            Its scores are written as logits (the unit of every score threshold, what ``bag run`` and the node
+            read): ``score_scale`` says what the file holds (``auto``: its ``# score_scale:`` header, else logits
+            when a score lies outside [0, 1], else an error asking which — as ``reidmot track --score-scale``).
         poses: pose file (3×4 per line, camera → first frame) written as odometry, or ``None``.
     """
     from reidmot.data.detections import read_detections
@@ -98,6 +101,14 @@ def kitti_to_bag(kitti_root, seq_name: str, out, detections=None, poses=None, st
     calib = seq.calibration()
     n = num_frames if num_frames is not None else seq.num_frames()
     dets = read_detections(detections, max_frame=n - 1) if detections else None
+    if dets is not None:
+        from reidmot.data.detections import read_score_scale_header
+        from reidmot.online.run import _resolve_score_scale, to_logit_scale
+
+        head = read_score_scale_header(detections)
+        scale = _resolve_score_scale(score_scale, {seq_name: dets}, str(detections),
+                                     {str(detections): head} if head else None)
+        dets = to_logit_scale(dets, scale)
     pose_arr = read_poses(poses) if poses else None
     if pose_arr is not None and len(pose_arr) < n:
         raise ValueError(f"{poses}: {len(pose_arr)} poses for the {n} frames of sequence {seq_name}")
@@ -109,21 +120,25 @@ def kitti_to_bag(kitti_root, seq_name: str, out, detections=None, poses=None, st
         from tqdm import tqdm
 
         frames = tqdm(frames, desc=f"bag {seq_name}", unit="frame")
-    for f in frames:
-        s = BASE_STAMP_NS + f * step
-        if f == 0:
-            w.write(DEFAULT_TOPICS["tf_static"], M.TF_MESSAGE, M.tf_static_msg(calib.Tr_velo_to_cam, s), s)
-        w.write(DEFAULT_TOPICS["camera_info"], M.CAMERA_INFO, M.camera_info_msg(calib, size, s), s)
-        if pose_arr is not None:
-            w.write(DEFAULT_TOPICS["pose"], M.ODOMETRY, M.odometry_msg(pose_arr[f], s), s)
-        if images:
-            img = _read_image(seq.image_path(f))
-            if img is not None:
-                w.write(DEFAULT_TOPICS["image"], M.IMAGE, M.image_to_msg(img, s), s)
-        if lidar and seq.velodyne_path(f).is_file():
-            w.write(DEFAULT_TOPICS["lidar"], M.POINTCLOUD2, M.points_to_cloud(seq.read_velodyne(f), s), s)
-        if dets is not None:
-            w.write(DEFAULT_TOPICS["detections"], M.POINTCLOUD2, M.detections_to_cloud(dets[f], s), s)
+    try:
+        for f in frames:
+            s = BASE_STAMP_NS + f * step
+            if f == 0:
+                w.write(DEFAULT_TOPICS["tf_static"], M.TF_MESSAGE, M.tf_static_msg(calib.Tr_velo_to_cam, s), s)
+            w.write(DEFAULT_TOPICS["camera_info"], M.CAMERA_INFO, M.camera_info_msg(calib, size, s), s)
+            if pose_arr is not None:
+                w.write(DEFAULT_TOPICS["pose"], M.ODOMETRY, M.odometry_msg(pose_arr[f], s), s)
+            if images:
+                img = _read_image(seq.image_path(f))
+                if img is not None:
+                    w.write(DEFAULT_TOPICS["image"], M.IMAGE, M.image_to_msg(img, s), s)
+            if lidar and seq.velodyne_path(f).is_file():
+                w.write(DEFAULT_TOPICS["lidar"], M.POINTCLOUD2, M.points_to_cloud(seq.read_velodyne(f), s), s)
+            if dets is not None:
+                w.write(DEFAULT_TOPICS["detections"], M.POINTCLOUD2, M.detections_to_cloud(dets[f], s), s)
+    except BaseException:  # an error or Ctrl-C: no partial bag and no temporary folder left behind
+        w.abort()
+        raise
     return w.close()
 
 
@@ -309,10 +324,14 @@ def _check_replay(bag_path, info: BagFrames, config, detector, embedder) -> None
 def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", detector=None, embedder=None,
             appearance=None, max_image_delay: float = 0.05, tr_velo_to_cam=None, calib=None, frame_rate: float = 10.0,
             frame_period: float | None = 0.1,
-            observer=None, log=print, run_info: dict | None = None) -> dict:
-    """Replay a bag through the pipeline; write the results folder and ``tracks/``. Returns the timing summary."""
-    import warnings
+            observer=None, log=print, run_info: dict | None = None, classes: tuple[str, ...] | None = None) -> dict:
+    """Replay a bag through the pipeline; write the results folder and ``tracks/``. Returns the timing summary.
 
+    The folder is written into a staging folder and swapped in complete (a failed or interrupted replay leaves
+    ``out`` as it was); an existing ``out`` that is not a results folder is refused before any work.
+
+    ``classes``: the detection classes tracked (others are dropped), each with its per-class settings
+    (:class:`~reidmot.online.pipeline.Pipeline`); ``None``: every detection, one tracker with ``config`` as given."""
     import yaml
 
     from reidmot.data.atomic import atomic_write_json, atomic_write_text
@@ -322,10 +341,15 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
         rows_from_tracks,
         write_tracking_results,
     )
+    from reidmot.log import get_logger
     from reidmot.online.pipeline import STAGES, Pipeline, StampError
+    from reidmot.online.run import _is_results_folder, _staging_dir, _swap_in
     from reidmot.ros.markers import MarkerBuilder
 
     out = Path(out)
+    if not _is_results_folder(out):
+        raise ValueError(f"--out {out} exists and is not a results folder (no config.yaml): choose a new or empty "
+                         "folder")
     info, frames = read_bag_frames(bag_path, topics, max_image_delay, tr_velo_to_cam, calib)
     try:
         _check_replay(bag_path, info, config, detector, embedder)
@@ -333,53 +357,65 @@ def run_bag(bag_path, topics: BagTopics, config, out, seq_name: str = "0000", de
         info.close()
         raise
     pipe = Pipeline(config, calib=info.calib, image_size=info.image_size, detector=detector, embedder=embedder,
-                    appearance=appearance, max_image_delay=max_image_delay, frame_period=frame_period or None)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "config.yaml", yaml.safe_dump(
-        {"tracker": config.to_dict(), "run": {"bag": str(bag_path), "topics": topics.__dict__, "sequence": seq_name,
-                                               "max_image_delay": max_image_delay, "frame_period": frame_period,
-                                               **(run_info or {})}},
-        sort_keys=False))
-    markers = MarkerBuilder(frame_rate=frame_rate)
-    tracks_bag = BagWriter(out / "tracks", "mcap")
-    rows, per_frame = [], {k: [] for k in (*STAGES, "total")}
-    index = 0
-    t0 = time.perf_counter()
-    done = False
+                    appearance=appearance, max_image_delay=max_image_delay, frame_period=frame_period or None,
+                    classes=None if classes is None else tuple(classes))
+    final, stage = out, _staging_dir(out)  # everything is written into a staging folder, swapped in at the end
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True)
+    out = stage
     try:
-        for frame in frames:
-            frame.index = index
-            try:
-                res = pipe.step(frame)
-            except StampError as err:
-                warnings.warn(f"{bag_path}: {topics.driving}: {err}", stacklevel=2)
-                info.skipped.append(frame.stamp)
-                continue
-            index += 1
-            rows.extend(rows_from_tracks(res.index, res.tracks))
-            for k, v in res.latency.items():
-                per_frame[k].append(v)
-            per_frame["total"].append(res.total_ms)
-            s = int(round(res.stamp * 1e9))
-            tracks_bag.write(TRACK_TOPICS["markers"], M.MARKER_ARRAY, markers.build(res.tracks, s), s)
-            tracks_bag.write(TRACK_TOPICS["tracks"], M.POINTCLOUD2,
-                             M.table_to_cloud(M.tracks_to_table(res.tracks), M.TRACK_FIELDS, s), s)
-            if observer is not None:
-                observer(res, frame, pipe)
-        done = True
-    finally:
-        if done:
-            tracks_bag.close()
-        else:
-            tracks_bag.abort()
-    wall = time.perf_counter() - t0
-    rows = filter_by_mean_score(rows, config.post_min_mean_score)
-    rows = drop_rows_without_box2d(rows)
-    write_tracking_results(out / "data" / f"{seq_name}.txt", rows)
-    timing = {"frames": index, "frames_rejected": len(info.skipped), "wall_seconds": wall,
-              "latency_ms": {k: percentiles(v) for k, v in per_frame.items()}, "pipeline": dict(pipe.info),
-              "ms_per_frame": pipe.latency_summary()}
-    atomic_write_json(out / "timing.json", timing)
+        atomic_write_text(out / "config.yaml", yaml.safe_dump(
+            {"tracker": config.to_dict(), "run": {"bag": str(bag_path), "topics": topics.__dict__, "sequence": seq_name,
+                                                   "max_image_delay": max_image_delay, "frame_period": frame_period,
+                                                   **(run_info or {})}},
+            sort_keys=False))
+        markers = MarkerBuilder(frame_rate=frame_rate)
+        tracks_bag = BagWriter(out / "tracks", "mcap")
+        rows, per_frame = [], {k: [] for k in (*STAGES, "total")}
+        index = 0
+        t0 = time.perf_counter()
+        done = False
+        try:
+            for frame in frames:
+                frame.index = index
+                try:
+                    res = pipe.step(frame)
+                except StampError as err:
+                    get_logger(__name__).warning(f"{bag_path}: {topics.driving}: {err}")
+                    info.skipped.append(frame.stamp)
+                    continue
+                index += 1
+                rows.extend(rows_from_tracks(res.index, res.tracks))
+                for k, v in res.latency.items():
+                    per_frame[k].append(v)
+                per_frame["total"].append(res.total_ms)
+                s = int(round(res.stamp * 1e9))
+                tracks_bag.write(TRACK_TOPICS["markers"], M.MARKER_ARRAY, markers.build(res.tracks, s), s)
+                tracks_bag.write(TRACK_TOPICS["tracks"], M.POINTCLOUD2,
+                                 M.table_to_cloud(M.tracks_to_table(res.tracks), M.TRACK_FIELDS, s), s)
+                if observer is not None:
+                    observer(res, frame, pipe)
+            done = True
+        finally:
+            if done:
+                tracks_bag.close()
+            else:
+                tracks_bag.abort()
+        wall = time.perf_counter() - t0
+        rows = filter_by_mean_score(rows, config.post_min_mean_score)
+        rows = drop_rows_without_box2d(rows)
+        write_tracking_results(out / "data" / f"{seq_name}.txt", rows)
+        timing = {"frames": index, "frames_rejected": len(info.skipped), "wall_seconds": wall,
+                  "latency_ms": {k: percentiles(v) for k, v in per_frame.items()}, "pipeline": dict(pipe.info),
+                  "ms_per_frame": pipe.latency_summary()}
+        atomic_write_json(out / "timing.json", timing)
+    except BaseException:  # an error or Ctrl-C: the previous results stay as they were, no partial folder
+        info.close()
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    _swap_in(stage, final)
+    out = final
     log(f"replayed {index} frames of {bag_path} ({len(info.skipped)} rejected) in {wall:.1f} s; "
         f"results {out / 'data' / (seq_name + '.txt')}, tracks bag {out / 'tracks'}")
     pi = pipe.info

@@ -11,7 +11,9 @@ with per-ID colours, ID labels, velocity arrows, DELETE for tracks that died) an
 table, PointCloud2 with :data:`~reidmot.ros.messages.TRACK_FIELDS`).
 
 Every :class:`~reidmot.tracking.config.TrackerConfig` field is a ROS parameter of the same name (start from
-``preset``); ``"none"`` sets an optional field to None. Extrinsics: ``p``/``r`` of CameraInfo give ``P2`` and
+``preset``); ``"none"`` sets an optional field to None. ``classes`` (comma-separated, default ``Pedestrian``)
+picks the tracked classes (others are dropped; several: one tracker each with its ``per_class`` settings).
+Extrinsics: ``p``/``r`` of CameraInfo give ``P2`` and
 ``R0_rect``; the LiDAR→camera transform comes from ``Tr_velo_to_cam`` (12 numbers, row-major 3×4) or
 ``calib_file`` (a KITTI calibration file, which also replaces CameraInfo).
 
@@ -63,8 +65,14 @@ _NODE_PARAMS = {
     "reid_weights": "",
     "reid_backend": "auto",
     "reid_threads": 1,
+    "reid_dim": 0,  # embedding size d of a freshly built head (0: the weights' d), as --reid-dim
+    "reid_calibration": "",  # calibration JSON for emb_threshold auto ("": the sidecar next to the weights)
+    "device": "cpu",  # torch device of the ReID network and the detector, as --device
     "allow_untrained": False,  # a ReID model without trained weights is refused unless this is set (timing only)
     "checkpoint": "",
+    "detector_backend": "auto",  # auto | torch | onnxruntime | openvino (as --detector-backend)
+    "nms_overlap": "",  # openpcdet | exact ("": the checkpoint's)
+    "classes": "Pedestrian",  # comma-separated classes tracked (others dropped); several: per-class trackers
 }
 
 
@@ -109,6 +117,9 @@ class TrackerNode(Node):
         self.config = config_from_parameters(lambda n: p(n).value)
         self.get_logger().info(f"tracker: {self.config.to_dict()}")
         self.frame_rate = float(p("frame_rate").value)
+        self.classes = tuple(c.strip() for c in str(p("classes").value or "").split(",") if c.strip())
+        if not self.classes:
+            raise ValueError(f"parameter classes: expected comma-separated class names, got {p('classes').value!r}")
         self.calib = None
         self.image_size = None
         self.tr_velo_to_cam = None
@@ -130,6 +141,9 @@ class TrackerNode(Node):
             self.appearance = AppearanceSettings(model=p("reid_model").value, weights=p("reid_weights").value or None,
                                                  backend=p("reid_backend").value,
                                                  num_threads=int(p("reid_threads").value),
+                                                 embedding_dim=int(p("reid_dim").value) or None,
+                                                 calibration=p("reid_calibration").value or None,
+                                                 device=str(p("device").value),
                                                  allow_untrained=bool(p("allow_untrained").value))
             check_trained(self.appearance.model, self.appearance.weights, self.appearance.allow_untrained)
             self.embedder = EmbedderFactory(self.appearance).get()
@@ -144,7 +158,10 @@ class TrackerNode(Node):
         if lidar_topic is not None:
             from reidmot.detection.detector import PointPillarsDetector
 
-            self.detector = PointPillarsDetector(checkpoint=p("checkpoint").value or None, score_format="logit")
+            self.detector = PointPillarsDetector(checkpoint=p("checkpoint").value or None, classes=self.classes,
+                                                 device=str(p("device").value),
+                                                 score_format="logit", backend=p("detector_backend").value,
+                                                 nms_overlap=p("nms_overlap").value or None)
         self.uses_detections = self.driving == (p("detections_topic").value or None)
         self.pipeline = None
         self.sync = FrameSync(slop_ns=int(round(float(p("sync_slop").value) * 1e9)))
@@ -259,7 +276,7 @@ class TrackerNode(Node):
 
         self.pipeline = Pipeline(self.config, calib=self.calib, image_size=self.image_size, detector=self.detector,
                                  embedder=self.embedder, appearance=self.appearance,
-                                 max_image_delay=self.sync.slop * 1e-9,
+                                 max_image_delay=self.sync.slop * 1e-9, classes=self.classes,
                                  frame_period=float(self.get_parameter("frame_period").value) or None)
         return True
 
@@ -300,14 +317,21 @@ class TrackerNode(Node):
 
 
 def main(args=None, **overrides) -> int:
+    from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=args)
     node = None
+    rc = 0
     try:
-        node = TrackerNode(**overrides)
+        try:
+            node = TrackerNode(**overrides)
+        except (ParameterException, NameValidationException) as err:  # a bad -p value or topic name: one line
+            raise ValueError(f"ROS parameter: {' '.join(str(err).split())}") from None
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except KeyboardInterrupt:  # Ctrl-C: the summary, then exit code 130 like every reidmot command
+        rc = 130
+    except ExternalShutdownException:  # shut down from outside (e.g. a launch system): a normal end
         pass
     finally:
         if node is not None:
@@ -315,4 +339,4 @@ def main(args=None, **overrides) -> int:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
-    return 0
+    return rc
