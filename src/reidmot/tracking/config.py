@@ -390,19 +390,6 @@ def coerce_field(cls, name: str, value, where: str = ""):
     raise ValueError(f"{where}{name}={value!r}: expected {_describe(options, choices)}")
 
 
-def parse_overrides(items, cls=None) -> dict:
-    """``["max_age=8", "ego_motion=no"]`` (``--set``) → ``{"max_age": 8, "ego_motion": False}``, each value
-    coerced by :func:`coerce_field`."""
-    cls = cls or TrackerConfig
-    out = {}
-    for item in items or ():
-        if "=" not in item:
-            raise ValueError(f"--set expects key=value, got {item!r}")
-        k, v = item.split("=", 1)
-        out[k.strip()] = coerce_field(cls, k.strip(), v, where="--set ")
-    return out
-
-
 _AB3DMOT = TrackerConfig(
     name="ab3dmot",
     association="giou",
