@@ -173,7 +173,7 @@ def compute_sequence_embeddings(
     if progress:
         from tqdm import tqdm
 
-        frames = tqdm(frames, desc=f"embed {seq.name}", unit="frame", leave=False)
+        frames = tqdm(frames, desc=f"embed {seq.name}", unit="frame", leave=False, disable=None)
     for f in frames:
         dets = detections[f]
         if len(dets) == 0:

@@ -144,7 +144,7 @@ def track_sequence(
     if progress:
         from tqdm import tqdm
 
-        frames = tqdm(frames, desc=f"track {seq.name}", unit="frame", leave=False)
+        frames = tqdm(frames, desc=f"track {seq.name}", unit="frame", leave=False, disable=None)
     for f in frames:
         dets = detections[f]
         if frame_hook is not None:
@@ -471,7 +471,7 @@ def track_run(
     if progress:
         from tqdm import tqdm
 
-        seq_iter = tqdm(seq_iter, desc="sequences", unit="seq")
+        seq_iter = tqdm(seq_iter, desc="sequences", unit="seq", disable=None)
     per_seq = {k: v for k, v in done.items() if k in skipped}
     classes = tuple(settings.classes) if settings.classes else None
     for name, n in seq_iter:

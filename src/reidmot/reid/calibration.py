@@ -123,7 +123,7 @@ def calibrate_embedder(embedder, samples: list[ReIDSample], false_match_rate: fl
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(samples, desc="calibrate: read crops", leave=False)
+        it = tqdm(samples, desc="calibrate: read crops", leave=False, disable=None)
     crops = [read_image_rgb(s.path) for s in it]
     emb = embedder.embed(crops)
     same, diff, positives = pair_similarities(emb, [s.pid for s in samples], [s.camid for s in samples])

@@ -108,7 +108,7 @@ def kitti_to_bag(kitti_root, seq_name: str, out, detections=None, poses=None, st
     if progress:
         from tqdm import tqdm
 
-        frames = tqdm(frames, desc=f"bag {seq_name}", unit="frame")
+        frames = tqdm(frames, desc=f"bag {seq_name}", unit="frame", disable=None)
     for f in frames:
         s = BASE_STAMP_NS + f * step
         if f == 0:

@@ -327,7 +327,7 @@ def simulate(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=num_frames, desc=f"sim {scenario} {seq_name}", unit="frame")
+        bar = tqdm(total=num_frames, desc=f"sim {scenario} {seq_name}", unit="frame", disable=None)
     results = []
     workers = max(1, int(workers))
     ctx = None

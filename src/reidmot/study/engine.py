@@ -143,7 +143,7 @@ def run_tasks(tasks: list[Task], backend: str = "local", workers: int = 1, addre
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(tasks) + already_done, initial=already_done, desc=desc, unit="task")
+        bar = tqdm(total=len(tasks) + already_done, initial=already_done, desc=desc, unit="task", disable=None)
     be = make_backend(backend, workers, address) if tasks else None
     in_flight: dict = {}
     try:
