@@ -120,24 +120,27 @@ class Tracker:
         self._new_row = np.zeros(_NUM_COLUMNS)
         self._new_row[_COV] = self.kf.cov0
         self._new_row[_HITS_STREAK] = 1.0
-        #: [highest score, frames with detections] until SCORE_WATCH_FRAMES frames were seen (then None)
-        self._score_watch = [-np.inf, 0] if config.output_min_score is not None else None
+        #: [highest score, frames with detections, lowest score] until SCORE_WATCH_FRAMES frames were seen (then None)
+        self._score_watch = [-np.inf, 0, np.inf] if config.output_min_score is not None else None
 
     def _watch_scores(self, scores: np.ndarray) -> None:
         """Warn once when the first :data:`SCORE_WATCH_FRAMES` frames with detections never reach the output
-        threshold (e.g. probabilities passed as logits): otherwise nothing would be reported, silently."""
+        threshold and every score lies in [0, 1] (probabilities passed as logits): otherwise nothing would be
+        reported, silently. Logit scores (some outside [0, 1]) that start low are normal (4 of PointRCNN's 11
+        KITTI val sequences): the command line checks whole detection files before tracking instead."""
         w = self._score_watch
         w[0] = max(w[0], float(scores.max()))
+        w[2] = min(w[2], float(scores.min()))
         w[1] += 1
         if w[1] == SCORE_WATCH_FRAMES:
             thr = self.config.output_min_score
-            if w[0] < thr:
+            if w[0] < thr and 0.0 <= w[2] and w[0] <= 1.0:
                 from reidmot.log import get_logger
 
                 get_logger(__name__).warning(
                     f"no detection score of the first {SCORE_WATCH_FRAMES} frames with detections reaches "
-                    f"output_min_score={thr} (the highest is {w[0]:.3g}; thresholds are logits): nothing is "
-                    "reported; scores in [0, 1] are passed with Detections3D(..., score_scale='probability')")
+                    f"output_min_score={thr} (all in [0, 1], the highest {w[0]:.3g}; thresholds are logits): nothing "
+                    "is reported; probabilities are passed with Detections3D(..., score_scale='probability')")
             self._score_watch = None
 
     def _refuse_unscored(self) -> None:
