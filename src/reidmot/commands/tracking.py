@@ -53,7 +53,30 @@ def config_from_args(args) -> TrackerConfig:
     cfg = cfg.replace(**changes) if changes else cfg
     for cls, ch in class_changes.items():
         cfg = cfg.with_class_override(cls, **ch)
+    _warn_without_effect(cfg, changes, class_changes, getattr(args, "classes", None))
     return cfg
+
+
+def _warn_without_effect(cfg: TrackerConfig, changes: dict, class_changes: dict, classes_arg) -> None:
+    """A base field that every tracked class overrides (``--set max_age=8`` on ``ab3dmot``, whose Pedestrian
+    settings carry ``max_age: 4``), or a class that is not tracked, changes nothing: say so, once each."""
+    if not isinstance(classes_arg, str):
+        return
+    classes = [c.strip() for c in classes_arg.split(",") if c.strip()]
+    if not classes:
+        return
+    from reidmot.log import get_logger
+
+    log = get_logger(__name__)
+    for k in changes:
+        shadow = [c for c in classes if k in (cfg.per_class or {}).get(c, {})]
+        if len(shadow) == len(classes):
+            vals = ", ".join(f"{c}.{k}={cfg.for_class(c).to_dict()[k]}" for c in shadow)
+            log.warning(f"{k}={changes[k]} has no effect: {cfg.name!r} sets it per class ({vals}); "
+                        f"use --set {shadow[0]}.{k}=... to change it")
+    for cls in class_changes:
+        if cls not in classes:
+            log.warning(f"--set {cls}.…: class {cls} is not tracked (--classes {','.join(classes)}); no effect")
 
 
 def describe_config(cfg: TrackerConfig, classes=None) -> str:

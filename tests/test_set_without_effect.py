@@ -1,0 +1,43 @@
+"""``--set`` that changes nothing says so: found running the README's ``reidmot run ... --set max_age=8`` after its
+``--preset ab3dmot`` command, where the Pedestrian settings of the preset (max_age 4) hid the base field."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+from reidmot.commands.tracking import config_from_args
+
+
+def _args(preset, sets, classes="Pedestrian"):
+    return argparse.Namespace(preset=preset, config=None, set=sets, classes=classes)
+
+
+def _messages(caplog, *a, **kw):
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="reidmot"):
+        cfg = config_from_args(_args(*a, **kw))
+    return cfg, [r.getMessage() for r in caplog.records]
+
+
+def test_a_base_field_every_tracked_class_overrides_is_reported(caplog):
+    cfg, msgs = _messages(caplog, "ab3dmot", ["max_age=8"])
+    assert cfg.max_age == 8 and cfg.for_class("Pedestrian").max_age == 4
+    assert msgs == ["max_age=8 has no effect: 'ab3dmot' sets it per class (Pedestrian.max_age=4); "
+                    "use --set Pedestrian.max_age=... to change it"]
+    _, msgs = _messages(caplog, "ab3dmot", ["Pedestrian.max_age=8"])
+    assert msgs == []
+    _, msgs = _messages(caplog, "default", ["max_age=8"])  # default's per_class does not touch max_age
+    assert msgs == []
+    _, msgs = _messages(caplog, "ab3dmot", ["min_hits=2"], classes="Car,Cyclist")
+    assert len(msgs) == 1 and "Car.min_hits=3, Cyclist.min_hits=3" in msgs[0]
+    # a tracked class without its own min_hits (Van) uses the base field: the change has an effect
+    _, msgs = _messages(caplog, "ab3dmot", ["min_hits=2"], classes="Car,Van")
+    assert msgs == []
+
+
+def test_an_override_for_a_class_that_is_not_tracked_is_reported(caplog):
+    _, msgs = _messages(caplog, "default", ["Car.max_age=3"])
+    assert msgs == ["--set Car.…: class Car is not tracked (--classes Pedestrian); no effect"]
+    _, msgs = _messages(caplog, "default", ["Car.max_age=3"], classes="Car,Pedestrian")
+    assert msgs == []
