@@ -90,3 +90,20 @@ def test_cli_train_kitti_to_kitti_from_market(shared_data, tmp_path, capsys):
                  "--batch-size", "8", "--epochs", "1", "--warmup-epochs", "1", "--threads", "1", "--quiet"]) == 0
     assert "train 21 images / 8 ids" in capsys.readouterr().out
     assert len(list((out / "kitti_reid").glob("kitti-reid-*/identities.csv"))) == 1 and (out / "last.pt").is_file()
+
+
+def test_cli_eval_of_an_untrained_model_is_seeded(synth, tmp_path):
+    """The README quotes an untrained ResNet-18 as a baseline: the same command gives the same numbers."""
+    def mAP(*extra):
+        out = tmp_path / f"m{len(list(tmp_path.iterdir()))}.json"
+        assert main(["reid", "eval", "--model", "resnet18", "--dim", "16", "--input-size", "32", "16", "--data",
+                     str(synth), "--backend", "torch", "--threads", "1", "--quiet", "--output", str(out),
+                     *extra]) == 0
+        return json.loads(out.read_text())["mAP"]
+
+    torch.manual_seed(123)
+    first = mAP()
+    torch.manual_seed(456)  # whatever ran before in the process
+    assert mAP() == first
+    assert mAP("--seed", "0") == first  # 0 is the default
+    assert any(mAP("--seed", str(s)) != first for s in (1, 2, 3))

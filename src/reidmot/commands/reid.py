@@ -157,6 +157,12 @@ def cmd_eval(args) -> int:
         eval_fraction=args.eval_fraction,
         progress=not args.quiet,
     )
+    import importlib.util
+
+    if importlib.util.find_spec("torch") is not None:  # an untrained baseline gives the same numbers every run
+        import torch
+
+        torch.manual_seed(args.seed)
     emb = build_embedder(
         args.model,
         weights=args.weights,
@@ -384,6 +390,8 @@ def register(subparsers) -> None:
     e.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     e.add_argument("--batch-size", type=int, default=None, help="crops per chunk (default 8 on CPU, 64 on GPU)")
     e.add_argument("--threads", type=int, default=1, help="CPU threads of torch / onnxruntime (default 1)")
+    e.add_argument("--seed", type=int, default=0,
+                   help="seed of the random initialisation of a model without trained weights (default 0)")
     e.add_argument("--domain", help="label stored with the results, e.g. market-to-kitti (quote it if it holds '>')")
     e.add_argument("--output", help="write the metrics as JSON here")
     e.add_argument("--results-csv", help="append a row (model, embedding_dim, domain, mAP, …) to this CSV")
