@@ -143,7 +143,7 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="bag folder to write")
     p.add_argument("--detections", default=None, help="detection file of the sequence (written as detections)")
     p.add_argument("--poses", default=None, help="pose file of the sequence (written as odometry)")
-    p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"), help="bag storage format (default: mcap)")
+    p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"), help="bag storage format")
     p.add_argument("--frames", type=int, default=None, help="first N frames only")
     p.add_argument("--no-images", action="store_true", help="leave the camera images out of the bag")
     p.add_argument("--no-lidar", action="store_true", help="leave the LiDAR scans out of the bag")
