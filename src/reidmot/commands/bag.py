@@ -131,7 +131,7 @@ def register(sub) -> None:
     p.add_argument("--pose-topic", default=None, help=f"nav_msgs/Odometry or PoseStamped (e.g. {DEFAULT_TOPICS['pose']})")
     p.add_argument("--calib", default=None, help="KITTI calibration file (instead of CameraInfo + /tf_static)")
     p.add_argument("--kitti-root", default=None, help="evaluate against this KITTI-layout root's labels")
-    p.add_argument("--split", default=None, help="split/seqmap for the evaluation (default: --seq)")
+    p.add_argument("--split", default=None, help="split/seqmap for the evaluation (unset: --seq)")
     p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
     add_tracker_arguments(p)
     p.set_defaults(func=cmd_run)

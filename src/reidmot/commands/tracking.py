@@ -123,7 +123,7 @@ def add_reid_arguments(a, threshold: bool = True) -> None:
                    help="auto (default): onnxruntime on CPU when installed, else torch")
     a.add_argument("--reid-dim", type=int, default=None, help="embedding size d of the ReID head")
     a.add_argument("--reid-threads", type=int, default=1, help="CPU threads of the ReID network (default 1)")
-    a.add_argument("--reid-calibration", help="calibration JSON for emb_threshold auto (default: the sidecar "
+    a.add_argument("--reid-calibration", help="calibration JSON for emb_threshold auto (unset: the sidecar "
                                               "<weights>.calibration.json)")
     a.add_argument("--allow-untrained", action="store_true",
                    help="accept a ReID model without trained weights (random networks match almost anything: "
