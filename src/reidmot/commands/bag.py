@@ -178,7 +178,7 @@ def register(sub) -> None:
     p.add_argument("--pose-topic", default=None, help=f"nav_msgs/Odometry or PoseStamped (e.g. {DEFAULT_TOPICS['pose']})")
     p.add_argument("--calib", default=None, help="KITTI calibration file (instead of CameraInfo + /tf_static)")
     p.add_argument("--kitti-root", default=None, help="evaluate against this KITTI-layout root's labels")
-    p.add_argument("--split", default=None, help="split/seqmap for the evaluation (default: --seq)")
+    p.add_argument("--split", default=None, help="split/seqmap for the evaluation (unset: --seq)")
     p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
     add_tracker_arguments(p)
     p.set_defaults(func=cmd_run)
@@ -193,7 +193,7 @@ def register(sub) -> None:
     p.add_argument("--score-scale", default="auto", choices=("auto", "logit", "probability"),
                    help="scale of the detection file's scores (written to the bag as logits): auto = the file's "
                         "'# score_scale:' header, else logit when a score lies outside [0, 1], else an error")
-    p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"), help="bag storage format (default: mcap)")
+    p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"), help="bag storage format")
     p.add_argument("--frames", type=int, default=None, help="first N frames only")
     p.add_argument("--no-images", action="store_true", help="leave the camera images out of the bag")
     p.add_argument("--no-lidar", action="store_true", help="leave the LiDAR scans out of the bag")
