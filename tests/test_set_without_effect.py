@@ -1,5 +1,5 @@
-"""``--set`` that changes nothing says so: found running the README's ``reidmot run ... --set max_age=8`` after its
-``--preset ab3dmot`` command, where the Pedestrian settings of the preset (max_age 4) hid the base field."""
+"""``--set`` that changes nothing says so: a base field that every tracked class overrides (``--preset ab3dmot
+--classes Car --set max_age=8``: Car's own max_age 2 hides it), or an override of a class that is not tracked."""
 
 from __future__ import annotations
 
@@ -21,11 +21,14 @@ def _messages(caplog, *a, **kw):
 
 
 def test_a_base_field_every_tracked_class_overrides_is_reported(caplog):
+    # ab3dmot's Pedestrian settings are its base fields: --set max_age=8 reaches pedestrians, nothing to say
     cfg, msgs = _messages(caplog, "ab3dmot", ["max_age=8"])
-    assert cfg.max_age == 8 and cfg.for_class("Pedestrian").max_age == 4
-    assert msgs == ["max_age=8 has no effect: 'ab3dmot' sets it per class (Pedestrian.max_age=4); "
-                    "use --set Pedestrian.max_age=... to change it"]
-    _, msgs = _messages(caplog, "ab3dmot", ["Pedestrian.max_age=8"])
+    assert cfg.max_age == 8 and cfg.for_class("Pedestrian").max_age == 8 and msgs == []
+    cfg, msgs = _messages(caplog, "ab3dmot", ["max_age=8"], classes="Car")  # Car sets its own max_age
+    assert cfg.for_class("Car").max_age == 2
+    assert msgs == ["max_age=8 has no effect: 'ab3dmot' sets it per class (Car.max_age=2); "
+                    "use --set Car.max_age=... to change it"]
+    _, msgs = _messages(caplog, "ab3dmot", ["Car.max_age=8"], classes="Car")
     assert msgs == []
     _, msgs = _messages(caplog, "default", ["max_age=8"])  # default's per_class does not touch max_age
     assert msgs == []

@@ -170,7 +170,7 @@ def add_detector_runtime_args(p) -> None:
                    help="runtime of the PointPillars network (auto: on the CPU the fastest installed, "
                         "OpenVINO > ONNX Runtime > PyTorch; PyTorch on a GPU)")
     p.add_argument("--nms-overlap", choices=("openpcdet", "exact"), default=None,
-                   help="NMS overlap (default: openpcdet for OpenPCDet checkpoints, else the checkpoint's)")
+                   help="NMS overlap; unset: openpcdet for OpenPCDet checkpoints, else the checkpoint's")
 
 
 def _cmd_eval(args) -> int:
