@@ -110,3 +110,28 @@ def test_cli_track_with_reid_model(dataset, tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     assert "embed" in text and "COMBINED" in text
+
+
+def test_embedding_cache_key_follows_boxes_images_and_crop_settings(dataset):
+    """A cached embedding file is reused only for the same boxes, images and crop settings."""
+    import dataclasses
+
+    from reidmot.data.detections import SequenceDetections, read_detections
+    from reidmot.online.appearance import cache_key
+
+    root, det = dataset
+    seq = KittiTracking(root).sequence("0000")
+    dets = read_detections(det / "0000.txt", classes=None)
+    app = AppearanceSettings(model="color_histogram")
+    k0 = cache_key(app, seq, dets, 30)
+    assert cache_key(app, seq, read_detections(det / "0000.txt", classes=None), 30) == k0
+    frame = min(f for f, d in dets.frames.items() if len(d))
+    moved = dict(dets.frames)
+    boxes = moved[frame].boxes.copy()
+    boxes[0, 0] += 0.5  # one box moved half a metre: other crops, other embeddings
+    moved[frame] = dataclasses.replace(moved[frame], boxes=boxes)
+    assert cache_key(app, seq, SequenceDetections(moved), 30) != k0
+    assert cache_key(app, seq, dets, 29) != k0
+    assert cache_key(dataclasses.replace(app, min_crop_height=app.min_crop_height + 1), seq, dets, 30) != k0
+    (seq.root / "image_02" / "0000" / "000000.png").unlink()  # an image gone: other crops
+    assert cache_key(app, seq, dets, 30) != k0
