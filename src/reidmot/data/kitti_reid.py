@@ -278,15 +278,11 @@ KITTI_REID_CACHE_VERSION = "kitti-reid-v2"
 
 
 def _sha256(path: Path) -> str:
-    import hashlib
+    from reidmot.data.atomic import file_sha256
 
     if not path.is_file():
         return "absent"
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    return file_sha256(path)
 
 
 def kitti_reid_cache_key(

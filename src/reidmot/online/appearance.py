@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reidmot.data.atomic import atomic_write_bytes
+from reidmot.data.atomic import atomic_write_bytes, file_sha256
 from reidmot.data.detections import Detections3D, SequenceDetections
 from reidmot.data.kitti import Sequence
 from reidmot.data.kitti_reid import crop_boxes, normalize_aspect
@@ -141,11 +141,7 @@ def _file_digest(path) -> str:
     p = Path(path)
     if not p.is_file():
         return f"name:{path}"
-    h = hashlib.sha256()
-    with open(p, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    return file_sha256(p)
 
 
 def cache_key(settings: AppearanceSettings, seq: Sequence, detections: SequenceDetections, num_frames: int) -> str:

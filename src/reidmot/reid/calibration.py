@@ -22,7 +22,6 @@ NumPy only (matplotlib for the plot); the embedder is any object with ``embed(cr
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from collections import defaultdict
@@ -30,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reidmot.data.atomic import atomic_write_bytes, atomic_write_json
+from reidmot.data.atomic import atomic_write_bytes, atomic_write_json, file_sha256
 from reidmot.data.market1501 import ReIDSample
 
 SIDECAR_SUFFIX = ".calibration.json"
@@ -38,14 +37,6 @@ PLOT_SUFFIX = ".calibration.png"
 #: default false-match rate: 1 % of different-identity pairs are accepted
 DEFAULT_FALSE_MATCH_RATE = 0.01
 QUANTILES = (0.01, 0.05, 0.1, 0.25, 0.5, 0.75, 0.9, 0.95, 0.99)
-
-
-def file_sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def model_file(model: str, weights=None) -> Path | None:
