@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from reidmot.data.detections import Detections3D, SequenceDetections
+from reidmot.data.detections import Detections3D, SequenceDetections, logit
 from reidmot.data.kitti import Sequence, read_velodyne
 from reidmot.detection.checkpoint import config_from_checkpoint, load_weights, read_checkpoint
 from reidmot.detection.config import PointPillarsConfig
@@ -356,8 +356,7 @@ class PointPillarsDetector:
         boxes, scores, labels = self.predict_lidar(points, calib, image_size)
         t0 = time.perf_counter()
         if self.score_format == "logit":
-            p = np.clip(scores, 1e-6, 1 - 1e-6)
-            scores = np.log(p / (1 - p))
+            scores = logit(scores)
         dets = lidar_boxes_to_detections(
             boxes, scores, labels, self.cfg.class_names, calib, image_size, self.classes, source
         )
