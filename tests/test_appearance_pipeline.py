@@ -115,6 +115,7 @@ def test_cli_track_with_reid_model(dataset, tmp_path, capsys):
 def test_embedding_cache_key_follows_boxes_images_and_crop_settings(dataset):
     """A cached embedding file is reused only for the same boxes, images and crop settings."""
     import dataclasses
+    import os
 
     from reidmot.data.detections import SequenceDetections, read_detections
     from reidmot.online.appearance import cache_key
@@ -133,5 +134,10 @@ def test_embedding_cache_key_follows_boxes_images_and_crop_settings(dataset):
     assert cache_key(app, seq, SequenceDetections(moved), 30) != k0
     assert cache_key(app, seq, dets, 29) != k0
     assert cache_key(dataclasses.replace(app, min_crop_height=app.min_crop_height + 1), seq, dets, 30) != k0
+    img = seq.root / "image_02" / "0000" / "000001.png"
+    os.utime(img, ns=(10**18, 10**18 + 100))
+    k1 = cache_key(app, seq, dets, 30)
+    os.utime(img, ns=(10**18, 10**18 + 200))  # rewritten within the same second, same size
+    assert cache_key(app, seq, dets, 30) != k1
     (seq.root / "image_02" / "0000" / "000000.png").unlink()  # an image gone: other crops
     assert cache_key(app, seq, dets, 30) != k0

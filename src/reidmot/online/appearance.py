@@ -163,7 +163,7 @@ def cache_key(settings: AppearanceSettings, seq: Sequence, detections: SequenceD
     if img_dir.is_dir():
         for p in sorted(img_dir.iterdir()):
             st = p.stat()
-            h.update(f"{p.name}:{st.st_size}:{int(st.st_mtime)}".encode())
+            h.update(f"{p.name}:{st.st_size}:{st.st_mtime_ns}".encode())  # ns: a rewrite within a second counts
     h.update(_file_digest(seq.calib_path).encode())
     return h.hexdigest()[:32]
 
