@@ -280,6 +280,21 @@ def test_tracking_results_round_trip_and_mean_score_filter(tmp_path):
     (tmp_path / "inf.txt").write_text(" ".join(line) + "\n")
     with pytest.raises(DataFormatError, match=r"inf.txt:1: field 'y': non-finite"):
         read_tracking_results(tmp_path / "inf.txt")
+    from reidmot.data.results import validate_tracking_results
+
+    for col, value, field in ((0, "1.5", "frame"), (1, "2.5", "track_id")):  # never truncated to 1 / 2
+        line = rows[0].format().split()
+        line[col] = value
+        (tmp_path / "frac.txt").write_text(" ".join(line) + "\n")
+        for reader in (read_tracking_results, validate_tracking_results):
+            with pytest.raises(DataFormatError, match=rf"frac.txt:1: field '{field}': expected .*integer"):
+                reader(tmp_path / "frac.txt")
+    line = rows[0].format().split()
+    line[1] = "-1"  # a label file's DontCare id: shown by the reader, refused as a tracker result
+    (tmp_path / "neg.txt").write_text(" ".join(line) + "\n")
+    assert read_tracking_results(tmp_path / "neg.txt")[0].track_id == -1
+    with pytest.raises(DataFormatError, match=r"neg.txt:1: field 'track_id': expected a non-negative integer"):
+        validate_tracking_results(tmp_path / "neg.txt")
 
 
 def test_atomic_write_csv_quotes_and_unions_columns(tmp_path):

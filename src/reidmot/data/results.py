@@ -67,13 +67,25 @@ def write_tracking_results(path, rows: Iterable[ResultRow]) -> Path:
     return atomic_write_text(path, text)
 
 
+def _result_row_numbers(path, lineno: int, tok: list[str], non_negative: bool = False) -> list[float]:
+    """The numbers of one result row (the type column reads 0.0); frame and track id must be integers
+    (a ``3.7`` frame is an error naming file, line and field, never truncated to 3), ``>= 0`` with
+    ``non_negative`` (label files, which this reader also shows, have track id -1 for DontCare)."""
+    names = (*LABEL_COLUMNS, "score")
+    v = [0.0 if i == 2 else parse_number(path, lineno, names[i], t) for i, t in enumerate(tok)]
+    for i in (0, 1):
+        if v[i] != int(v[i]) or (non_negative and v[i] < 0):
+            kind = "a non-negative integer" if non_negative else "an integer"
+            raise DataFormatError(path, lineno, names[i], f"expected {kind}, got {tok[i]!r}")
+    return v
+
+
 def read_tracking_results(path) -> list[ResultRow]:
     """Read a KITTI tracking result file (17 or 18 columns)."""
     path = Path(path)
     out = []
-    names = (*LABEL_COLUMNS, "score")
     for lineno, tok in token_rows(path, (17, 18), "17 or 18 columns"):
-        v = [0.0 if i == 2 else parse_number(path, lineno, names[i], t) for i, t in enumerate(tok)]
+        v = _result_row_numbers(path, lineno, tok)
         h, w, l, x, y, z, ry = v[10:17]
         out.append(ResultRow(int(v[0]), int(v[1]), tok[2], v[5], np.array(v[6:10]),
                              np.array([x, y, z, ry, l, w, h]), v[17] if len(tok) == 18 else 1.0))
@@ -83,7 +95,7 @@ def read_tracking_results(path) -> list[ResultRow]:
 def validate_tracking_results(path, num_frames: int | None = None) -> int:
     """Check a result file before an evaluator reads it; returns its number of rows.
 
-    Every row is parsed with :func:`read_tracking_results` (17 or 18 columns, numbers where numbers belong:
+    Every row is parsed as :func:`read_tracking_results` parses it (17 or 18 columns, numbers where numbers belong:
     a :class:`~reidmot.data.errors.DataFormatError` names file, line and field), frames and track ids must be
     non-negative integers, frames below ``num_frames``, and the file must end with a newline: a last line
     without one is a cut-off write (this project's writer always ends a row with a newline).
@@ -94,17 +106,11 @@ def validate_tracking_results(path, num_frames: int | None = None) -> int:
     if data and not data.endswith(b"\n"):
         last = data.count(b"\n") + 1
         raise DataFormatError(path, last, None, "the last line has no newline: the file was cut off while written")
-    names = (*LABEL_COLUMNS, "score")
     rows = 0
     for lineno, tok in token_rows(path, (17, 18), "17 or 18 columns"):
-        for i, t in enumerate(tok):
-            if i == 2:
-                continue
-            v = parse_number(path, lineno, names[i], t)
-            if i < 2 and (v != int(v) or v < 0):
-                raise DataFormatError(path, lineno, names[i], f"expected a non-negative integer, got {t!r}")
-            if i == 0 and num_frames is not None and v >= num_frames:
-                raise DataFormatError(path, lineno, "frame", f"frame {t} is beyond the sequence's last frame "
-                                                             f"{num_frames - 1}")
+        frame = _result_row_numbers(path, lineno, tok, non_negative=True)[0]
+        if num_frames is not None and frame >= num_frames:
+            raise DataFormatError(path, lineno, "frame", f"frame {tok[0]} is beyond the sequence's last frame "
+                                                         f"{num_frames - 1}")
         rows += 1
     return rows
