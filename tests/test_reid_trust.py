@@ -260,7 +260,7 @@ def test_kitti_reid_cache_key_follows_label_and_image_content(tmp_path):
     k0 = kitti_reid_cache_key(root, (), ("0000",))
     lab = root / "training" / "label_02" / "0000.txt"
     text = lab.read_text()
-    lab.write_text(text.replace("Pedestrian", "Pedestrian", 1) + "\n")
+    lab.write_text(text + "\n")  # same rows, one byte more: the key follows the bytes, not the parse
     k1 = kitti_reid_cache_key(root, (), ("0000",))
     assert k1 != k0
     img = root / "training" / "image_02" / "0000" / "000001.png"
