@@ -81,3 +81,20 @@ def test_recording_inside_the_results_folder_survives_the_swap(tmp_path):
     assert main(["track", "--kitti-root", str(root), "--detections", str(tmp_path / "nothing"), "--split", "0000",
                  "--out", str(tmp_path / "res2"), "--no-progress", "--rerun", str(failed)]) == 2
     assert not failed.exists()
+
+
+def test_rerun_recording_moves_in_on_success_and_drops_on_failure(tmp_path, capsys):
+    """The one ``--rerun`` lifecycle that ``reidmot track`` and ``reidmot bag run`` share."""
+    from reidmot.commands.common import rerun_recording
+
+    with rerun_recording(None, "t") as rec:
+        assert rec is None
+    ok = tmp_path / "ok.rrd"
+    with rerun_recording(str(ok), "t") as rec:
+        rec.log_frame(0, 0.0, [])
+        assert not ok.exists()  # written to a temporary file until the run ends
+    assert ok.is_file() and capsys.readouterr().out == f"rerun recording: {ok}\n"
+    bad = tmp_path / "bad.rrd"
+    with pytest.raises(KeyboardInterrupt), rerun_recording(str(bad), "t") as rec:
+        raise KeyboardInterrupt
+    assert not bad.exists() and capsys.readouterr().out == ""

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import rosbags  # noqa: F401  (the optional extra: a missing one is reported by cli.py)
 
+from reidmot.commands.common import rerun_recording
 from reidmot.commands.tracking import add_reid_arguments
 from reidmot.tracking.config import PRESETS
 
@@ -123,22 +124,11 @@ def cmd_run(args) -> int:
     cfg, detector, embedder, app, info = build_components(args)  # builds the networks: after the cheap checks
     topics = BagTopics(lidar=args.lidar_topic, detections=args.detections_topic if args.detector == "none" else None,
                        image=args.image_topic, camera_info=args.camera_info_topic, pose=args.pose_topic)
-    observer, rec = None, None
-    if args.rerun:
-        from reidmot.viz import rerun_logger
-
-        rec = rerun_logger(args.rerun, app_id="reidmot bag run")
-        observer = rec.observe
-    try:
+    with rerun_recording(args.rerun, "reidmot bag run") as rec:
         run_bag(args.bag, topics, cfg, args.out, seq_name=args.seq, detector=detector, embedder=embedder,
-                appearance=app, max_image_delay=args.max_image_delay, calib=calib, observer=observer,
+                appearance=app, max_image_delay=args.max_image_delay, calib=calib,
+                observer=rec.observe if rec is not None else None,
                 run_info=info, frame_period=args.frame_period, classes=tuple(info["classes"]))
-    except BaseException:
-        if rec is not None:
-            rec.abort()
-        raise
-    if rec is not None:
-        print(f"rerun recording: {rec.close()}")
     if args.kitti_root:
         from reidmot.commands.tracking import _run_eval
 

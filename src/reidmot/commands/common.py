@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+from contextlib import contextmanager
 
 INSTALL_HINT = "pip install -e '.[reid]' (or: make test, which installs it; see the README)"
 
@@ -92,3 +93,21 @@ def check_weights(path, what: str = "weights") -> None:
         first = (text.strip().splitlines() or [""])[0]
         raise UsageError(f"{p}: not a readable torch {what} file (corrupt or truncated?): "
                          f"{type(err).__name__}: {first}") from None
+
+
+@contextmanager
+def rerun_recording(path, app_id: str):
+    """``--rerun FILE.rrd`` around a run: yields the :class:`~reidmot.viz.rerun_log.RerunLogger` (``None`` without
+    ``path``); a run that raises drops the partial recording, a run that ends moves it into place and prints it."""
+    if not path:
+        yield None
+        return
+    from reidmot.viz import rerun_logger
+
+    rec = rerun_logger(path, app_id=app_id)
+    try:
+        yield rec
+    except BaseException:
+        rec.abort()
+        raise
+    print(f"rerun recording: {rec.close()}")

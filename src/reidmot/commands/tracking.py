@@ -311,22 +311,13 @@ def _run_track(args, before_commit=None) -> dict:
         if before_commit is not None:
             before_commit(stage)
 
-    rec = None
-    if getattr(args, "rerun", None):
-        from reidmot.viz import rerun_logger
+    from reidmot.commands.common import rerun_recording
 
-        rec = rerun_logger(args.rerun, app_id="reidmot run")
-    try:
+    with rerun_recording(getattr(args, "rerun", None), "reidmot run") as rec:
         timing = track_run(settings, cfg, args.out, detector=detector, frame_hook_factory=hook_factory,
                            resume=args.resume, progress=show_progress(args), before_commit=commit,
                            on_checked=lambda checked: _print_config(cfg, checked, settings.classes),
                            frame_observer_factory=rec.kitti_observer if rec is not None else None)
-    except BaseException:
-        if rec is not None:
-            rec.abort()
-        raise
-    if rec is not None:
-        print(f"rerun recording: {rec.close()}")
     print(f"results: {args.out}/data/")
     return timing
 
