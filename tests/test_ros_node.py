@@ -249,3 +249,18 @@ def test_node_resolves_emb_threshold_auto_from_a_calibration_file(tmp_path):
             node.destroy_node()
     finally:
         rclpy.shutdown()
+
+
+def test_a_cuda_device_without_a_gpu_is_one_line(capsys):
+    """``-p device:=cuda`` on a machine without a GPU: one line naming the parameter, exit 2 (it was a torch
+    traceback from the detector's construction)."""
+    import torch
+
+    from reidmot.cli import main
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    rc = main(["ros2", "--ros-args", "-p", "device:=cuda", "-p", f"lidar_topic:={NS}/points"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "parameter device cuda: no CUDA GPU" in err, err
+    assert len(err.strip().splitlines()) == 1, err

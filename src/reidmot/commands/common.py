@@ -53,18 +53,14 @@ def register_missing(subparsers, name: str, module: str, help_text: str) -> None
 
 def check_device(device: str) -> None:
     """``--device cuda`` (or ``cuda:N``) without a usable GPU is an error, not a traceback mid-run."""
-    if not str(device).startswith("cuda"):
-        if str(device) not in ("cpu", "mps") and not str(device).startswith("cpu"):
-            raise UsageError(f"--device {device!r}: expected cpu, cuda or cuda:N")
-        return
-    need_torch(f"--device {device}")
-    import torch
+    from reidmot.devices import check_device as check
 
-    if not torch.cuda.is_available():
-        raise UsageError(f"--device {device}: no CUDA GPU is available (torch {torch.__version__}); use --device cpu")
-    idx = str(device).split(":", 1)[1] if ":" in str(device) else "0"
-    if not idx.isdigit() or int(idx) >= torch.cuda.device_count():
-        raise UsageError(f"--device {device}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    if str(device).startswith("cuda"):
+        need_torch(f"--device {device}")  # with the install hint
+    try:
+        check(device, "--device")
+    except ValueError as err:
+        raise UsageError(str(err)) from None
 
 
 def check_weights(path, what: str = "weights") -> None:

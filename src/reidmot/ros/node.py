@@ -38,6 +38,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from visualization_msgs.msg import MarkerArray
 
+from reidmot.devices import check_device
 from reidmot.ros import messages as M
 from reidmot.ros.markers import MarkerBuilder
 from reidmot.ros.sync import FrameSync
@@ -120,6 +121,7 @@ class TrackerNode(Node):
         self.classes = tuple(c.strip() for c in str(p("classes").value or "").split(",") if c.strip())
         if not self.classes:
             raise ValueError(f"parameter classes: expected comma-separated class names, got {p('classes').value!r}")
+        check_device(p("device").value, "parameter device")  # a missing GPU: one line, not a torch traceback
         self.calib = None
         self.image_size = None
         self.tr_velo_to_cam = None
