@@ -112,3 +112,17 @@ def test_detect_run_names_sequences_without_scans_before_work(synth_root, tmp_pa
                "--split", "0000,0001", "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and "no sequence with velodyne scans" in err and len(err.strip().splitlines()) == 1
+
+
+def test_detect_train_and_eval_share_the_layout_option():
+    """``--layout`` (one definition) on both commands that read labelled scans; ``run`` reads the tracking layout."""
+    from reidmot.cli import build_parser
+
+    parser = build_parser()
+    for cmd, extra in (("train", ["--out", "o"]), ("eval", ["--checkpoint", "c.pth"])):
+        assert parser.parse_args(["detect", cmd, "--data", "d", *extra]).layout == "auto"
+        assert parser.parse_args(["detect", cmd, "--data", "d", *extra, "--layout", "object"]).layout == "object"
+        with pytest.raises(SystemExit):
+            parser.parse_args(["detect", cmd, "--data", "d", *extra, "--layout", "objects"])
+    assert not hasattr(parser.parse_args(["detect", "run", "--data", "d", "--checkpoint", "c", "--out", "o"]),
+                       "layout")

@@ -216,6 +216,10 @@ def register(subparsers) -> None:
         q.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1…)")
         q.add_argument("--quiet", action="store_true", help="no progress bars")
 
+    def layout(q):  # train and eval read labelled scans of either layout
+        q.add_argument("--layout", choices=("auto", "object", "tracking"), default="auto",
+                       help="dataset layout: auto (detected), object (label_2/) or tracking (label_02/)")
+
     r = sub.add_parser("run", help="detect in every scan of a KITTI tracking layout, write AB3DMOT files")
     common(r, "KITTI tracking root (with training/velodyne/<seq>/ and calib/)")
     r.add_argument("--checkpoint", required=True, help="OpenPCDet pointpillar_7728.pth or a reidmot checkpoint")
@@ -233,8 +237,7 @@ def register(subparsers) -> None:
     t = sub.add_parser("train", help="train PointPillars (KITTI object or tracking layout)")
     common(t, "KITTI object root (label_2/) or tracking root (label_02/, e.g. the simulator's output)")
     t.add_argument("--out", required=True, help="checkpoint folder (latest.pth is resumed)")
-    t.add_argument("--layout", choices=("auto", "object", "tracking"), default="auto",
-        help="dataset layout: auto (detected), object (label_2/) or tracking (label_02/)")
+    layout(t)
     t.add_argument("--model", choices=("small", "kitti"), default="small",
                    help="kitti: OpenPCDet's full model; small: reduced range/channels for CPU runs")
     t.add_argument("--classes", default=None, help="classes to train (default: small → Pedestrian, kitti → all 3)")
@@ -263,8 +266,7 @@ def register(subparsers) -> None:
     e = sub.add_parser("eval", help="precision/recall at BEV IoU on labelled scans")
     common(e, "KITTI object or tracking root with labels")
     e.add_argument("--checkpoint", required=True, help="detector checkpoint (.pth)")
-    e.add_argument("--layout", choices=("auto", "object", "tracking"), default="auto",
-        help="dataset layout: auto (detected), object (label_2/) or tracking (label_02/)")
+    layout(e)
     e.add_argument("--sequences", default=None, help="sequences to use (comma-separated; default: all)")
     e.add_argument("--frames", default=None, help="frames to use (default: all)")
     e.add_argument("--eval-class", default="Pedestrian", help="class evaluated (default: Pedestrian)")
