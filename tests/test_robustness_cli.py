@@ -525,3 +525,13 @@ def test_coerce_field_checks_the_choices_of_every_enum_field(name, good):
     assert coerce_field(TrackerConfig, name, good) == good
     with pytest.raises(ValueError, match=rf"^--set {name}='bogus': expected .*one of .*{good}"):
         coerce_field(TrackerConfig, name, "bogus", where="--set ")
+
+
+def test_track_classes_with_a_stray_comma_is_one_line(synth, tmp_path, capsys):
+    """``--classes Pedestrian,`` (or ``,``) named an empty class ``''`` that was tracked (a second, empty tracker);
+    ``track`` parses ``--classes`` as ``bag run`` does: empty names dropped, none at all one line."""
+    assert _run(synth, tmp_path / "a", "--classes", ",", cmd="track") == 2
+    _one_line_error(capsys, "--classes ','")
+    assert _run(synth, tmp_path / "b", "--classes", "Pedestrian,", cmd="track") == 0
+    out = capsys.readouterr().out
+    assert "''" not in out and "detections_per_class" not in (tmp_path / "b" / "timing.json").read_text()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import rosbags  # noqa: F401  (the optional extra: a missing one is reported by cli.py)
 
-from reidmot.commands.common import rerun_recording
+from reidmot.commands.common import parse_classes, rerun_recording
 from reidmot.commands.tracking import add_reid_arguments
 from reidmot.tracking.config import PRESETS
 
@@ -40,14 +40,6 @@ def add_tracker_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frame-period", type=float, default=0.1,
                    help="sensor period (s) of the motion model: when stamps jump by k >= 2 periods the tracker predicts "
                         "through the lost frames (0: off)")
-
-
-def parse_classes(text: str) -> tuple[str, ...]:
-    """``--classes``: comma-separated class names (at least one)."""
-    classes = tuple(c.strip() for c in (text or "").split(",") if c.strip())
-    if not classes:
-        raise ValueError(f"--classes {text!r}: expected comma-separated class names (e.g. Pedestrian,Car)")
-    return classes
 
 
 def build_components(args):

@@ -29,6 +29,14 @@ def missing_module(*names: str) -> str | None:
     return None
 
 
+def parse_classes(text: str) -> tuple[str, ...]:
+    """``--classes``: comma-separated class names (at least one; no empty name from a stray comma)."""
+    classes = tuple(c.strip() for c in (text or "").split(",") if c.strip())
+    if not classes:
+        raise ValueError(f"--classes {text!r}: expected comma-separated class names (e.g. Pedestrian,Car)")
+    return classes
+
+
 def need_torch(what: str) -> None:
     """A one-line error saying how to install the extra when torch is not installed."""
     mod = missing_module("torch", "torchvision")

@@ -244,6 +244,7 @@ def _check_torch_inputs(args, cfg: TrackerConfig, classes=None) -> None:
 
 
 def _run_track(args, before_commit=None) -> dict:
+    from reidmot.commands.common import parse_classes
     from reidmot.online.run import RunSettings, track_run
 
     cfg = config_from_args(args)
@@ -252,7 +253,7 @@ def _run_track(args, before_commit=None) -> dict:
     _refuse_tuned_split(args)
     settings = RunSettings(
         kitti_root=args.kitti_root, detections=args.detections, split=args.split,
-        classes=tuple(c.strip() for c in args.classes.split(",")), min_score=args.min_score, poses=args.poses,
+        classes=parse_classes(args.classes), min_score=args.min_score, poses=args.poses,
         score_scale=args.detector_score_format if args.detector == "pointpillars" else args.score_scale,
     )
     detector = None
