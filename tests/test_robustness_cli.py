@@ -535,3 +535,14 @@ def test_track_classes_with_a_stray_comma_is_one_line(synth, tmp_path, capsys):
     assert _run(synth, tmp_path / "b", "--classes", "Pedestrian,", cmd="track") == 0
     out = capsys.readouterr().out
     assert "''" not in out and "detections_per_class" not in (tmp_path / "b" / "timing.json").read_text()
+
+
+def test_study_integer_lists_name_the_option(synth, tmp_path, capsys):
+    """``--window 1,x`` / ``--seeds 1,,2``: one line naming the option (it was int()'s bare "invalid literal")."""
+    root, det = synth
+    assert main(["study", "grid", "--kitti-root", str(root), "--detections", str(det), "--split", "0000",
+                 "--window", "1,x", "--out", str(tmp_path / "g")]) == 2
+    _one_line_error(capsys, "--window '1,x'")
+    assert main(["study", "simulated", "--quick", "--seeds", "1,,2", "--out", str(tmp_path / "s")]) == 2
+    _one_line_error(capsys, "--seeds '1,,2'")
+    assert not (tmp_path / "g").exists() and not (tmp_path / "s").exists()

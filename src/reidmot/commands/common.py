@@ -37,6 +37,14 @@ def parse_classes(text: str) -> tuple[str, ...]:
     return classes
 
 
+def int_list(text: str, option: str) -> list[int]:
+    """A comma-separated list of integers (``--window 1,10,50``); a bad item is one line naming ``option``."""
+    try:
+        return [int(x) for x in str(text).split(",")]
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: expected comma-separated integers (e.g. 1,10,50)") from None
+
+
 def need_torch(what: str) -> None:
     """A one-line error saying how to install the extra when torch is not installed."""
     mod = missing_module("torch", "torchvision")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from reidmot.commands.common import int_list
+
 
 def cmd_grid(args) -> int:
     from reidmot.commands.tracking import appearance_settings_from_args
@@ -25,7 +27,7 @@ def cmd_grid(args) -> int:
     if args.emb_threshold is not None:
         base = base.replace(emb_threshold=args.emb_threshold)
     rows = strategy_memory_grid(base, associations=args.assoc.split(","),
-                                memories=args.memory.split(","), windows=[int(n) for n in args.window.split(",")])
+                                memories=args.memory.split(","), windows=int_list(args.window, "--window"))
     results = run_grid(rows, settings, args.out, app)
     print(format_markdown(results))
     print(f"table: {args.out}/table.md, table.csv, table.json")
@@ -40,10 +42,10 @@ def cmd_simulated(args) -> int:
     from reidmot.study.simulated import run_simulated_study
 
     run_simulated_study(args.out, scenario=args.scenario, frames=args.frames or 150,
-                        test_seeds=[int(s) for s in args.test_seeds.split(",")],
-                        train_seeds=[int(s) for s in args.train_seeds.split(",")], reid_model=args.reid_model,
+                        test_seeds=int_list(args.test_seeds, "--test-seeds"),
+                        train_seeds=int_list(args.train_seeds, "--train-seeds"), reid_model=args.reid_model,
                         reid_weights=args.reid_weights, embedding_dim=args.reid_dim, epochs=args.epochs,
-                        memories=args.memory.split(","), windows=[int(n) for n in args.window.split(",")],
+                        memories=args.memory.split(","), windows=int_list(args.window, "--window"),
                         preset=args.preset, allow_untrained=args.allow_untrained)
     return 0
 
@@ -51,7 +53,7 @@ def cmd_simulated(args) -> int:
 def _cmd_simulated_grid(args) -> int:
     from reidmot.study.simulated import load_study_config, run_study
 
-    seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else None
+    seeds = int_list(args.seeds, "--seeds") if args.seeds else None
     cfg = load_study_config(args.config, quick=args.quick, overrides={"frames": args.frames, "seeds": seeds})
     data = run_study(cfg, args.out, backend=args.backend, workers=args.workers, address=args.address,
                      sim_cache=args.sim_cache, embed_cache=args.embed_cache, progress=not args.no_progress,
