@@ -264,3 +264,16 @@ def test_a_cuda_device_without_a_gpu_is_one_line(capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "parameter device cuda: no CUDA GPU" in err, err
     assert len(err.strip().splitlines()) == 1, err
+    rc = main(["ros2", "--ros-args", "-p", "device:=cuda", "-p", f"lidar_topic:={NS}/points", "-p",
+               "reid_model:=osnet_x0_25", "-p", "allow_untrained:=true"])  # the embedder is built first
+    err = capsys.readouterr().err
+    assert rc == 2 and "parameter device cuda: no CUDA GPU" in err and len(err.strip().splitlines()) == 1, err
+    import rclpy
+
+    from reidmot.ros.node import TrackerNode
+
+    rclpy.init(domain_id=100 + os.getpid() % 100)
+    try:  # no network runs on the device: accepted, as reidmot track/bag run accept it
+        TrackerNode(detections_topic=f"{NS}/dets", device="cuda", reid_model="color_histogram").destroy_node()
+    finally:
+        rclpy.shutdown()

@@ -121,7 +121,6 @@ class TrackerNode(Node):
         self.classes = tuple(c.strip() for c in str(p("classes").value or "").split(",") if c.strip())
         if not self.classes:
             raise ValueError(f"parameter classes: expected comma-separated class names, got {p('classes').value!r}")
-        check_device(p("device").value, "parameter device")  # a missing GPU: one line, not a torch traceback
         self.calib = None
         self.image_size = None
         self.tr_velo_to_cam = None
@@ -147,6 +146,8 @@ class TrackerNode(Node):
                                                  calibration=p("reid_calibration").value or None,
                                                  device=str(p("device").value),
                                                  allow_untrained=bool(p("allow_untrained").value))
+            if self.appearance.backend != "onnx" and self.appearance.model not in ("color_histogram", "colorhist"):
+                check_device(self.appearance.device, "parameter device")  # no GPU: one line, not a torch traceback
             check_trained(self.appearance.model, self.appearance.weights, self.appearance.allow_untrained)
             self.embedder = EmbedderFactory(self.appearance).get()
         from reidmot.online.appearance import resolve_emb_threshold
@@ -160,6 +161,7 @@ class TrackerNode(Node):
         if lidar_topic is not None:
             from reidmot.detection.detector import PointPillarsDetector
 
+            check_device(p("device").value, "parameter device")
             self.detector = PointPillarsDetector(checkpoint=p("checkpoint").value or None, classes=self.classes,
                                                  device=str(p("device").value),
                                                  score_format="logit", backend=p("detector_backend").value,
