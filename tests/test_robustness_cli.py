@@ -525,3 +525,24 @@ def test_coerce_field_checks_the_choices_of_every_enum_field(name, good):
     assert coerce_field(TrackerConfig, name, good) == good
     with pytest.raises(ValueError, match=rf"^--set {name}='bogus': expected .*one of .*{good}"):
         coerce_field(TrackerConfig, name, "bogus", where="--set ")
+
+
+def test_track_classes_with_a_stray_comma_is_one_line(synth, tmp_path, capsys):
+    """``--classes Pedestrian,`` (or ``,``) named an empty class ``''`` that was tracked (a second, empty tracker);
+    ``track`` parses ``--classes`` as ``bag run`` does: empty names dropped, none at all one line."""
+    assert _run(synth, tmp_path / "a", "--classes", ",", cmd="track") == 2
+    _one_line_error(capsys, "--classes ','")
+    assert _run(synth, tmp_path / "b", "--classes", "Pedestrian,", cmd="track") == 0
+    out = capsys.readouterr().out
+    assert "''" not in out and "detections_per_class" not in (tmp_path / "b" / "timing.json").read_text()
+
+
+def test_study_integer_lists_name_the_option(synth, tmp_path, capsys):
+    """``--window 1,x`` / ``--seeds 1,,2``: one line naming the option (it was int()'s bare "invalid literal")."""
+    root, det = synth
+    assert main(["study", "grid", "--kitti-root", str(root), "--detections", str(det), "--split", "0000",
+                 "--window", "1,x", "--out", str(tmp_path / "g")]) == 2
+    _one_line_error(capsys, "--window '1,x'")
+    assert main(["study", "simulated", "--quick", "--seeds", "1,,2", "--out", str(tmp_path / "s")]) == 2
+    _one_line_error(capsys, "--seeds '1,,2'")
+    assert not (tmp_path / "g").exists() and not (tmp_path / "s").exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+from contextlib import contextmanager
 
 INSTALL_HINT = "pip install -e '.[reid]' (or: make test, which installs it; see the README)"
 
@@ -26,6 +27,22 @@ def missing_module(*names: str) -> str | None:
         except (ImportError, ValueError):
             return name
     return None
+
+
+def parse_classes(text: str) -> tuple[str, ...]:
+    """``--classes``: comma-separated class names (at least one; no empty name from a stray comma)."""
+    classes = tuple(c.strip() for c in (text or "").split(",") if c.strip())
+    if not classes:
+        raise ValueError(f"--classes {text!r}: expected comma-separated class names (e.g. Pedestrian,Car)")
+    return classes
+
+
+def int_list(text: str, option: str) -> list[int]:
+    """A comma-separated list of integers (``--window 1,10,50``); a bad item is one line naming ``option``."""
+    try:
+        return [int(x) for x in str(text).split(",")]
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: expected comma-separated integers (e.g. 1,10,50)") from None
 
 
 def need_torch(what: str) -> None:
@@ -52,18 +69,14 @@ def register_missing(subparsers, name: str, module: str, help_text: str) -> None
 
 def check_device(device: str) -> None:
     """``--device cuda`` (or ``cuda:N``) without a usable GPU is an error, not a traceback mid-run."""
-    if not str(device).startswith("cuda"):
-        if str(device) not in ("cpu", "mps") and not str(device).startswith("cpu"):
-            raise UsageError(f"--device {device!r}: expected cpu, cuda or cuda:N")
-        return
-    need_torch(f"--device {device}")
-    import torch
+    from reidmot.devices import check_device as check
 
-    if not torch.cuda.is_available():
-        raise UsageError(f"--device {device}: no CUDA GPU is available (torch {torch.__version__}); use --device cpu")
-    idx = str(device).split(":", 1)[1] if ":" in str(device) else "0"
-    if not idx.isdigit() or int(idx) >= torch.cuda.device_count():
-        raise UsageError(f"--device {device}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    if str(device).startswith("cuda"):
+        need_torch(f"--device {device}")  # with the install hint
+    try:
+        check(device, "--device")
+    except ValueError as err:
+        raise UsageError(str(err)) from None
 
 
 def check_weights(path, what: str = "weights") -> None:
@@ -92,3 +105,21 @@ def check_weights(path, what: str = "weights") -> None:
         first = (text.strip().splitlines() or [""])[0]
         raise UsageError(f"{p}: not a readable torch {what} file (corrupt or truncated?): "
                          f"{type(err).__name__}: {first}") from None
+
+
+@contextmanager
+def rerun_recording(path, app_id: str):
+    """``--rerun FILE.rrd`` around a run: yields the :class:`~reidmot.viz.rerun_log.RerunLogger` (``None`` without
+    ``path``); a run that raises drops the partial recording, a run that ends moves it into place and prints it."""
+    if not path:
+        yield None
+        return
+    from reidmot.viz import rerun_logger
+
+    rec = rerun_logger(path, app_id=app_id)
+    try:
+        yield rec
+    except BaseException:
+        rec.abort()
+        raise
+    print(f"rerun recording: {rec.close()}")

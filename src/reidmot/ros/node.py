@@ -38,6 +38,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from visualization_msgs.msg import MarkerArray
 
+from reidmot.devices import check_device
 from reidmot.ros import messages as M
 from reidmot.ros.markers import MarkerBuilder
 from reidmot.ros.sync import FrameSync
@@ -145,6 +146,8 @@ class TrackerNode(Node):
                                                  calibration=p("reid_calibration").value or None,
                                                  device=str(p("device").value),
                                                  allow_untrained=bool(p("allow_untrained").value))
+            if self.appearance.backend != "onnx" and self.appearance.model not in ("color_histogram", "colorhist"):
+                check_device(self.appearance.device, "parameter device")  # no GPU: one line, not a torch traceback
             check_trained(self.appearance.model, self.appearance.weights, self.appearance.allow_untrained)
             self.embedder = EmbedderFactory(self.appearance).get()
         from reidmot.online.appearance import resolve_emb_threshold
@@ -158,6 +161,7 @@ class TrackerNode(Node):
         if lidar_topic is not None:
             from reidmot.detection.detector import PointPillarsDetector
 
+            check_device(p("device").value, "parameter device")
             self.detector = PointPillarsDetector(checkpoint=p("checkpoint").value or None, classes=self.classes,
                                                  device=str(p("device").value),
                                                  score_format="logit", backend=p("detector_backend").value,
