@@ -110,3 +110,37 @@ def test_cli_track_with_reid_model(dataset, tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     assert "embed" in text and "COMBINED" in text
+
+
+def test_multiclass_run_embeds_only_classes_with_appearance(dataset, tmp_path):
+    """Review fix: in a Car + Pedestrian run (appearance off for cars) car crops are neither cut nor embedded,
+    so the embedder sees exactly the crops of the pedestrian-only run, and the cache keeps the two apart."""
+    root, det = dataset
+    lines = (det / "0000.txt").read_text().splitlines()
+    cars = [",".join([p[0], "2"] + p[2:]) for p in (ln.split(",") for ln in lines)]  # same boxes, labelled Car
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    (mixed / "0000.txt").write_text("\n".join(lines + cars) + "\n")
+    cfg = get_preset("paper").replace(association="two_step", min_hits=1)
+    assert not cfg.for_class("Car").uses_appearance and cfg.for_class("Pedestrian").uses_appearance
+    ped = CountingEmbedder()
+    track_run(RunSettings(kitti_root=str(root), detections=str(det), split="0000"), cfg, tmp_path / "p",
+              frame_hook_factory=appearance_hook_factory(AppearanceSettings(model="color_histogram"), embedder=ped),
+              progress=False)
+    both = CountingEmbedder()
+    app = AppearanceSettings(model="color_histogram", cache_dir=str(tmp_path / "cache"))
+    timing = track_run(RunSettings(kitti_root=str(root), detections=str(mixed), split="0000",
+                                   classes=("Car", "Pedestrian")), cfg, tmp_path / "m",
+                       frame_hook_factory=appearance_hook_factory(app, embedder=both), progress=False)
+    assert ped.crops > 50 and both.crops == ped.crops and both.calls == ped.calls
+    info = timing["sequences"]["0000"]["appearance"]
+    assert info["crops_embedded"] == ped.crops and info["crops_skipped"] == 0
+    # the embedded classes are part of the cache key: an all-classes embedding is never served for a subset
+    from reidmot.online.appearance import cache_key
+    from reidmot.online.run import check_inputs, sequence_lengths
+
+    kitti = KittiTracking(root)
+    ms = RunSettings(kitti_root=str(root), detections=str(mixed), split="0000", classes=("Car", "Pedestrian"))
+    dets = check_inputs(ms, cfg, kitti, sequence_lengths(kitti, "0000")).detections["0000"]
+    seq = kitti.sequence("0000")
+    assert cache_key(app, seq, dets, 30) != cache_key(app, seq, dets, 30, embed_labels=("Pedestrian",))

@@ -207,3 +207,22 @@ def test_embedding_keeps_the_score_scale_of_unscored_detections(dataset):
     with pytest.raises(ValueError, match="detections without scores"):
         pipe.step(SensorFrame(stamp=0.0, detections=unscored, image=img))
     assert pipe.tracker.frame_count == 1  # the embedder ran, then the tracker refused
+
+
+def test_multiclass_pipeline_embeds_only_classes_with_appearance(dataset):
+    """Review fix: Pipeline(classes=("Car", "Pedestrian")) cut and embedded car crops too (appearance is off for
+    cars), then the multi-class tracker dropped them: wasted embedder time on the hot path."""
+    from reidmot.data.detections import Detections3D
+
+    root, det = dataset
+    cfg = get_preset("paper").replace(association="two_step", min_hits=1)
+    calib = KittiTracking(root).sequence("0000").calibration()
+    _, d, img = next(iter(_stream(root, det, 1)))
+    n = len(d)
+    both = Detections3D(np.concatenate([d.boxes, d.boxes]), np.concatenate([d.scores, d.scores]),
+                        np.array(["Pedestrian"] * n + ["Car"] * n, dtype=object))
+    emb = CountingEmbedder()
+    pipe = Pipeline(cfg, calib=calib, embedder=emb, classes=("Car", "Pedestrian"))
+    pipe.step(SensorFrame(stamp=0.0, detections=both, image=img))
+    assert n >= 2 and emb.crops == n and emb.calls == 1
+    assert pipe.info["crops_embedded"] == n and pipe.info["crops_skipped"] == 0

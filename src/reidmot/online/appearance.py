@@ -89,10 +89,13 @@ def cut_detection_crops(image: np.ndarray, boxes2d: np.ndarray, valid: np.ndarra
     return crop_boxes(image, boxes2d[used]), used
 
 
-def embed_frame(embedder, image: np.ndarray, boxes: np.ndarray, P2: np.ndarray, settings: AppearanceSettings):
+def embed_frame(embedder, image: np.ndarray, boxes: np.ndarray, P2: np.ndarray, settings: AppearanceSettings,
+                wanted: np.ndarray | None = None):
     """The appearance branch of one frame, shared by the KITTI runner and the streaming pipeline: project the
     3D ``boxes`` through ``P2``, clip, cut at ``settings.crop_aspect``, skip crops under ``min_crop_height ×
-    min_crop_width`` and embed the rest in **one** ``embedder.embed`` call.
+    min_crop_width`` and embed the rest in **one** ``embedder.embed`` call. ``wanted`` (a boolean mask,
+    ``None``: all) limits cutting and embedding to those detections (e.g. the classes whose appearance is on);
+    the others get NaN rows and do not count as embedded.
 
     Returns ``(rows, used, crop_seconds, embed_seconds)``: ``rows`` ``(n, d)`` float32 with NaN rows for the
     skipped detections (``None`` when no crop was embedded), ``used`` the mask of embedded detections.
@@ -100,6 +103,8 @@ def embed_frame(embedder, image: np.ndarray, boxes: np.ndarray, P2: np.ndarray, 
     t0 = time.perf_counter()
     h, w = image.shape[:2]
     boxes2d, valid = project_boxes_to_image(boxes, P2, (w, h))
+    if wanted is not None:
+        valid = valid & np.asarray(wanted, dtype=bool)
     if settings.crop_aspect is not None and valid.any():
         boxes2d[valid] = normalize_aspect(boxes2d[valid], settings.crop_aspect)
     crops, used = cut_detection_crops(image, boxes2d, valid, settings.min_crop_height, settings.min_crop_width)
@@ -148,10 +153,12 @@ def _file_digest(path) -> str:
     return h.hexdigest()
 
 
-def cache_key(settings: AppearanceSettings, seq: Sequence, detections: SequenceDetections, num_frames: int) -> str:
-    """Content hash of everything the embeddings depend on."""
+def cache_key(settings: AppearanceSettings, seq: Sequence, detections: SequenceDetections, num_frames: int,
+              embed_labels=None) -> str:
+    """Content hash of everything the embeddings depend on (``embed_labels``: the classes embedded, ``None``: all)."""
     h = hashlib.sha256()
     h.update(json.dumps({
+        **({} if embed_labels is None else {"labels": sorted(map(str, embed_labels))}),
         "model": settings.model, "weights": _file_digest(settings.weights), "dim": settings.embedding_dim,
         "model_file": _file_digest(settings.model) if str(settings.model).endswith((".pt", ".pth", ".onnx")) else "",
         "backend": settings.backend, "min_h": settings.min_crop_height, "min_w": settings.min_crop_width,
@@ -189,9 +196,11 @@ class AppearanceHook:
 
 def compute_sequence_embeddings(
     embedder, seq: Sequence, detections: SequenceDetections, num_frames: int,
-    settings: AppearanceSettings, progress: bool = False,
+    settings: AppearanceSettings, progress: bool = False, embed_labels=None,
 ):
-    """Embed every detection of a sequence. Returns (embeddings by frame, stage seconds, info)."""
+    """Embed every detection of a sequence (only those labelled one of ``embed_labels`` when given; the others
+    get NaN rows, never cut or embedded). Returns (embeddings by frame, stage seconds, info)."""
+    wanted_labels = None if embed_labels is None else [str(c) for c in embed_labels]
     calib = seq.calibration()
     out: dict[int, np.ndarray] = {}
     t_crop = t_emb = 0.0
@@ -205,7 +214,8 @@ def compute_sequence_embeddings(
         frames = tqdm(frames, desc=f"embed {seq.name}", unit="frame", leave=False, disable=None)
     for f in frames:
         dets = detections[f]
-        if len(dets) == 0:
+        wanted = None if wanted_labels is None else np.isin(dets.labels.astype(str), wanted_labels)
+        if len(dets) == 0 or (wanted is not None and not wanted.any()):
             continue
         t0 = time.perf_counter()
         image = _read_image(seq.image_path(f), unreadable)
@@ -213,10 +223,10 @@ def compute_sequence_embeddings(
             missing += 1
             continue
         t_read = time.perf_counter() - t0  # reading the image counts as projection/cropping here
-        rows, used, crop_s, emb_s = embed_frame(embedder, image, dets.boxes, calib.P2, settings)
+        rows, used, crop_s, emb_s = embed_frame(embedder, image, dets.boxes, calib.P2, settings, wanted)
         t_crop += t_read + crop_s
         t_emb += emb_s
-        skipped += int(len(dets) - used.sum())
+        skipped += int((len(dets) if wanted is None else wanted.sum()) - used.sum())
         embedded += int(used.sum())
         if rows is not None:
             dim = rows.shape[1]
@@ -295,17 +305,18 @@ def appearance_hook_factory(settings: AppearanceSettings, run_settings=None, emb
         refuse_untrained_embedder(embedder, settings)
     factory = EmbedderFactory(settings)
 
-    def make(seq: Sequence, detections: SequenceDetections, num_frames: int) -> AppearanceHook:
+    def make(seq: Sequence, detections: SequenceDetections, num_frames: int, embed_labels=None) -> AppearanceHook:
         cache_path = None
         if settings.cache_dir:
-            key = cache_key(settings, seq, detections, num_frames)
+            key = cache_key(settings, seq, detections, num_frames, embed_labels)
             cache_path = Path(settings.cache_dir) / f"{seq.name}-{key}.npz"
             if cache_path.is_file():
                 emb, st, info = _load_cache(cache_path)
                 info = dict(info, cached=True)
                 return AppearanceHook(emb, {k: v for k, v in st.items()}, info)
         emb_obj = embedder if embedder is not None else factory.get()
-        emb, st, info = compute_sequence_embeddings(emb_obj, seq, detections, num_frames, settings)
+        emb, st, info = compute_sequence_embeddings(emb_obj, seq, detections, num_frames, settings,
+                                                    embed_labels=embed_labels)
         if cache_path is not None:
             _save_cache(cache_path, emb, st, info)
         return AppearanceHook(emb, st, dict(info, cached=False))

@@ -142,6 +142,9 @@ class Pipeline:
             self.config = resolve_emb_threshold(self.config, None, self.embedder)
         if self.image_size is None and self.calib is not None and needs_projection(self.config, self.classes):
             self.image_size = (1242, 375)
+        from reidmot.tracking.multiclass import appearance_classes
+
+        self._embed_labels = appearance_classes(self.config, self.classes)  # None: every detection is embedded
         self.tracker = None
         self._last_stamp: float | None = None
         self._warned: set[str] = set()
@@ -283,11 +286,13 @@ class Pipeline:
     def _embed(self, image: np.ndarray, dets: Detections3D, lat: dict) -> Detections3D:
         from reidmot.online.appearance import attach_embeddings, embed_frame
 
-        rows, used, crop_s, emb_s = embed_frame(self.embedder, image, dets.boxes, self.calib.P2, self.appearance)
+        wanted = None if self._embed_labels is None else np.isin(dets.labels.astype(str), self._embed_labels)
+        rows, used, crop_s, emb_s = embed_frame(self.embedder, image, dets.boxes, self.calib.P2, self.appearance,
+                                                wanted)
         lat["project_crop"] = crop_s
         lat["embed"] = emb_s
         self.info["crops_embedded"] += int(used.sum())
-        self.info["crops_skipped"] += int(len(dets) - used.sum())
+        self.info["crops_skipped"] += int((len(dets) if wanted is None else wanted.sum()) - used.sum())
         return dets if rows is None else attach_embeddings(dets, rows)
 
     def latency_summary(self) -> dict:

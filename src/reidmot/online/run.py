@@ -47,7 +47,7 @@ from reidmot.data.results import (
 )
 from reidmot.log import WarnOnce, get_logger
 from reidmot.tracking.config import TrackerConfig
-from reidmot.tracking.multiclass import needs_projection, uses_appearance, uses_ego_motion
+from reidmot.tracking.multiclass import appearance_classes, needs_projection, uses_appearance, uses_ego_motion
 
 #: seconds between KITTI (and simulated) frames: 10 Hz
 FRAME_PERIOD = 0.1
@@ -488,7 +488,11 @@ def track_run(
         else:
             dets = checked.detections[name]
         poses = checked.poses.get(name) if uses_ego_motion(config, classes) else None
-        hook = frame_hook_factory(seq, dets, n) if frame_hook_factory is not None else None
+        hook = None
+        if frame_hook_factory is not None:  # only the classes whose appearance is on are cut and embedded
+            embed_labels = appearance_classes(config, classes)
+            hook = (frame_hook_factory(seq, dets, n) if embed_labels is None
+                    else frame_hook_factory(seq, dets, n, embed_labels=embed_labels))
         observer = frame_observer_factory(seq) if frame_observer_factory is not None else None
         res = track_sequence(seq, dets, config, n, poses=poses, frame_hook=hook, progress=progress,
                              frame_observer=observer, classes=classes)

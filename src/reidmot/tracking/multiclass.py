@@ -136,3 +136,13 @@ def uses_ego_motion(config: TrackerConfig, classes: Iterable[str] | None) -> boo
     """Whether any class's settings compensate ego-motion (and so want poses)."""
     cfgs = [config] if classes is None else [config.for_class(c) for c in classes]
     return any(c.ego_motion for c in cfgs)
+
+
+def appearance_classes(config: TrackerConfig, classes: Iterable[str] | None) -> tuple[str, ...] | None:
+    """The classes whose settings use appearance, when only some of several do (their detections alone need
+    crops and embeddings); ``None`` when every detection's embedding may be used (one class, or all on)."""
+    if classes is None:
+        return None
+    classes = tuple(classes)
+    on = tuple(c for c in classes if config.for_class(c).uses_appearance)
+    return None if len(on) == len(classes) else on
