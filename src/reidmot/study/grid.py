@@ -15,6 +15,7 @@ from reidmot.data.atomic import atomic_write_csv, atomic_write_json, atomic_writ
 from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory, resolve_emb_threshold
 from reidmot.online.run import RunSettings, evaluate_run, track_run
 from reidmot.tracking.config import TrackerConfig
+from reidmot.tracking.multiclass import uses_appearance
 
 TABLE_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
 #: what the time column measures: detections come from files, so the detector is NOT included (the paper's
@@ -56,7 +57,8 @@ def run_grid(rows: list[GridRow], settings: RunSettings, out_dir, appearance: Ap
         resolve_emb_threshold(row.config, appearance, embedder)
     for i, row in enumerate(rows):
         run_dir = out / f"{i:02d}_{row.config.name}"
-        hook = hook_factory if (row.config.uses_appearance and hook_factory is not None) else None
+        # per class (a class override may turn appearance on where the base fields say giou)
+        hook = hook_factory if (hook_factory is not None and uses_appearance(row.config, settings.classes)) else None
         config = resolve_emb_threshold(row.config, appearance, embedder)  # emb_threshold: auto -> calibrated
         timing = track_run(settings, config, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
         m = evaluate_run(run_dir, settings.kitti_root, settings.split)["pedestrian"]["COMBINED"]

@@ -11,6 +11,7 @@ import numpy as np
 from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory, resolve_emb_threshold
 from reidmot.online.run import RunSettings, evaluate_run, track_run
 from reidmot.tracking.config import TrackerConfig
+from reidmot.tracking.multiclass import uses_appearance
 
 PER_SEQUENCE_KEYS = ("HOTA", "AssA", "IDSW", "IDF1", "MOTA")
 
@@ -34,14 +35,16 @@ def per_sequence_metrics(datasets: dict[str, RunSettings], configs: dict[str, Tr
     resolved from ``appearance``'s calibration for every configuration before the first run (or refused)."""
     out = Path(out_dir)
     hooks = {name: appearance_hook_factory(appearance, s) for name, s in datasets.items()} if appearance else {}
-    configs = {label: resolve_emb_threshold(cfg, appearance) if cfg.uses_appearance else cfg
+    # a class override may turn appearance on (or off) where the base fields say otherwise: ask every class
+    configs = {label: resolve_emb_threshold(cfg, appearance)
+               if any(uses_appearance(cfg, s.classes) for s in datasets.values()) else cfg
                for label, cfg in configs.items()}
     result: dict[str, dict[str, dict]] = {}
     for label, cfg in configs.items():
         per_seq = result.setdefault(label, {})
         for name, settings in datasets.items():
             run_dir = out / name / label
-            hook = hooks.get(name) if cfg.uses_appearance else None
+            hook = hooks.get(name) if uses_appearance(cfg, settings.classes) else None
             track_run(settings, cfg, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
             metrics = evaluate_run(run_dir, settings.kitti_root, settings.split)["pedestrian"]
             for seq, m in metrics.items():

@@ -1,0 +1,41 @@
+"""Review fix: the paired-comparison and grid runners decide per class whether a row needs embeddings.
+
+A row whose base fields say ``giou`` but whose Pedestrian override says ``two_step`` is an appearance row for a
+pedestrian run; both runners looked at the base fields only, so it ran without embeddings (geometry alone),
+silently, and its numbers were reported as the appearance row's."""
+
+from __future__ import annotations
+
+from helpers_synth import make_dataset
+from test_appearance_pipeline import paint_images
+
+from reidmot.online.appearance import AppearanceSettings
+from reidmot.online.run import RunSettings
+from reidmot.study.grid import GridRow, run_grid
+from reidmot.study.paired import per_sequence_metrics
+from reidmot.tracking.config import get_preset
+
+
+def _setup(tmp_path):
+    root, det = make_dataset(tmp_path / "kitti", frames=20, people=3, seed=3, miss=0.0)
+    paint_images(root, frames=20)
+    cfg = get_preset("paper").replace(association="giou", min_hits=1, name="ped_two_step") \
+        .with_class_override("Pedestrian", association="two_step")
+    assert not cfg.uses_appearance and cfg.for_class("Pedestrian").uses_appearance
+    return RunSettings(kitti_root=str(root), detections=str(det), split="0000"), cfg
+
+
+def test_paired_runner_embeds_for_a_class_override_with_appearance(tmp_path):
+    settings, cfg = _setup(tmp_path)
+    cache = tmp_path / "cache"
+    per_sequence_metrics({"synth": settings}, {"row": cfg}, tmp_path / "out",
+                         AppearanceSettings(model="color_histogram", cache_dir=str(cache)), log=lambda s: None)
+    assert len(list(cache.glob("0000-*.npz"))) == 1  # the embeddings were computed (and cached) for the row
+
+
+def test_grid_runner_embeds_for_a_class_override_with_appearance(tmp_path):
+    settings, cfg = _setup(tmp_path)
+    cache = tmp_path / "cache"
+    res = run_grid([GridRow("row", cfg)], settings, tmp_path / "out",
+                   AppearanceSettings(model="color_histogram", cache_dir=str(cache)), log=lambda s: None)
+    assert len(res) == 1 and len(list(cache.glob("0000-*.npz"))) == 1
