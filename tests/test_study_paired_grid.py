@@ -39,3 +39,15 @@ def test_grid_runner_embeds_for_a_class_override_with_appearance(tmp_path):
     res = run_grid([GridRow("row", cfg)], settings, tmp_path / "out",
                    AppearanceSettings(model="color_histogram", cache_dir=str(cache)), log=lambda s: None)
     assert len(res) == 1 and len(list(cache.glob("0000-*.npz"))) == 1
+
+
+def test_paired_difference_refuses_unpaired_values():
+    """Review fix: one baseline value against three others broadcast to a 'paired' mean of 3 pairs."""
+    import pytest
+
+    from reidmot.study.paired import paired_difference
+
+    with pytest.raises(ValueError, match="1 baseline values but 3 paired values"):
+        paired_difference([1.0], [2.0, 3.0, 4.0])
+    d = paired_difference([1.0, 2.0, 4.0], [2.0, 4.0, 5.0])
+    assert d["n"] == 3 and d["mean"] == 4.0 / 3.0 and d["lo"] < d["mean"] < d["hi"]

@@ -20,7 +20,10 @@ def paired_difference(a, b, confidence: float = 0.95) -> dict:
     """Mean of ``b − a`` over paired values with a Student-t interval; ``n`` pairs."""
     from scipy import stats
 
-    d = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
+    a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    if a.shape != b.shape:  # NumPy would broadcast one value against all of the others: a wrong mean, silently
+        raise ValueError(f"paired_difference: {len(a)} baseline values but {len(b)} paired values")
+    d = b - a
     n = len(d)
     mean = float(d.mean()) if n else math.nan
     if n < 2:
