@@ -53,25 +53,30 @@ def geometry_affinity(det_boxes: np.ndarray, trk_boxes: np.ndarray, metric: str)
     raise ValueError(f"unknown geometry metric {metric!r}")
 
 
-def _greedy_pairs(cost: np.ndarray, max_cost: float | None = None) -> list[tuple[int, int]]:
+def _greedy_pairs(cost: np.ndarray, max_cost: float | None = None,
+                  feasible: np.ndarray | None = None) -> list[tuple[int, int]]:
     """AB3DMOT's greedy pass as a list of ``(det, trk)``: visit pairs by increasing cost (stable,
     row-major on ties), take a pair if both ends are free; stop once ``min(n_det, n_trk)`` are taken.
 
     With ``max_cost``, only the pairs with ``cost <= max_cost`` are visited (and returned). Those
     are the pairs the greedy pass would take and the threshold would keep: every other pair comes
     after all of them in the visiting order, so it can neither take an end from them nor survive
-    the threshold.
+    the threshold. With ``feasible`` (a boolean mask like ``cost``), only those pairs are visited
+    (:func:`solve_gated`).
     """
     n_det, n_trk = cost.shape
     det_used = [False] * n_det
     trk_used = [False] * n_trk
     pairs = []
     limit = min(n_det, n_trk)
-    if max_cost is None:
+    if max_cost is None and feasible is None:
         order = np.argsort(cost, axis=None, kind="stable")
     else:
         flat = cost.ravel()
-        order = np.flatnonzero(flat <= max_cost)
+        visit = np.ones(flat.shape, dtype=bool) if feasible is None else np.asarray(feasible, dtype=bool).ravel()
+        if max_cost is not None:
+            visit &= flat <= max_cost
+        order = np.flatnonzero(visit)
         order = order[np.argsort(flat[order], kind="stable")]
     for index in order.tolist():
         d, t = divmod(index, n_trk)
@@ -146,18 +151,8 @@ def solve_gated(cost: np.ndarray, feasible: np.ndarray, matcher: str) -> Matches
     sub_ok = feasible[np.ix_(rows, cols)]
     sub = cost[np.ix_(rows, cols)]
     if matcher == "greedy":
-        flat = sub.ravel()
-        order = np.flatnonzero(sub_ok.ravel())
-        order = order[np.argsort(flat[order], kind="stable")]
-        det_used, trk_used, found = set(), set(), []
-        for index in order.tolist():
-            d, t = divmod(index, len(cols))
-            if d not in det_used and t not in trk_used:
-                det_used.add(d)
-                trk_used.add(t)
-                found.append((d, t))
-        r = np.array([d for d, _ in found], dtype=np.int64)
-        c = np.array([t for _, t in found], dtype=np.int64)
+        found = np.array(_greedy_pairs(sub, feasible=sub_ok), dtype=np.int64).reshape(-1, 2)
+        r, c = found[:, 0], found[:, 1]
     else:
         lo, hi = sub[sub_ok].min(), sub[sub_ok].max()
         big = (hi - lo + 1.0) * (min(sub.shape) + 1)
