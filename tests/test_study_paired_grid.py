@@ -51,3 +51,29 @@ def test_paired_difference_refuses_unpaired_values():
         paired_difference([1.0], [2.0, 3.0, 4.0])
     d = paired_difference([1.0, 2.0, 4.0], [2.0, 4.0, 5.0])
     assert d["n"] == 3 and d["mean"] == 4.0 / 3.0 and d["lo"] < d["mean"] < d["hi"]
+
+
+class _CalibratedCounting:
+    """color-histogram embedder whose calibration record counts how often it is read."""
+
+    def __init__(self):
+        from reidmot.reid.embedder import ColorHistogramEmbedder
+
+        self.inner, self.reads = ColorHistogramEmbedder(), 0
+
+    @property
+    def calibration(self):
+        self.reads += 1
+        return {"threshold": 0.5}
+
+    def embed(self, crops):
+        return self.inner.embed(crops)
+
+
+def test_grid_resolves_an_auto_threshold_once_per_row(tmp_path):
+    """Review fix: run_grid resolved 'auto' twice per row (a check loop, then again before each run)."""
+    settings, cfg = _setup(tmp_path)
+    emb = _CalibratedCounting()
+    res = run_grid([GridRow("row", cfg.replace(emb_threshold="auto"))], settings, tmp_path / "out",
+                   AppearanceSettings(model="color_histogram"), embedder=emb, log=lambda s: None)
+    assert len(res) == 1 and emb.reads == 1

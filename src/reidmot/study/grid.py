@@ -53,13 +53,12 @@ def run_grid(rows: list[GridRow], settings: RunSettings, out_dir, appearance: Ap
     out = Path(out_dir)
     results = []
     hook_factory = appearance_hook_factory(appearance, settings, embedder=embedder) if appearance else None
-    for row in rows:  # an unresolvable 'auto' threshold fails before the first run
-        resolve_emb_threshold(row.config, appearance, embedder)
-    for i, row in enumerate(rows):
+    # emb_threshold: auto -> calibrated, once per row; an unresolvable 'auto' fails before the first run
+    configs = [resolve_emb_threshold(row.config, appearance, embedder) for row in rows]
+    for i, (row, config) in enumerate(zip(rows, configs, strict=True)):
         run_dir = out / f"{i:02d}_{row.config.name}"
         # per class (a class override may turn appearance on where the base fields say giou)
-        hook = hook_factory if (hook_factory is not None and uses_appearance(row.config, settings.classes)) else None
-        config = resolve_emb_threshold(row.config, appearance, embedder)  # emb_threshold: auto -> calibrated
+        hook = hook_factory if (hook_factory is not None and uses_appearance(config, settings.classes)) else None
         timing = track_run(settings, config, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
         m = evaluate_run(run_dir, settings.kitti_root, settings.split)["pedestrian"]["COMBINED"]
         rec = {"label": row.label, **{k: m[k] for k in TABLE_KEYS}, "time_ms": timing["total_ms_per_frame"],
