@@ -19,6 +19,7 @@ from reidmot.data.kitti import KittiTracking
 from reidmot.data.results import write_tracking_results
 from reidmot.online.run import RunSettings, check_inputs, sequence_lengths, track_sequence
 from reidmot.tracking.config import TrackerConfig
+from reidmot.tracking.multiclass import uses_ego_motion
 
 TUNABLE = ("output_min_score", "birth_min_score", "post_min_mean_score")
 _QUANTILES = (0.2, 0.4, 0.6, 0.7, 0.8, 0.85, 0.9, 0.925, 0.95, 0.975)  # finer where the output threshold lies
@@ -72,13 +73,15 @@ def tune_thresholds(settings: RunSettings, config: TrackerConfig, out_dir, field
     cands = list(values) if values is not None else candidate_values(checked.detections)
     scores: dict = {}
     rows_md = [f"| {field} | {' | '.join(('HOTA', 'AssA', 'IDSW', 'IDF1'))} |", "|---|---|---|---|---|"]
+    classes = tuple(settings.classes) if settings.classes else None  # as track_run: each class its own settings
     for i, value in enumerate(cands):
         cfg = config.replace(**{field: value})
         run_dir = out / "runs" / f"{i:02d}"
         for name, n in lengths.items():
             seq = kitti.sequence(name)
-            poses = checked.poses.get(name) if cfg.ego_motion else None
-            res = track_sequence(seq, checked.detections[name], cfg, n, poses=poses, progress=progress)
+            poses = checked.poses.get(name) if uses_ego_motion(cfg, classes) else None
+            res = track_sequence(seq, checked.detections[name], cfg, n, poses=poses, progress=progress,
+                                 classes=classes)
             write_tracking_results(run_dir / "data" / f"{name}.txt", res.rows)
         m = evaluate_kitti(run_dir / "data", kitti.split_root / "label_02", lengths)["pedestrian"]["COMBINED"]
         scores[value] = m[metric]
