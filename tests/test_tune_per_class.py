@@ -21,3 +21,16 @@ def test_tune_scores_the_tracker_that_run_uses(tmp_path):
     assert res["best_metric"] == run_hota
     base = tune_thresholds(settings, get_preset("ab3dmot"), tmp_path / "tune_base", values=[None], evaluated_split=None)
     assert base["best_metric"] > run_hota  # the override matters: the test tells the two trackers apart
+
+
+def test_tune_refuses_a_field_a_tracked_class_overrides(tmp_path):
+    """Every candidate replaces the base field; a Pedestrian override of that field would win over all of them
+    (the same score for every candidate, a 'best' value that changes nothing)."""
+    import pytest
+
+    root, det = make_dataset(tmp_path / "kitti", frames=5, people=1, seed=2)
+    settings = RunSettings(kitti_root=str(root), detections=str(det), split="0000")
+    cfg = get_preset("ab3dmot").with_class_override("Pedestrian", output_min_score=1.0)
+    with pytest.raises(ValueError, match="cannot tune output_min_score: class.*Pedestrian"):
+        tune_thresholds(settings, cfg, tmp_path / "tune", values=[None, 2.0], evaluated_split=None)
+    assert not (tmp_path / "tune").exists()

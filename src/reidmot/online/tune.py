@@ -58,6 +58,10 @@ def tune_thresholds(settings: RunSettings, config: TrackerConfig, out_dir, field
         raise ValueError(f"cannot tune {field!r}: expected one of {', '.join(TUNABLE)}")
     if metric not in METRIC_KEYS:
         raise ValueError(f"--metric {metric!r}: expected one of {', '.join(METRIC_KEYS)}")
+    shadowed = [c for c in (settings.classes or ()) if field in config.per_class.get(c, {})]
+    if shadowed:  # the candidates replace the base field: a class's own value would win, every score the same
+        raise ValueError(f"cannot tune {field}: class(es) {', '.join(shadowed)} set their own value in per_class "
+                         f"of TrackerConfig {config.name!r}, which would override every candidate")
     out = Path(out_dir)
     kitti = KittiTracking(settings.kitti_root)
     lengths = sequence_lengths(kitti, settings.split)
