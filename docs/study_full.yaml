@@ -1,27 +1,34 @@
 # The full multi-seed study of issue 11 (docs/study.md):
 #   reidmot study simulated --config docs/study_full.yaml --out results/study-full --workers 2 [--backend ray]
-# 4 scenarios × 10 held-out seeds × 46 rows (geometry + 3 associations × 5 memories × 3 models).
-# The ReID networks are trained on crops of OTHER seeds (200–204, every scenario: 20 sequences), with 20 % of
-# the training identities held out as the validation query/gallery that picks the best epoch.
+# 4 scenarios × 10 held-out test seeds × 46 rows (geometry + 3 associations × 5 memories × 3 models).
+# Every appearance row uses its model's calibrated threshold (emb_threshold: auto, 1 % false-match rate):
+# the trained networks are calibrated on their training seeds' held-out identities, the colour histogram on
+# crops of the same training seeds. The ReID networks are trained on crops of OTHER seeds (200–202, every
+# scenario: 12 sequences, ≈ 210 identities): 20 % of those identities are held out (calibration and the final
+# check), 10 % of the rest pick the best epoch; the test seeds are never seen before their cells run.
 name: full
 frames: 150
 scenarios: [crossing, crowd, long_occlusion, robot_moving]
 seeds: [100, 101, 102, 103, 104, 105, 106, 107, 108, 109]
 preset: paper
-tracker: {}   # tracker fields set on every row on top of the preset (issue 10: gates, emb_threshold: auto)
+tracker: {emb_threshold: auto}   # tracker fields set on every row on top of the preset
 associations: [giou, emb, wsum, two_step]
 memories: [cma, ema, window]
 windows: [1, 10, 50]
 models:
-  - {label: hist, model: color_histogram}
+  - label: hist
+    model: color_histogram
+    calibrate: {scenarios: [crossing, crowd, long_occlusion, robot_moving], seeds: [200, 201, 202], frames: 150}
   - label: r18-paper
     model: resnet18
     dim: 128
-    train: {scenarios: [crossing, crowd, long_occlusion, robot_moving], seeds: [200, 201, 202, 203, 204],
-            frames: 150, epochs: 30, recipe: paper, input_size: [128, 64]}
+    # the paper's recipe (AdamW 1e-3, margin 1, warm-up + plateau), shortened to a CPU budget
+    train: {scenarios: [crossing, crowd, long_occlusion, robot_moving], seeds: [200, 201, 202], frames: 150,
+            epochs: 10, recipe: paper, input_size: [64, 32], warmup_epochs: 2, plateau_patience: 3}
   - label: r18-strong
     model: resnet18
     dim: 128
-    train: {scenarios: [crossing, crowd, long_occlusion, robot_moving], seeds: [200, 201, 202, 203, 204],
-            frames: 150, epochs: 30, recipe: strong_baseline, input_size: [128, 64]}
+    # Luo et al.'s strong baseline (Adam 3.5e-4, margin 0.3, label smoothing, step decay), same budget
+    train: {scenarios: [crossing, crowd, long_occlusion, robot_moving], seeds: [200, 201, 202], frames: 150,
+            epochs: 10, recipe: strong_baseline, input_size: [64, 32], warmup_epochs: 2, milestones: [6, 8]}
 bootstrap: {resamples: 10000, seed: 0}

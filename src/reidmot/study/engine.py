@@ -32,6 +32,7 @@ class Task:
     fn: Callable[[dict], dict]
     spec: dict
     deps: tuple[str, ...] = field(default_factory=tuple)
+    priority: int = 0  # among ready tasks, higher first (e.g. the trainings every appearance cell waits for)
 
 
 class _InlineBackend:
@@ -132,7 +133,9 @@ def run_tasks(tasks: list[Task], backend: str = "local", workers: int = 1, addre
     """Run ``tasks`` respecting their dependencies; returns ``{task name: result}``.
 
     A dependency that names no task in the list counts as already finished (its result file exists).
-    ``already_done`` tasks (skipped by the caller) start the progress bar's count.
+    ``already_done`` tasks (skipped by the caller) start the progress bar's count. At most ``workers`` tasks are
+    in flight; each free slot takes the ready task of highest ``priority`` (then by name), so a long chain (the
+    simulations a training needs, the training, its cells) is not queued behind hundreds of short cells.
     """
     by_name = {t.name: t for t in tasks}
     if len(by_name) != len(tasks):
@@ -145,11 +148,12 @@ def run_tasks(tasks: list[Task], backend: str = "local", workers: int = 1, addre
 
         bar = tqdm(total=len(tasks) + already_done, initial=already_done, desc=desc, unit="task", disable=None)
     be = make_backend(backend, workers, address) if tasks else None
+    slots = max(1, workers)
     in_flight: dict = {}
     try:
         while pending or in_flight:
-            ready = sorted(n for n, deps in pending.items() if not deps)
-            for name in ready:
+            ready = sorted((n for n, deps in pending.items() if not deps), key=lambda n: (-by_name[n].priority, n))
+            for name in ready[:max(0, slots - len(in_flight))]:
                 del pending[name]
                 in_flight[be.submit(by_name[name])] = name
             if not in_flight:

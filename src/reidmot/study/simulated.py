@@ -31,23 +31,54 @@ def simulate_sequences(root: Path, scenario: str, frames: int, seeds, images=Tru
 def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model: str = "resnet18",
                             embedding_dim: int = 128, epochs: int = 6, input_size=(128, 64),
                             recipe: str = "strong_baseline", extra_scenarios=(), progress: bool = True,
-                            warmup_epochs: int = 1, batch_size: int = 32) -> str:
-    """Simulate training sequences (``scenario`` and any ``extra_scenarios``, each with every seed), export
-    their crops (20 % of the identities held out as the validation query/gallery that picks the best epoch),
-    train with the ``recipe`` preset; returns the best checkpoint path."""
+                            warmup_epochs: int = 1, batch_size: int = 32, sim_roots=None, **train_overrides) -> str:
+    """Simulate training sequences (``scenario`` and any ``extra_scenarios``, each with every seed; or take the
+    already simulated ``sim_roots``), export their crops (20 % of the identities held out as the validation
+    query/gallery), train with the ``recipe`` preset; returns the best checkpoint path (the epoch picked on a
+    further 10 % of the training identities held out by :func:`reidmot.reid.training.train`)."""
     from reidmot.reid.training import TrainConfig, train
     from reidmot.sim import export_reid_crops
 
-    sim_root = out / "train_sim"
-    for j, sc in enumerate((scenario, *extra_scenarios)):
-        simulate_sequences(sim_root, sc, frames, seeds, images=True, first=j * len(seeds), progress=False)
+    if sim_roots is None:
+        sim_root = out / "train_sim"
+        for j, sc in enumerate((scenario, *extra_scenarios)):
+            simulate_sequences(sim_root, sc, frames, seeds, images=True, first=j * len(seeds), progress=False)
+        sim_roots = sim_root
+    else:
+        sim_roots = [Path(r) for r in sim_roots]
     crops = out / "train_crops"
-    export_reid_crops(sim_root, crops, test_fraction=0.2)
+    export_reid_crops(sim_roots, crops, test_fraction=0.2)
     cfg = TrainConfig.from_preset(recipe, data=str(crops), out_dir=str(out / "reid"), model=model,
                                   embedding_dim=embedding_dim, epochs=epochs, input_size=input_size,
-                                  warmup_epochs=warmup_epochs, batch_size=batch_size, device="cpu", progress=progress)
+                                  warmup_epochs=warmup_epochs, batch_size=batch_size, device="cpu", progress=progress,
+                                  **train_overrides)
     res = train(cfg)
     return res.get("best") or res["last"]
+
+
+def calibrate_on_crops(model: str, weights, dim, crops, output, false_match_rate: float | None = None,
+                       heldout_only: bool = True) -> dict:
+    """Calibrate ``model``'s similarity threshold on the crops of a Market-style folder ``crops`` and write the
+    record to ``output`` (JSON + PNG); returns it.
+
+    ``heldout_only``: only the query/gallery identities (those a training run held out: never a gradient step on
+    them); otherwise every identity of the folder (a model the study does not train).
+    """
+    from reidmot.data.market1501 import ReIDSample
+    from reidmot.reid.calibration import DEFAULT_FALSE_MATCH_RATE, calibrate_embedder, write_calibration
+    from reidmot.reid.datasets import load_reid_split
+    from reidmot.reid.embedder import build_embedder
+
+    split = load_reid_split(crops, "market")
+    samples = split.query + split.gallery
+    if not heldout_only and split.train:
+        off = max([x.pid for x in samples] + [0]) + 1  # training ids are relabelled 0..C-1: keep them apart
+        samples = samples + [ReIDSample(x.path, x.pid + off, x.camid) for x in split.train]
+    emb = build_embedder(model, weights=weights, embedding_dim=dim)
+    rec = calibrate_embedder(emb, samples, DEFAULT_FALSE_MATCH_RATE if false_match_rate is None else false_match_rate)
+    rec.update(data=str(crops), format="market", identities="held-out validation" if heldout_only else "all")
+    write_calibration(rec, model, weights, output=output)
+    return rec
 
 
 def run_simulated_study(out, scenario: str = "long_occlusion", frames: int = 150, test_seeds=(100, 101),
@@ -119,9 +150,11 @@ FULL_CONFIG: dict = {
     "bootstrap": {"resamples": 10000, "seed": 0},
 }
 
-_MODEL_KEYS = {"label", "model", "weights", "dim", "train"}
+_MODEL_KEYS = {"label", "model", "weights", "dim", "train", "calibrate"}
 _TRAIN_KEYS = {"scenarios", "seeds", "frames", "epochs", "recipe", "model", "dim", "input_size", "warmup_epochs",
-               "batch_size"}
+               "batch_size", "false_match_rate", *("plateau_patience", "milestones")}
+_TRAIN_OVERRIDES = ("plateau_patience", "milestones")  # TrainConfig fields passed through (a short schedule)
+_CALIBRATE_KEYS = {"scenarios", "seeds", "frames", "false_match_rate"}
 
 
 @dataclass(frozen=True)
@@ -132,7 +165,8 @@ class StudyModel:
     model: str
     weights: str | None = None
     dim: int | None = None
-    train: dict | None = None  # train on crops of other seeds first (see train_reid_on_simulator)
+    train: dict | None = None  # train on crops of other seeds first (see train_reid_on_simulator), then calibrate
+    calibrate: dict | None = None  # an untrained model: calibrate on crops of these other seeds (emb_threshold auto)
 
 
 @dataclass(frozen=True)
@@ -209,10 +243,32 @@ def load_study_config(path=None, quick: bool = False, overrides: dict | None = N
             overlap = set(m["train"].get("seeds", ())) & set(cfg["seeds"])
             if overlap:
                 raise bad(f"models[{i}].train.seeds", f"seeds {sorted(overlap)} are test seeds: train on other seeds")
+        if m.get("calibrate") is not None:
+            if m.get("train") is not None:
+                raise bad(f"models[{i}].calibrate", "a model the study trains is calibrated on its own held-out "
+                                                    "training identities: drop calibrate")
+            c = m["calibrate"]
+            if not isinstance(c, dict) or not c.get("seeds"):
+                raise bad(f"models[{i}].calibrate", "must be a mapping with seeds (and scenarios, frames)")
+            extra = sorted(set(c) - _CALIBRATE_KEYS)
+            if extra:
+                raise bad(f"models[{i}].calibrate", f"unknown key(s) {', '.join(extra)} "
+                                                    f"(known: {', '.join(sorted(_CALIBRATE_KEYS))})")
+            overlap = set(c["seeds"]) & set(cfg["seeds"])
+            if overlap:
+                raise bad(f"models[{i}].calibrate.seeds", f"seeds {sorted(overlap)} are test seeds: calibrate on "
+                                                          "other seeds")
+            unknown_sc = [x for x in c.get("scenarios", ()) if x not in SCENARIOS]
+            if unknown_sc:
+                raise bad(f"models[{i}].calibrate.scenarios", f"unknown scenario(s) {', '.join(map(str, unknown_sc))}")
+        if m.get("train") is not None:
+            unknown_sc = [x for x in m["train"].get("scenarios", ()) if x not in SCENARIOS]
+            if unknown_sc:
+                raise bad(f"models[{i}].train.scenarios", f"unknown scenario(s) {', '.join(map(str, unknown_sc))}")
         if m.get("weights") and not Path(m["weights"]).is_file():
             raise bad(f"models[{i}].weights", f"no such file {m['weights']}")
         models.append(StudyModel(label=str(m["label"]), model=str(m["model"]), weights=m.get("weights"),
-                                 dim=m.get("dim"), train=m.get("train")))
+                                 dim=m.get("dim"), train=m.get("train"), calibrate=m.get("calibrate")))
     if len({m.label for m in models}) != len(models):
         raise bad("models", "labels must be distinct")
     if not isinstance(cfg["tracker"], dict):
@@ -225,9 +281,8 @@ def load_study_config(path=None, quick: bool = False, overrides: dict | None = N
         from reidmot.reid.calibration import load_calibration
 
         for i, m in enumerate(models):
-            if m.train is not None:
-                raise bad(f"models[{i}]", f"{m.label}: emb_threshold auto (field tracker) needs a calibrated model, "
-                                          "but this one is trained by the study and has none: give a number")
+            if m.train is not None or m.calibrate is not None:
+                continue  # calibrated by the study itself (train_task / calibrate_task), before its cells run
             try:
                 rec = load_calibration(m.model, m.weights)
             except ValueError as err:
@@ -235,7 +290,8 @@ def load_study_config(path=None, quick: bool = False, overrides: dict | None = N
             if rec is None:
                 raise bad(f"models[{i}]", f"{m.label}: emb_threshold auto (field tracker) needs a calibration, but "
                                           f"{m.model!r} has none (no {m.weights or 'weights'}.calibration.json): run "
-                                          "'reidmot reid calibrate' or give a number")
+                                          "'reidmot reid calibrate', give the model a calibrate: {seeds: …} "
+                                          "section, or give a number")
     return StudyConfig(name=str(cfg["name"]), frames=int(cfg["frames"]), scenarios=tuple(cfg["scenarios"]),
                        seeds=tuple(int(s) for s in cfg["seeds"]), preset=str(cfg["preset"]),
                        tracker=dict(cfg["tracker"]),
@@ -266,7 +322,9 @@ def study_rows(cfg: StudyConfig) -> list[StudyRow]:
     for m in cfg.models:
         app = AppearanceSettings(model=m.model, weights=m.weights)
         for g in grid[1:]:
-            config = resolve_emb_threshold(g.config, app)  # 'auto': this model's calibrated threshold
+            # 'auto': this model's calibrated threshold; a model the study trains or calibrates has none yet and
+            # keeps 'auto' until its cell runs (cell_task resolves it from the study's calibration file)
+            config = g.config if (m.train or m.calibrate) else resolve_emb_threshold(g.config, app)
             rows.append(StudyRow(f"{m.label}__{g.config.name}", f"{g.label} [{m.label}]", config, m))
     return rows
 
@@ -321,12 +379,40 @@ def train_task(spec: dict) -> dict:
     if done and done.get("key") == spec["key"] and Path(done["weights"]).is_file():
         return done
     t = spec["train"]
+    model = spec.get("model") or t.get("model", "resnet18")
+    dim = t.get("dim", spec.get("dim") or 128)
     weights = train_reid_on_simulator(out, t.get("scenarios", ["long_occlusion"])[0], t.get("frames", 150),
-                                      t["seeds"], t.get("model", "resnet18"), t.get("dim", 128), t.get("epochs", 6),
+                                      t["seeds"], model, dim, t.get("epochs", 6),
                                       tuple(t.get("input_size", (128, 64))), recipe=t.get("recipe", "paper"),
                                       extra_scenarios=tuple(t.get("scenarios", ["long_occlusion"])[1:]), progress=False,
-                                      warmup_epochs=t.get("warmup_epochs", 1), batch_size=t.get("batch_size", 32))
-    rec = {"key": spec["key"], "weights": str(weights)}
+                                      warmup_epochs=t.get("warmup_epochs", 1), batch_size=t.get("batch_size", 32),
+                                      sim_roots=spec.get("sim_roots"),
+                                      **{k: (tuple(t[k]) if k == "milestones" else t[k]) for k in _TRAIN_OVERRIDES if k in t})
+    # the threshold for emb_threshold 'auto': calibrated on the training seeds' held-out identities (query/gallery
+    # of train_crops: never trained on, never a test seed)
+    cal = calibrate_on_crops(model, weights, None, out / "train_crops", out / "calibration.json",
+                             t.get("false_match_rate"), heldout_only=True)
+    rec = {"key": spec["key"], "weights": str(weights), "calibration": str(out / "calibration.json"),
+           "threshold": cal["threshold"]}
+    atomic_write_json(out / "done.json", rec)
+    return rec
+
+
+def calibrate_task(spec: dict) -> dict:
+    """Calibrate a model the study does not train on crops of other (simulated) seeds, once."""
+    from reidmot.data.atomic import atomic_write_json
+    from reidmot.sim import export_reid_crops
+
+    out = Path(spec["out"])
+    done = _read_json(out / "done.json")
+    if done and done.get("key") == spec["key"] and Path(done.get("calibration", "")).is_file():
+        return done
+    crops = out / "calibration_crops"
+    export_reid_crops([Path(r) for r in spec["sim_roots"]], crops, test_fraction=0.99)
+    cal = calibrate_on_crops(spec["model"], spec.get("weights"), spec.get("dim"), crops, out / "calibration.json",
+                             spec["calibrate"].get("false_match_rate"), heldout_only=False)
+    rec = {"key": spec["key"], "weights": spec.get("weights"), "calibration": str(out / "calibration.json"),
+           "threshold": cal["threshold"]}
     atomic_write_json(out / "done.json", rec)
     return rec
 
@@ -348,11 +434,15 @@ def cell_task(spec: dict) -> dict:
     config = TrackerConfig.from_dict(spec["tracker"])
     hook = None
     if spec.get("appearance"):
-        from reidmot.online.appearance import appearance_hook_factory
+        from reidmot.online.appearance import appearance_hook_factory, resolve_emb_threshold
 
         app = dict(spec["appearance"])
-        if app.get("weights") is None and spec.get("weights_from"):
-            app["weights"] = _read_json(spec["weights_from"])["weights"]
+        done = _read_json(spec["weights_from"]) if spec.get("weights_from") else None
+        if app.get("weights") is None and done and spec.get("trained"):
+            app["weights"] = done["weights"]
+        if done and done.get("calibration"):
+            app["calibration"] = done["calibration"]
+        config = resolve_emb_threshold(config, AppearanceSettings(**app))  # 'auto' → the calibrated threshold
         hook = appearance_hook_factory(AppearanceSettings(**app), settings, log=lambda s: None)
     run_dir = Path(spec["run_dir"])
     if run_dir.exists():
@@ -373,6 +463,7 @@ def cell_task(spec: dict) -> dict:
 
     rec = {"key": spec["key"], "scenario": spec["scenario"], "seed": spec["seed"], "row": spec["row"],
            **{k: float(m[k]) for k in CELL_METRICS}, "time_ms": float(timing["total_ms_per_frame"]),
+           "emb_threshold": config.emb_threshold if spec.get("appearance") else None,
            "wall_s": time.perf_counter() - t0, "backend": spec.get("backend"), "machine": _machine(),
            # whether this cell read its embeddings from the cache (None: geometry only)
            "embeddings_cached": None if app_info is None else bool(app_info.get("cached"))}
@@ -384,6 +475,10 @@ def _machine() -> str:
     from reidmot.study.figures import machine_label
 
     return machine_label()
+
+
+#: bump when what a training/calibration task produces changes (its done.json is then redone)
+PREP_VERSION = 2
 
 
 def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, backend: str = "local",
@@ -404,39 +499,69 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
     tasks: list[Task] = []
     finished = 0
     cell_paths = {}
-    model_keys: dict[str, tuple[str | None, str | None]] = {}  # label -> (task name, weights file of done.json)
+    sims: dict[str, Path] = {}  # task name -> root (each sequence simulated once, whoever needs it)
+
+    def sim(sc: str, seed: int, frames: int, priority: int = 0) -> tuple[str, Path]:
+        nonlocal finished
+        name = f"sim/{sc}/{seed}" + ("" if frames == cfg.frames else f"/f{frames}")
+        root = sim_cache / f"{sc}-s{seed}-f{frames}"
+        if name not in sims:
+            sims[name] = root
+            want = {"scenario": sc, "seed": seed, "frames": frames}
+            if _read_json(root / "done.json") != want:
+                tasks.append(Task(name, simulate_task, {"root": str(root), **want}, priority=priority))
+            else:
+                finished += 1
+        else:  # already asked for: raise its priority if a training needs it
+            for t in tasks:
+                if t.name == name:
+                    t.priority = max(t.priority, priority)
+        return name, root
+
+    # label -> (task name or None, done.json of the study's training/calibration or None, key, trained?)
+    model_keys: dict[str, tuple[str | None, str | None, str | None, bool]] = {}
     for m in cfg.models:
-        if m.train:
-            key = _digest({"train": m.train, "model": m.model})
+        prep = m.train or m.calibrate
+        if prep:
+            kind = "train" if m.train else "calibrate"
+            names, roots = [], []
+            for sc in prep.get("scenarios", ["long_occlusion"]):
+                for seed in prep["seeds"]:
+                    n, r = sim(sc, int(seed), int(prep.get("frames", 150)), priority=2)
+                    names.append(n)
+                    roots.append(str(r))
+            key = _digest({kind: prep, "model": m.model, "weights": _file_sha(m.weights), "dim": m.dim,
+                           "version": PREP_VERSION})
             mdir = out / "models" / m.label
             done = _read_json(mdir / "done.json")
-            name = f"train/{m.label}"
-            if not (done and done.get("key") == key and Path(done.get("weights", "")).is_file()):
-                tasks.append(Task(name, train_task, {"out": str(mdir), "key": key, "train": m.train}))
-            else:
+            name = f"{kind}/{m.label}"
+            if done and done.get("key") == key and Path(done.get("calibration", "")).is_file():
                 finished += 1
-            model_keys[m.label] = (name, str(mdir / "done.json"), key)
+            else:
+                spec = {"out": str(mdir), "key": key, "sim_roots": roots, "model": m.model, "dim": m.dim}
+                if m.train:
+                    tasks.append(Task(name, train_task, {**spec, "train": m.train}, tuple(names), priority=1))
+                else:
+                    tasks.append(Task(name, calibrate_task, {**spec, "weights": m.weights, "calibrate": m.calibrate},
+                                      tuple(names), priority=1))
+            model_keys[m.label] = (name, str(mdir / "done.json"), key, bool(m.train))
         else:
-            model_keys[m.label] = (None, None, _file_sha(m.weights))
+            model_keys[m.label] = (None, None, _file_sha(m.weights), False)
     for sc in cfg.scenarios:
         for seed in cfg.seeds:
-            root = sim_cache / f"{sc}-s{seed}-f{cfg.frames}"
-            sim_name = f"sim/{sc}/{seed}"
+            sim_name, root = sim(sc, seed, cfg.frames)
             want = {"scenario": sc, "seed": seed, "frames": cfg.frames}
-            if _read_json(root / "done.json") != want:
-                tasks.append(Task(sim_name, simulate_task, {"root": str(root), **want}))
-            else:
-                finished += 1
             first_of_model: dict[str, str] = {}
             for row in rows:
                 deps = [sim_name]
                 app = None
                 weights_from = None
                 model_key = None
+                trained = False
                 if row.model is not None:
-                    train_name, weights_from, model_key = model_keys[row.model.label]
-                    if train_name:
-                        deps.append(train_name)
+                    prep_name, weights_from, model_key, trained = model_keys[row.model.label]
+                    if prep_name:
+                        deps.append(prep_name)
                     app = {"model": row.model.model, "weights": row.model.weights, "embedding_dim": row.model.dim,
                            "cache_dir": embed_cache, "allow_untrained": allow_untrained}
                     if row.model.label in first_of_model:
@@ -454,6 +579,7 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
                 if row.model is not None:
                     first_of_model.setdefault(row.model.label, name)
                 spec = {"sim_root": str(root), "tracker": tracker, "appearance": app, "weights_from": weights_from,
+                        "trained": trained,
                         "run_dir": str(out / "runs" / sc / f"seed{seed}" / row.row_id), "result": str(result),
                         "key": key, "scenario": sc, "seed": seed, "row": row.row_id, "backend": backend}
                 tasks.append(Task(name, cell_task, spec, tuple(deps)))
