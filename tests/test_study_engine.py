@@ -165,6 +165,11 @@ def test_the_full_study_config_loads():
     assert cfg.scenarios == ("crossing", "crowd", "long_occlusion", "robot_moving") and len(cfg.seeds) == 10
     assert [m.label for m in cfg.models] == ["hist", "r18-paper", "r18-strong"]
     assert {m.train["recipe"] for m in cfg.models if m.train} == {"paper", "strong_baseline"}
+    assert cfg.tracker == {"emb_threshold": "auto"} and cfg.models[0].calibrate["seeds"] == [200, 201, 202]
+    # at least 100 training identities: 3 seeds × 4 scenarios (crossing 15, crowd 34, long_occlusion 8,
+    # robot_moving 13 identities per seed, measured) ≈ 210, 80 % of which are trained on
+    assert all(len(m.train["seeds"]) * len(m.train["scenarios"]) == 12 for m in cfg.models if m.train)
+    assert not any(set(m.train["seeds"]) & set(cfg.seeds) for m in cfg.models if m.train)
     assert len(study_rows(cfg)) == 1 + 3 * 5 * 3  # giou + (emb, wsum, two_step) × (cma, ema, window 1/10/50) × models
 
 
@@ -227,3 +232,59 @@ def test_study_refuses_an_untrained_model_before_simulating(tmp_path, capsys):
     assert main(["study", "simulated", "--config", str(cfg), "--frames", "5", "--out", str(out), "--no-progress"]) == 2
     assert "untrained appearance model" in capsys.readouterr().err
     assert not (out / "sim").exists() and not (out / "cells").exists()
+
+
+def test_run_tasks_takes_the_ready_task_of_highest_priority_first(tmp_path):
+    """A free slot takes the highest-priority ready task: the training chain is not queued behind the cells."""
+    log = tmp_path / "order.txt"
+    mk = lambda n, deps=(), p=0: Task(n, _append, {"log": str(log), "name": n}, tuple(deps), priority=p)  # noqa: E731
+    run_tasks([mk("cell/a"), mk("cell/b"), mk("sim/train", p=2), mk("train", ["sim/train"], p=1),
+               mk("cell/c", ["train"])], progress=False)
+    assert log.read_text().split() == ["sim/train", "train", "cell/a", "cell/b", "cell/c"]
+
+
+def test_study_calibrates_the_models_it_trains_and_cells_use_that_threshold(tmp_path):
+    """``emb_threshold: auto`` with a model the study trains (calibrated on its training seeds' held-out
+    identities) and an untrained one with ``calibrate:`` (crops of other seeds): each appearance cell runs with
+    its own model's threshold, written in the cell."""
+    cfg = tmp_path / "study.yaml"
+    cfg.write_text(
+        "frames: 20\nscenarios: [crowd]\nseeds: [100]\ntracker: {emb_threshold: auto}\n"
+        "associations: [giou, two_step]\nmemories: [cma]\nwindows: [10]\nbootstrap: {resamples: 200, seed: 0}\n"
+        "models:\n"
+        "  - {label: hist, model: color_histogram, calibrate: {scenarios: [crowd], seeds: [300], frames: 20}}\n"
+        "  - {label: r18, model: resnet18, dim: 32, train: {scenarios: [crowd], seeds: [300], frames: 20, epochs: 1,"
+        " input_size: [32, 16], warmup_epochs: 1, plateau_patience: 2}}\n")
+    out = tmp_path / "o"
+    assert main(["study", "simulated", "--config", str(cfg), "--out", str(out), "--no-progress"]) == 0
+    thresholds = {}
+    for label in ("hist", "r18"):
+        done = json.loads((out / "models" / label / "done.json").read_text())
+        cal = json.loads(Path(done["calibration"]).read_text())
+        assert cal["threshold"] == done["threshold"] and cal["false_match_rate"] == 0.01
+        thresholds[label] = done["threshold"]
+    assert thresholds["hist"] != thresholds["r18"]
+    # the trained model: calibrated on the held-out query/gallery identities of its training crops only
+    r18_cal = json.loads((out / "models" / "r18" / "calibration.json").read_text())
+    held_out = {p.name.split("_")[0] for d in ("query", "bounding_box_test")
+                for p in (out / "models" / "r18" / "train_crops" / d).glob("*.jpg")}
+    assert r18_cal["identities"] == "held-out validation" and r18_cal["num_identities"] == len(held_out - {"0000"})
+    # the training sequence came from the shared sim cache (one simulation, used by both models)
+    assert (out / "sim" / "crowd-s300-f20" / "done.json").is_file()
+    for label in ("hist", "r18"):
+        cell = json.loads((out / "cells" / "crowd" / "seed100" / f"{label}__two_step_cma.json").read_text())
+        assert cell["emb_threshold"] == thresholds[label]
+    assert json.loads((out / "cells" / "crowd" / "seed100" / "giou.json").read_text())["emb_threshold"] is None
+
+
+def test_study_calibrate_section_errors(tmp_path):
+    bad = tmp_path / "study.yaml"
+    bad.write_text("seeds: [1, 2]\nmodels: [{label: h, model: color_histogram, calibrate: {seeds: [2, 3]}}]\n")
+    with pytest.raises(ValueError, match=r"field models\[0\].calibrate.seeds: seeds \[2\] are test seeds"):
+        load_study_config(bad)
+    bad.write_text("seeds: [1]\nmodels: [{label: r, model: resnet18, train: {seeds: [5]}, calibrate: {seeds: [6]}}]\n")
+    with pytest.raises(ValueError, match=r"field models\[0\].calibrate: a model the study trains"):
+        load_study_config(bad)
+    bad.write_text("seeds: [1]\nmodels: [{label: h, model: color_histogram, calibrate: {seeds: [6], fmr: 0.1}}]\n")
+    with pytest.raises(ValueError, match=r"field models\[0\].calibrate: unknown key\(s\) fmr"):
+        load_study_config(bad)
