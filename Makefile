@@ -33,7 +33,7 @@ demo: $(VENV)/.core-stamp
 	$(VENV)/bin/reidmot demo --out results/demo
 
 test: $(VENV)/.full-stamp
-	$(PY) -m pytest -n 2 tests
+	$(PY) -m pytest -n 2 --dist loadgroup tests
 
 lint: $(VENV)/.full-stamp
 	$(VENV)/bin/ruff check src tests benchmarks scripts

@@ -111,6 +111,7 @@ def test_quick_study_process_pool_gives_the_same_numbers(quick_study, tmp_path):
 
 
 @pytest.mark.ray
+@pytest.mark.xdist_group("ray")  # never beside the cluster of the --address test (make test: --dist loadgroup)
 def test_quick_study_on_ray_gives_the_same_numbers(request, tmp_path):
     pytest.importorskip("ray")  # before the shared grid is built: skips at no cost without the study extra
     quick_study = request.getfixturevalue("quick_study")
@@ -288,3 +289,97 @@ def test_study_calibrate_section_errors(tmp_path):
     bad.write_text("seeds: [1]\nmodels: [{label: h, model: color_histogram, calibrate: {seeds: [6], fmr: 0.1}}]\n")
     with pytest.raises(ValueError, match=r"field models\[0\].calibrate: unknown key\(s\) fmr"):
         load_study_config(bad)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.mark.ray
+@pytest.mark.xdist_group("ray")
+def test_quick_study_on_an_existing_ray_cluster_via_address(request, tmp_path):
+    """``--backend ray --address HOST:PORT``: the grid runs on a cluster started beforehand (``ray start
+    --head``), which is left running afterwards, with the same numbers as the local grid."""
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pytest.importorskip("ray")
+    ray_cli = Path(sys.executable).with_name("ray")
+    if not ray_cli.is_file():
+        ray_cli = shutil.which("ray")
+    if not ray_cli:
+        pytest.skip("the ray command is not installed")
+    quick_study = request.getfixturevalue("quick_study")
+    port = _free_port()
+    tmp = Path("/tmp") / f"rt{port}"  # short: Ray's socket paths are limited to 107 characters
+    head = subprocess.Popen([str(ray_cli), "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
+                             "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={tmp}"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        out = tmp_path / "cluster"
+        deadline = time.time() + 60
+        while True:  # the head needs a few seconds before it takes a driver
+            try:
+                rc = main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--backend", "ray",
+                           "--address", f"127.0.0.1:{port}", "--workers", "2", "--sim-cache", str(quick_study / "sim"),
+                           "--no-progress"])
+                break
+            except Exception:  # noqa: BLE001 - connection refused while the head starts
+                if time.time() > deadline or head.poll() is not None:
+                    raise
+                time.sleep(2)
+        assert rc == 0
+        assert head.poll() is None  # the run connected to the cluster and did not shut it down
+        # the driver (this process) and the task workers logged into the cluster's own session folder
+        logs = tmp / "session_latest" / "logs"
+        assert list(logs.glob("python-core-driver-*")) and list(logs.glob("python-core-worker-*"))
+        assert _cells_csv(out) == _cells_csv(quick_study)
+        assert (out / "study_differences.csv").read_bytes() == (quick_study / "study_differences.csv").read_bytes()
+    finally:
+        import os
+
+        os.killpg(head.pid, signal.SIGTERM)
+        try:
+            head.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def test_study_readme_block_written_between_markers_and_stable_on_rerun(quick_study, tmp_path, capsys):
+    """``--readme FILE``: the verdicts and the overall paired differences replace the text between the study's
+    marker lines (the rest of the file untouched); a rerun from the cache leaves the file byte-identical; a file
+    without the markers is refused before any work."""
+    readme = tmp_path / "README.md"
+    readme.write_text("# title\n\nbefore\n<!-- reidmot study quick: begin -->\nold text\n"
+                      "<!-- reidmot study quick: end -->\nafter\n")
+    out = tmp_path / "q"
+    args = ["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--sim-cache",
+            str(quick_study / "sim"), "--embed-cache", str(quick_study / "embed-cache"), "--no-progress",
+            "--readme", str(readme)]
+    assert main(args) == 0
+    text = readme.read_text()
+    assert text.startswith("# title\n\nbefore\n<!-- reidmot study quick: begin -->\n") and text.endswith(
+        "<!-- reidmot study quick: end -->\nafter\n") and "old text" not in text
+    diffs = list(csv.DictReader((out / "study_differences.csv").open()))
+    overall = [r for r in diffs if r["scenario"] == "all" and r["metric"] == "HOTA"]
+    assert len(overall) == 3
+    for r in overall:  # each overall HOTA difference, with its interval and verdict, is in the block
+        assert f"{float(r['diff']):+.2f} [{float(r['lo']):+.2f}, {float(r['hi']):+.2f}] {r['verdict']}" in text
+    assert "| Row | crossing | long_occlusion | all |" in text and "2 scenarios (crossing, long_occlusion)" in text
+    runs = json.loads((out / "runs.json").read_text())["runs"]
+    assert f"Computed in {runs[0]['wall_s'] / 60:.0f} min ({runs[0]['tasks_run']} tasks" in text
+    assert main(args) == 0  # rerun: nothing computed, README unchanged
+    assert readme.read_text() == text and len(json.loads((out / "runs.json").read_text())["runs"]) == 2
+    readme.write_text("no markers\n")
+    out2 = tmp_path / "q2"
+    capsys.readouterr()
+    assert main([*args[:6], str(out2), *args[7:]]) == 2
+    assert "needs the lines '<!-- reidmot study quick: begin -->'" in capsys.readouterr().err and not out2.exists()

@@ -37,8 +37,9 @@ def cmd_grid(args) -> int:
 def cmd_simulated(args) -> int:
     if args.config or args.quick:
         return _cmd_simulated_grid(args)
-    if args.backend != "local" or args.address or args.seeds:
-        raise ValueError("--backend, --address and --seeds belong to the multi-seed study: give --config FILE or --quick")
+    if args.backend != "local" or args.address or args.seeds or args.readme:
+        raise ValueError("--backend, --address, --seeds and --readme belong to the multi-seed study: "
+                         "give --config FILE or --quick")
     from reidmot.study.simulated import run_simulated_study
 
     run_simulated_study(args.out, scenario=args.scenario, frames=args.frames or 150,
@@ -57,7 +58,7 @@ def _cmd_simulated_grid(args) -> int:
     cfg = load_study_config(args.config, quick=args.quick, overrides={"frames": args.frames, "seeds": seeds})
     data = run_study(cfg, args.out, backend=args.backend, workers=args.workers, address=args.address,
                      sim_cache=args.sim_cache, embed_cache=args.embed_cache, progress=not args.no_progress,
-                     allow_untrained=args.allow_untrained)
+                     allow_untrained=args.allow_untrained, readme=args.readme)
     print((Path(args.out) / "study_differences.md").read_text())
     print(f"tables: {args.out}/study_cells.md/.csv, study_differences.md/.csv, study.json "
           f"({len(data['cells'])} cell rows, {len(data['differences'])} paired differences)")
@@ -131,11 +132,14 @@ def register(sub) -> None:
     s.add_argument("--backend", default="local", choices=("local", "ray"),
         help="multi-seed study: local process pool (default) or Ray tasks (pip install -e '.[study]')")
     s.add_argument("--address", help="multi-seed study, --backend ray: address of an existing Ray cluster")
-    s.add_argument("--workers", type=int, default=1, help="multi-seed study: parallel tasks (default 1: in this process)")
+    s.add_argument("--workers", type=int, default=1, help="multi-seed study: tasks in flight at once (default 1: in "
+                                                           "this process; on a Ray cluster: its CPUs)")
     s.add_argument("--seeds", help="multi-seed study: comma-separated test seeds (overrides the config)")
     s.add_argument("--sim-cache", help="multi-seed study: folder of simulated sequences to reuse (default OUT/sim)")
     s.add_argument("--embed-cache", help="multi-seed study: embedding cache folder (default OUT/embed-cache)")
     s.add_argument("--no-progress", action="store_true", help="multi-seed study: no progress bar")
+    s.add_argument("--readme", help="multi-seed study: Markdown file whose block between the lines "
+                                    "'<!-- reidmot study NAME: begin -->' and '... end -->' gets the verdicts and tables")
     s.add_argument("--frames", type=int, help="frames per simulated sequence (default 150; overrides the config)")
     s.add_argument("--test-seeds", default="100,101", help="comma-separated seeds of the held-out test sequences")
     s.add_argument("--train-seeds", default="200,201,202",

@@ -588,18 +588,24 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
 
 def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, address: str | None = None,
               sim_cache=None, embed_cache=None, progress: bool = True, log=print,
-              allow_untrained: bool = False) -> dict:
+              allow_untrained: bool = False, readme=None) -> dict:
     """Run (or resume) the whole grid, then write the tables; returns the tables' data.
 
     A model given by name/weights (not trained by the study) that is untrained is refused here, before anything
-    is simulated, unless ``allow_untrained`` (timing runs)."""
+    is simulated, unless ``allow_untrained`` (timing runs). ``readme``: a Markdown file whose block between
+    this study's marker lines (:func:`reidmot.study.tables.readme_markers`) is replaced by the verdicts and the
+    overall differences (checked before any work)."""
+    import time
+
     import yaml
 
-    from reidmot.data.atomic import atomic_write_text
+    from reidmot.data.atomic import atomic_write_json, atomic_write_text
     from reidmot.study.engine import check_backend, run_tasks
-    from reidmot.study.tables import collect_cells, write_study_tables
+    from reidmot.study.tables import check_readme, collect_cells, readme_block, update_readme, write_study_tables
 
     check_backend(backend, address)
+    if readme is not None:
+        check_readme(readme, cfg.name)
     from reidmot.reid.weights import check_trained
 
     for m in cfg.models:
@@ -612,7 +618,13 @@ def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, a
     rows = study_rows(cfg)
     log(f"study {cfg.name}: {len(cfg.scenarios)} scenario(s) × {len(cfg.seeds)} seed(s) × {len(rows)} row(s) = "
         f"{len(cell_paths)} cells; {len(tasks)} task(s) to run, {finished} already finished; backend {backend}")
+    t0 = time.time()
     run_tasks(tasks, backend=backend, workers=workers, address=address, already_done=finished, progress=progress)
+    runs = (_read_json(out / "runs.json") or {}).get("runs", [])
+    runs.append({"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t0)),
+                 "wall_s": round(time.time() - t0, 1), "tasks_run": len(tasks), "already_finished": finished,
+                 "backend": backend, "workers": workers, "machine": _machine()})
+    atomic_write_json(out / "runs.json", {"runs": runs})
     cells = collect_cells(cell_paths)
     data = write_study_tables(cells, rows, cfg, out)
     from reidmot.study.figures import paired_difference_figure
@@ -622,4 +634,37 @@ def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, a
     png, _ = paired_difference_figure(data["differences"], out / "figures" / "paired_differences.png",
                                       title=f"Study {cfg.name}", backend=backends, machine=machines)
     log(f"figure: {png} (+ .csv)")
+    if readme is not None:
+        update_readme(readme, cfg.name, readme_block(data, cfg, header=study_header(cfg, out, runs, len(cell_paths))))
+        log(f"updated the study {cfg.name} block of {readme}")
     return data
+
+
+def study_header(cfg: StudyConfig, out: Path, runs: list[dict], n_cells: int) -> str:
+    """What was run, with which models (thresholds, held-out mAP) and how long it took: the README block's head.
+
+    The time is that of the run that computed the most tasks (a rerun from the cache leaves the text as it was).
+    """
+    first = max(runs, key=lambda r: r["tasks_run"]) if runs else None
+    lines = [f"{len(cfg.scenarios)} scenarios ({', '.join(cfg.scenarios)}) × {len(cfg.seeds)} held-out seeds "
+             f"({cfg.frames} frames each) × {len(study_rows(cfg))} rows = {n_cells} cells; preset `{cfg.preset}`"
+             + (f" with {', '.join(f'{k}: {v}' for k, v in cfg.tracker.items())}" if cfg.tracker else "") + "."]
+    for m in cfg.models:
+        done = _read_json(out / "models" / m.label / "done.json") or {}
+        desc = f"`{m.label}`: {m.model}" + (f" (d = {m.dim})" if m.dim else "")
+        if m.train:
+            t = m.train
+            tm = _read_json(Path(done.get("weights", "")).parent / "test_metrics.json") if done.get("weights") else None
+            desc += (f", trained by the study ({t.get('recipe', 'paper')} recipe, {t.get('epochs', 6)} epochs, input "
+                     f"{'×'.join(map(str, t.get('input_size', (128, 64))))}) on seeds {t['seeds']} of "
+                     f"{', '.join(t.get('scenarios', ['long_occlusion']))}")
+            if tm:
+                desc += f"; mAP {100 * tm['mAP']:.1f} on {tm.get('num_queries', '?')} queries of held-out training identities"
+        if done.get("threshold") is not None:
+            desc += f"; similarity threshold {done['threshold']:.3f} (calibrated: 1 % false matches on other seeds)"
+        lines.append("- " + desc)
+    if first:
+        lines.append(f"\nComputed in {first['wall_s'] / 60:.0f} min ({first['tasks_run']} tasks, backend "
+                     f"{first['backend']}, {first['workers']} workers, {first['machine']}, started "
+                     f"{first['started_utc']}).")
+    return "\n".join(lines) + "\n\n"

@@ -140,3 +140,45 @@ def write_study_tables(cells: dict, rows, cfg, out) -> dict:
     data = {"config": cfg.to_dict(), "cells": cell_rows, "differences": diff_rows}
     atomic_write_json(out / "study.json", data)
     return data
+
+
+def readme_markers(name: str) -> tuple[str, str]:
+    """The two lines between which ``--readme`` writes the study ``name``'s block."""
+    return f"<!-- reidmot study {name}: begin -->", f"<!-- reidmot study {name}: end -->"
+
+
+def check_readme(path, name: str) -> None:
+    """Refuse (one line, before any work) a ``--readme`` file without this study's two marker lines."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"--readme {p}: no such file")
+    text = p.read_text()
+    begin, end = readme_markers(name)
+    if text.count(begin) != 1 or text.count(end) != 1 or text.index(begin) > text.index(end):
+        raise ValueError(f"--readme {p}: needs the lines '{begin}' and '{end}' (once each, in that order) "
+                         "where the study's tables go")
+
+
+def readme_block(data: dict, cfg, header: str = "") -> str:
+    """The study's verdicts (per scenario and overall) and the overall paired differences, as Markdown."""
+    diffs = data["differences"]
+    overall = [r for r in diffs if r["scenario"] == "all"]
+    geo = [r for r in data["cells"] if r["row"] == "giou"]
+    geo_table = ("| Scenario | n | " + " | ".join(CELL_METRICS) + " |\n|" + "---|" * (len(CELL_METRICS) + 2) + "\n"
+                 + "\n".join(f"| {r['scenario']} | {r['n']} | "
+                             + " | ".join(_ci(r[k], r[f"{k}_lo"], r[f"{k}_hi"]) for k in CELL_METRICS) + " |"
+                             for r in geo) + "\n")
+    return (header + "**Verdicts** (HOTA, AssA, IDSW, IDF1 from the paired 95 % intervals; IDSW: fewer is better):\n\n"
+            + verdicts_markdown(diffs) + "\n**All scenarios: appearance row − geometry row** (mean paired difference "
+            "[95 % paired-bootstrap interval] and verdict):\n\n" + diffs_markdown(overall) + _diffs_footnote(overall)
+            + "\n**The geometry row** (mean [95 % bootstrap interval] over sequences):\n\n" + geo_table)
+
+
+def update_readme(path, name: str, block: str) -> None:
+    """Replace the text between the study's marker lines of ``path`` by ``block`` (atomically)."""
+    check_readme(path, name)
+    p = Path(path)
+    text = p.read_text()
+    begin, end = readme_markers(name)
+    i, j = text.index(begin) + len(begin), text.index(end)
+    atomic_write_text(p, text[:i] + "\n" + block.rstrip("\n") + "\n" + text[j:])
