@@ -276,6 +276,17 @@ def test_study_calibrates_the_models_it_trains_and_cells_use_that_threshold(tmp_
         cell = json.loads((out / "cells" / "crowd" / "seed100" / f"{label}__two_step_cma.json").read_text())
         assert cell["emb_threshold"] == thresholds[label]
     assert json.loads((out / "cells" / "crowd" / "seed100" / "giou.json").read_text())["emb_threshold"] is None
+    # each model's mAP on the test sequence's identities (exported once), in the README header
+    test_ids = {p.name.split("_")[0] for p in (out / "test_crops" / "query").glob("*.jpg")}
+    for label in ("hist", "r18"):
+        ev = json.loads((out / "models" / label / "test_reid.json").read_text())
+        assert ev["identities"] == len(test_ids) > 2 and 0 < ev["mAP"] <= 1 and ev["num_queries"] >= len(test_ids)
+    from reidmot.study.simulated import study_header
+
+    runs = json.loads((out / "runs.json").read_text())["runs"]
+    header = study_header(load_study_config(cfg), out, runs, 3)
+    hist_ev = json.loads((out / "models" / "hist" / "test_reid.json").read_text())
+    assert f"mAP {100 * hist_ev['mAP']:.1f}" in header and f"similarity threshold {thresholds['r18']:.3f}" in header
 
 
 def test_study_calibrate_section_errors(tmp_path):

@@ -417,6 +417,44 @@ def calibrate_task(spec: dict) -> dict:
     return rec
 
 
+def test_crops_task(spec: dict) -> dict:
+    """Export the ground-truth crops of every test sequence once (every identity a query/gallery identity)."""
+    from reidmot.data.atomic import atomic_write_json
+    from reidmot.sim import export_reid_crops
+
+    out = Path(spec["out"])
+    done = _read_json(out / "done.json")
+    if done and done.get("key") == spec["key"]:
+        return done
+    counts = export_reid_crops([Path(r) for r in spec["sim_roots"]], out, test_fraction=0.99)
+    rec = {"key": spec["key"], "counts": counts}
+    atomic_write_json(out / "done.json", rec)
+    return rec
+
+
+def reid_eval_task(spec: dict) -> dict:
+    """mAP / rank-1 of one study model on the test sequences' identities (Market-1501 protocol), once."""
+    from reidmot.data.atomic import atomic_write_json
+    from reidmot.reid.datasets import load_reid_split
+    from reidmot.reid.embedder import build_embedder
+    from reidmot.reid.evaluation import evaluate_embedder
+
+    result = Path(spec["result"])
+    old = _read_json(result)
+    if old and old.get("key") == spec["key"]:
+        return old
+    weights = spec.get("weights")
+    if spec.get("weights_from") and spec.get("trained"):
+        weights = _read_json(spec["weights_from"])["weights"]
+    split = load_reid_split(spec["crops"], "market")
+    emb = build_embedder(spec["model"], weights=weights, embedding_dim=spec.get("dim"))
+    m = evaluate_embedder(emb, split.query, split.gallery, progress=False)
+    rec = {"key": spec["key"], "mAP": float(m.mAP), "rank1": float(m.rank(1)), "num_queries": int(m.num_valid_queries),
+           "num_gallery": int(m.num_gallery), "identities": len({x.pid for x in split.query})}
+    atomic_write_json(result, rec)
+    return rec
+
+
 def cell_task(spec: dict) -> dict:
     """Track one sequence with one row's configuration and score it; writes the cell's JSON atomically."""
     import shutil
@@ -547,6 +585,27 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
             model_keys[m.label] = (name, str(mdir / "done.json"), key, bool(m.train))
         else:
             model_keys[m.label] = (None, None, _file_sha(m.weights), False)
+    # every model's mAP on the test sequences' identities (context for the tables; never used to select anything)
+    test_sims = [sim(sc, seed, cfg.frames) for sc in cfg.scenarios for seed in cfg.seeds]
+    crops_dir = out / "test_crops"
+    crops_key = _digest({"sims": [str(r) for _, r in test_sims], "frames": cfg.frames})
+    if (_read_json(crops_dir / "done.json") or {}).get("key") != crops_key:
+        tasks.append(Task("crops/test", test_crops_task, {"out": str(crops_dir), "key": crops_key,
+                                                          "sim_roots": [str(r) for _, r in test_sims]},
+                          tuple(n for n, _ in test_sims)))
+    else:
+        finished += 1
+    for m in cfg.models:
+        prep_name, weights_from, model_key, trained = model_keys[m.label]
+        key = _digest({"crops": crops_key, "model": m.model, "weights": model_key, "dim": m.dim})
+        result = out / "models" / m.label / "test_reid.json"
+        if (_read_json(result) or {}).get("key") == key:
+            finished += 1
+            continue
+        tasks.append(Task(f"reid_eval/{m.label}", reid_eval_task,
+                          {"result": str(result), "key": key, "crops": str(crops_dir), "model": m.model,
+                           "weights": m.weights, "dim": m.dim, "weights_from": weights_from, "trained": trained},
+                          ("crops/test", *((prep_name,) if prep_name else ()))))
     for sc in cfg.scenarios:
         for seed in cfg.seeds:
             sim_name, root = sim(sc, seed, cfg.frames)
@@ -660,6 +719,10 @@ def study_header(cfg: StudyConfig, out: Path, runs: list[dict], n_cells: int) ->
                      f"{', '.join(t.get('scenarios', ['long_occlusion']))}")
             if tm:
                 desc += f"; mAP {100 * tm['mAP']:.1f} on {tm.get('num_queries', '?')} queries of held-out training identities"
+        ev = _read_json(out / "models" / m.label / "test_reid.json")
+        if ev:
+            desc += (f"; on the {ev['identities']} test identities (never trained or calibrated on): mAP "
+                     f"{100 * ev['mAP']:.1f}, rank-1 {100 * ev['rank1']:.1f} ({ev['num_queries']} queries)")
         if done.get("threshold") is not None:
             desc += f"; similarity threshold {done['threshold']:.3f} (calibrated: 1 % false matches on other seeds)"
         lines.append("- " + desc)
