@@ -97,7 +97,8 @@ def test_quick_study_resumes_without_recomputing(quick_study, capsys):
     before = {n: (out / n).read_bytes() for n in names}
     capsys.readouterr()
     assert main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--no-progress"]) == 0
-    assert "0 task(s) to run, 30 already finished" in capsys.readouterr().out
+    # 6 simulations + 24 cells + the test crops + the colour histogram's mAP on them
+    assert "0 task(s) to run, 32 already finished" in capsys.readouterr().out
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
     assert {n: (out / n).read_bytes() for n in before} == before
 
