@@ -51,12 +51,29 @@ class _InlineBackend:
         pass
 
 
+#: the thread pools of NumPy's BLAS, OpenMP and PyTorch: one thread per task, as Ray does for ``num_cpus=1``
+THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_thread_per_task() -> None:
+    """Pin a worker process to one thread (each task has one CPU). ``workers`` processes that each start
+    ``nproc`` threads oversubscribe the machine: training ran several times slower than single-threaded."""
+    import os
+    import sys
+
+    for k in THREAD_ENV:
+        os.environ[k] = "1"
+    if "torch" in sys.modules:  # already imported: set it directly (the environment is read at import)
+        sys.modules["torch"].set_num_threads(1)
+
+
 class _PoolBackend:
     def __init__(self, workers: int):
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                         initializer=one_thread_per_task)
 
     def submit(self, task: Task):
         return self._pool.submit(task.fn, task.spec)

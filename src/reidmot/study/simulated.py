@@ -47,7 +47,13 @@ def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model:
     else:
         sim_roots = [Path(r) for r in sim_roots]
     crops = out / "train_crops"
-    export_reid_crops(sim_roots, crops, test_fraction=0.2)
+    from reidmot.data.atomic import atomic_write_json
+
+    key = {"sources": [str(r) for r in sim_roots] if isinstance(sim_roots, list) else str(sim_roots),
+           "test_fraction": 0.2}
+    if (_read_json(crops / "export.json") or {}).get("key") != key:  # an interrupted export is redone
+        counts = export_reid_crops(sim_roots, crops, test_fraction=0.2)
+        atomic_write_json(crops / "export.json", {"key": key, "counts": counts})
     cfg = TrainConfig.from_preset(recipe, data=str(crops), out_dir=str(out / "reid"), model=model,
                                   embedding_dim=embedding_dim, epochs=epochs, input_size=input_size,
                                   warmup_epochs=warmup_epochs, batch_size=batch_size, device="cpu", progress=progress,
@@ -378,6 +384,9 @@ def train_task(spec: dict) -> dict:
     done = _read_json(out / "done.json")
     if done and done.get("key") == spec["key"] and Path(done["weights"]).is_file():
         return done
+    import torch
+
+    torch.set_num_threads(1)  # one CPU per task (inline runs too): see reidmot.study.engine.one_thread_per_task
     t = spec["train"]
     model = spec.get("model") or t.get("model", "resnet18")
     dim = t.get("dim", spec.get("dim") or 128)
