@@ -25,6 +25,23 @@ def _append(spec):
     return {"name": spec["name"]}
 
 
+def _threads(spec):
+    import os
+
+    import torch
+
+    return {"omp": os.environ.get("OMP_NUM_THREADS"), "torch": torch.get_num_threads()}
+
+
+def test_process_pool_tasks_run_on_one_thread_each(monkeypatch):
+    """``--workers 2``: each worker process uses one thread (two 2-thread trainings on 2 cores ran several times
+    slower than one thread each)."""
+    pytest.importorskip("torch")
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    res = run_tasks([Task(f"t{i}", _threads, {}) for i in range(2)], workers=2, progress=False)
+    assert [r for r in res.values()] == [{"omp": "1", "torch": 1}] * 2
+
+
 def test_run_tasks_runs_dependencies_first(tmp_path):
     log = tmp_path / "order.txt"
     mk = lambda n, deps=(): Task(n, _append, {"log": str(log), "name": n}, tuple(deps))  # noqa: E731
