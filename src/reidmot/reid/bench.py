@@ -148,6 +148,41 @@ def _savefig(fig, path: Path) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
+def draw_fps_vs_map(ax, rows: list[dict], maps: dict, fps_key: str = "torch_fps_b1", legend: bool = True) -> list[dict]:
+    """Draw the paper's "FPS vs mAP" on ``ax`` (colour = model, marker = d, Pareto front dashed); returns the
+    plotted points as ``{model, embedding_dim, fps, mAP, pareto}`` rows (empty when no point has an mAP)."""
+    pts, labels = [], []
+    for r in rows:
+        key = (r["model"], int(r["embedding_dim"]))
+        if maps.get(key) is not None and r.get(fps_key) is not None:
+            pts.append((float(r[fps_key]), float(maps[key])))
+            labels.append(key)
+    if not pts:
+        return []
+    import matplotlib.pyplot as plt
+
+    models = sorted({k[0] for k in labels})
+    dims = sorted({k[1] for k in labels})
+    markers = "os^Dv<>ph*"
+    cmap = plt.get_cmap("tab10")
+    for (x, y), (m, d) in zip(pts, labels, strict=True):
+        ax.scatter(x, 100 * y, color=cmap(models.index(m) % 10), marker=markers[dims.index(d) % len(markers)], s=50)
+    front = pareto_front(pts)
+    ax.plot([pts[i][0] for i in front], [100 * pts[i][1] for i in front], "k--", lw=1, label="Pareto front")
+    if legend:
+        for m in models:
+            ax.scatter([], [], color=cmap(models.index(m) % 10), label=m)
+        for d in dims:
+            ax.scatter([], [], color="gray", marker=markers[dims.index(d) % len(markers)], label=f"d={d}")
+        ax.legend(fontsize=7, ncol=2)
+    ax.set_xlabel(f"inference speed (crops/s, {fps_key.replace('_', ' ')})")
+    ax.set_ylabel("mAP (%)")
+    ax.grid(alpha=0.3)
+    on_front = set(front)
+    return [{"model": m, "embedding_dim": d, "fps": x, "mAP": y, "pareto": i in on_front}
+            for i, ((x, y), (m, d)) in enumerate(zip(pts, labels, strict=True))]
+
+
 def plot_fps_vs_map(rows: list[dict], maps: dict, path, fps_key: str = "torch_fps_b1") -> Path | None:
     """The paper's Fig. "FPS vs mAP": colour = model, marker = d, Pareto front drawn. ``None`` if no mAP."""
     import matplotlib
@@ -155,34 +190,32 @@ def plot_fps_vs_map(rows: list[dict], maps: dict, path, fps_key: str = "torch_fp
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pts, labels = [], []
-    for r in rows:
-        key = (r["model"], int(r["embedding_dim"]))
-        if key in maps and fps_key in r:
-            pts.append((float(r[fps_key]), maps[key]))
-            labels.append(key)
-    if not pts:
-        return None
-    models = sorted({k[0] for k in labels})
-    dims = sorted({k[1] for k in labels})
-    markers = "os^Dv<>ph*"
-    cmap = plt.get_cmap("tab10")
     fig, ax = plt.subplots(figsize=(7, 5))
-    for (x, y), (m, d) in zip(pts, labels, strict=True):
-        ax.scatter(x, 100 * y, color=cmap(models.index(m) % 10), marker=markers[dims.index(d) % len(markers)], s=50)
-    front = pareto_front(pts)
-    ax.plot([pts[i][0] for i in front], [100 * pts[i][1] for i in front], "k--", lw=1, label="Pareto front")
-    for m in models:
-        ax.scatter([], [], color=cmap(models.index(m) % 10), label=m)
-    for d in dims:
-        ax.scatter([], [], color="gray", marker=markers[dims.index(d) % len(markers)], label=f"d={d}")
-    ax.set_xlabel(f"inference speed (crops/s, {fps_key.replace('_', ' ')})")
-    ax.set_ylabel("mAP (%)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    if not draw_fps_vs_map(ax, rows, maps, fps_key):
+        plt.close(fig)
+        return None
     out = _savefig(fig, Path(path))
     plt.close(fig)
     return out
+
+
+def draw_map_vs_dim(ax, maps: dict, style: str = "o-", suffix: str = "") -> None:
+    """Draw the paper's "mAP vs embedding size" on ``ax``: one line per model (``None`` values left out)."""
+    import matplotlib.pyplot as plt
+
+    maps = {k: v for k, v in maps.items() if v is not None}
+    models = sorted({k[0] for k in maps})
+    cmap = plt.get_cmap("tab10")
+    for i, m in enumerate(models):
+        ds = sorted(d for (mm, d) in maps if mm == m)
+        ax.plot(ds, [100 * maps[(m, d)] for d in ds], style, color=cmap(i % 10), label=f"{m}{suffix}")
+    ax.set_xscale("log", base=2)
+    all_d = sorted({k[1] for k in maps})
+    if all_d:
+        ax.set_xticks(all_d, [str(d) for d in all_d])
+    ax.set_xlabel("embedding size d")
+    ax.set_ylabel("mAP (%)")
+    ax.grid(alpha=0.3)
 
 
 def plot_map_vs_dim(maps: dict, path) -> Path | None:
@@ -195,15 +228,7 @@ def plot_map_vs_dim(maps: dict, path) -> Path | None:
     if not maps:
         return None
     fig, ax = plt.subplots(figsize=(7, 5))
-    for m in sorted({k[0] for k in maps}):
-        ds = sorted(d for (mm, d) in maps if mm == m)
-        ax.plot(ds, [100 * maps[(m, d)] for d in ds], "o-", label=m)
-    ax.set_xscale("log", base=2)
-    all_d = sorted({k[1] for k in maps})
-    ax.set_xticks(all_d, [str(d) for d in all_d])
-    ax.set_xlabel("embedding size d")
-    ax.set_ylabel("mAP (%)")
-    ax.grid(alpha=0.3)
+    draw_map_vs_dim(ax, maps)
     ax.legend(fontsize=8)
     out = _savefig(fig, Path(path))
     plt.close(fig)
