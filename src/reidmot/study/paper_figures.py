@@ -125,11 +125,9 @@ def load_figures_config(doc: dict | None, where: str) -> dict | None:
         return {"scenarios": list(sc), "seeds": list(seeds), "frames": frames}
 
     train, test = crop_set("train"), crop_set("test")
-    shared = {(a, b) for a in train["scenarios"] for b in train["seeds"]} & \
-             {(a, b) for a in test["scenarios"] for b in test["seeds"]}
-    if shared and train["frames"] == test["frames"]:
-        sc, seed = sorted(shared)[0]
-        raise bad("train.seeds", f"{sc} seed {seed} is also a test sequence: train on other seeds")
+    shared = sorted(set(train["seeds"]) & set(test["seeds"]))
+    if shared:
+        raise bad("train.seeds", f"seed(s) {shared} are also test seeds: train on other seeds")
     recipe = doc.get("recipe", "paper")
     if recipe not in PRESETS:
         raise bad("recipe", f"unknown recipe {recipe!r} (one of {', '.join(PRESETS)})")
