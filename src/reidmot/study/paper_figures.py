@@ -636,7 +636,7 @@ def _domain_figure(fig_cfg, fdir, scratch, domain, machine, kitti_note) -> list[
     dom = fig_cfg["domain"]
     size = f"OSNet input {dom['input_size'][0]}×{dom['input_size'][1]}" if dom else ""
     ax.set_title(f"Domain shift and fine-tuning (red: loss vs source / sim, green: fine-tuning gain) — {machine}\n"
-                 f"backend torch; {size}, Torchreid weights, fine-tuned {dom['finetune_epochs'] if dom else 0} epoch(s); "
+                 f"backend torch; {size}, Torchreid weights, fine-tuned {dom['finetune_epochs'] if dom else 0} epoch(s)\n"
                  f"{kitti_note}", fontsize=8)
     fig.text(0.01, 0.005, _budget(fig_cfg, scratch), fontsize=6)
     fig.tight_layout(rect=(0, 0.03, 1, 1))
