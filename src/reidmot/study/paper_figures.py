@@ -542,6 +542,9 @@ def write_paper_figures(fig_cfg: dict, out: Path, log=print) -> list[Path]:
 
     # mAP vs d: the d-sweep models, simulator (solid) and KITTI (dashed)
     sweep = [(m, d) for m in fig_cfg["dims"]["models"] for d in fig_cfg["dims"]["values"]]
+    no_sweep = not sweep
+    if no_sweep:  # no d sweep configured: the zoo's points (one d each)
+        sweep = [p for p in points if p in scratch]
     fig, ax = plt.subplots(figsize=(7.5, 5.2))
     draw_map_vs_dim(ax, {k: scratch[k]["sim_mAP"] for k in sweep}, "o-", " (simulator)")
     kitti_maps = {k: scratch[k].get("kitti_mAP") for k in sweep}
@@ -549,7 +552,8 @@ def write_paper_figures(fig_cfg: dict, out: Path, log=print) -> list[Path]:
         draw_map_vs_dim(ax, kitti_maps, "s--", " (KITTI)")
     ax.legend(fontsize=7, ncol=2)
     ax.set_xlabel("embedding size d (dimensions, log scale)")
-    ax.set_title(f"Impact of embedding size on mAP — {machine}\n{kitti_note}", fontsize=9)
+    ax.set_title(f"Impact of embedding size on mAP — {machine}\n{kitti_note}"
+                 + ("\n(no d sweep configured: figures.dims is empty)" if no_sweep else ""), fontsize=9)
     fig.text(0.01, 0.005, budget, fontsize=6)
     fig.tight_layout(rect=(0, 0.03, 1, 1))
     png = fdir / "map_vs_dim.png"
@@ -623,8 +627,9 @@ def _domain_figure(fig_cfg, fdir, scratch, domain, machine, kitti_note) -> list[
     ax.set_xticks(ticks, labels, rotation=35, ha="right", fontsize=7)
     for g in groups:
         xs = [r["x"] for r in rows if r["group"] == g]
-        ax.annotate(g, xy=(sum(xs) / len(xs), 112), ha="center", fontsize=8, annotation_clip=False)
-    ax.set_ylim(0, 118)
+        ax.annotate(g, xy=(sum(xs) / len(xs), 113), ha="center", fontsize=8, annotation_clip=False)
+    ax.set_ylim(0, 132)
+    ax.set_yticks(range(0, 101, 20))
     ax.set_ylabel("mAP (%)")
     from matplotlib.patches import Patch
 
@@ -632,10 +637,12 @@ def _domain_figure(fig_cfg, fdir, scratch, domain, machine, kitti_note) -> list[
                      label=f"published, not measured here ({REFERENCE_SOURCE})"),
                Patch(facecolor="tab:blue", edgecolor="0.3", label="measured here, direct transfer"),
                Patch(facecolor="tab:cyan", edgecolor="0.3", label="measured here, fine-tuned on simulator crops")]
-    ax.legend(handles=handles, fontsize=7, loc="upper right", bbox_to_anchor=(1, 0.93))
+    ax.legend(handles=handles, fontsize=7, loc="upper center", ncol=3)
     dom = fig_cfg["domain"]
     size = f"OSNet input {dom['input_size'][0]}×{dom['input_size'][1]}" if dom else ""
-    ax.set_title(f"Domain shift and fine-tuning (red: loss vs source / sim, green: fine-tuning gain) — {machine}\n"
+    ax.set_title(f"Domain shift and fine-tuning on ReID mAP — {machine}\n"
+                 "above the bars: change in points (green ≥ 0, red < 0) from the source→source reference (direct "
+                 "transfer), from direct transfer (fine-tuned), from simulator→simulator (sim→KITTI)\n"
                  f"backend torch; {size}, Torchreid weights, fine-tuned {dom['finetune_epochs'] if dom else 0} epoch(s)\n"
                  f"{kitti_note}", fontsize=8)
     fig.text(0.01, 0.005, _budget(fig_cfg, scratch), fontsize=6)
