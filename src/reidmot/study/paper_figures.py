@@ -532,7 +532,8 @@ def write_paper_figures(fig_cfg: dict, out: Path, log=print) -> list[Path]:
             csv_rows.append({"backend": be, "model": p["model"], "embedding_dim": p["embedding_dim"],
                              "fps": _fmt(p["fps"], 1), "sim_mAP": _fmt(p["mAP"]), "kitti_mAP": _fmt(r.get("kitti_mAP")),
                              "val_mAP": _fmt(r["val_mAP"]), "pareto": int(p["pareto"])})
-    fig.suptitle(f"ReID inference speed vs accuracy (Pareto front dashed) — {machine}", fontsize=10)
+    fig.suptitle(f"ReID inference speed vs accuracy (Pareto front dashed; colour = architecture, marker = d) — "
+                 f"{machine}", fontsize=10)
     fig.text(0.01, 0.005, budget, fontsize=7)
     fig.tight_layout(rect=(0, 0.03, 1, 0.96))
     png = fdir / "fps_vs_map.png"
@@ -552,7 +553,7 @@ def write_paper_figures(fig_cfg: dict, out: Path, log=print) -> list[Path]:
         draw_map_vs_dim(ax, kitti_maps, "s--", " (KITTI)")
     ax.legend(fontsize=7, ncol=2)
     ax.set_xlabel("embedding size d (dimensions, log scale)")
-    ax.set_title(f"Impact of embedding size on mAP — {machine}\n{kitti_note}"
+    ax.set_title(f"Impact of embedding size on mAP (embeddings: torch backend) — {machine}\n{kitti_note}"
                  + ("\n(no d sweep configured: figures.dims is empty)" if no_sweep else ""), fontsize=9)
     fig.text(0.01, 0.005, budget, fontsize=6)
     fig.tight_layout(rect=(0, 0.03, 1, 1))
