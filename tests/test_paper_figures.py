@@ -202,9 +202,9 @@ def test_quick_figures_written_with_expected_rows(quick_run):
 
 
 def test_quick_figures_rerun_is_cached_and_byte_identical(quick_run):
-    cfg, out, _, _, _, before = quick_run
+    cfg, out, first_tasks, _, _, before = quick_run
     tasks, finished, _ = build_figure_tasks(cfg, out, out / "sim", _sim_name)
-    assert tasks == [] and finished >= 7
+    assert tasks == [] and finished == len(first_tasks) >= 6
     fps_json = (out / "figures" / "fps.json").read_bytes()
     write_paper_figures(cfg, out, log=lambda s: None)
     assert (out / "figures" / "fps.json").read_bytes() == fps_json  # not re-timed
