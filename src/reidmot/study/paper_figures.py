@@ -606,7 +606,7 @@ def _domain_figure(fig_cfg, fdir, scratch, domain, machine, kitti_note) -> list[
         rows.append({"group": group, "bar": "simulator→KITTI", "mAP": sr["kitti_mAP"], "kind": "measured",
                      "delta": sr["kitti_mAP"] - sr["sim_mAP"], "note": "sim→real, vs simulator→simulator"})
     groups = list(dict.fromkeys(r["group"] for r in rows))
-    fig, ax = plt.subplots(figsize=(max(7.0, 1.1 * len(rows) + 2), 5.8))
+    fig, ax = plt.subplots(figsize=(max(11.0, 1.1 * len(rows) + 2), 5.8))
     x, ticks, labels = 0.0, [], []
     colours = {"published": "0.75", "measured": "tab:blue"}
     for g in groups:
@@ -634,17 +634,25 @@ def _domain_figure(fig_cfg, fdir, scratch, domain, machine, kitti_note) -> list[
     ax.set_ylabel("mAP (%)")
     from matplotlib.patches import Patch
 
-    handles = [Patch(facecolor="0.75", hatch="//", edgecolor="0.3",
-                     label=f"published, not measured here ({REFERENCE_SOURCE})"),
-               Patch(facecolor="tab:blue", edgecolor="0.3", label="measured here, direct transfer"),
-               Patch(facecolor="tab:cyan", edgecolor="0.3", label="measured here, fine-tuned on simulator crops")]
-    ax.legend(handles=handles, fontsize=7, loc="upper center", ncol=3)
+    handles = [Patch(facecolor="tab:blue", edgecolor="0.3", label="measured here, direct transfer")]
+    if any(r["kind"] == "published" for r in rows):
+        handles.insert(0, Patch(facecolor="0.75", hatch="//", edgecolor="0.3",
+                                label=f"published, not measured here ({REFERENCE_SOURCE})"))
+    if any(r["bar"].startswith("fine-tuned") for r in rows):
+        handles.append(Patch(facecolor="tab:cyan", edgecolor="0.3", label="measured here, fine-tuned on simulator crops"))
+    ax.legend(handles=handles, fontsize=6.5, loc="upper center", ncol=3)
+    ax.set_xlim(-0.8, max(x - 1.0, 4.0))
     dom = fig_cfg["domain"]
-    size = f"OSNet input {dom['input_size'][0]}×{dom['input_size'][1]}" if dom else ""
+    sources = sorted({src for src, _ in domain})
+    if sources:
+        size = (f"OSNet input {dom['input_size'][0]}×{dom['input_size'][1]}, Torchreid weights "
+                f"({', '.join(sources)}), fine-tuned {dom['finetune_epochs']} epoch(s)")
+    else:
+        size = "domain part skipped: no OSNet weights (figures.domain)"
     ax.set_title(f"Domain shift and fine-tuning on ReID mAP — {machine}\n"
                  "above the bars: change in points (green ≥ 0, red < 0) from the source→source reference (direct "
                  "transfer), from direct transfer (fine-tuned), from simulator→simulator (sim→KITTI)\n"
-                 f"backend torch; {size}, Torchreid weights, fine-tuned {dom['finetune_epochs'] if dom else 0} epoch(s)\n"
+                 f"backend torch; {size}\n"
                  f"{kitti_note}", fontsize=8)
     fig.text(0.01, 0.005, _budget(fig_cfg, scratch), fontsize=6)
     fig.tight_layout(rect=(0, 0.03, 1, 1))
