@@ -32,3 +32,17 @@ models:
     train: {scenarios: [crossing, crowd, long_occlusion, robot_moving], seeds: [200, 201, 202], frames: 150,
             epochs: 10, recipe: strong_baseline, input_size: [64, 32], warmup_epochs: 2, milestones: [6, 8]}
 bootstrap: {resamples: 10000, seed: 0}
+# The paper's three figures (docs/study.md, "The paper's figures"): every (model, d) point trained from scratch
+# (no ImageNet weights offline) for 3 epochs on crops of seeds 200–201 (simulated for the study anyway), mAP on
+# the identities of test seeds 100–101 and on the real KITTI crops; OSNet x0.25 Market/MSMT17 weights before and
+# after 3 epochs of fine-tuning on the simulator's crops; FPS per backend, 1 thread, batch 1.
+figures:
+  train: {scenarios: [crossing, crowd, long_occlusion, robot_moving], seeds: [200, 201], frames: 150}
+  test: {scenarios: [crossing, crowd, long_occlusion, robot_moving], seeds: [100, 101], frames: 150}
+  recipe: paper
+  epochs: 3
+  input_size: [64, 32]
+  zoo: [resnet18, resnet50, mobilenet_v2, mobilenet_v3_small, vit_b_16, vit_b_32, swin_t, mgn, osnet_x0_25]
+  dims: {models: [resnet18, mobilenet_v2, mobilenet_v3_small, mgn], values: [128, 256, 512, 1024, 2048]}
+  domain: {finetune_epochs: 3, input_size: [128, 64]}
+  fps: {backends: [torch, onnxruntime], threads: 1, batch: 1}

@@ -110,12 +110,14 @@ def test_quick_study_tables(quick_study):
 def test_quick_study_resumes_without_recomputing(quick_study, capsys):
     out = quick_study
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("cells/*/seed*/*.json")}
-    names = ("study_cells.csv", "study_cells.md", "study_differences.md", "figures/paired_differences.png")
+    names = ("study_cells.csv", "study_cells.md", "study_differences.md", "figures/paired_differences.png",
+             *(f"figures/{f}.{x}" for f in ("fps_vs_map", "map_vs_dim", "domain_gap") for x in ("png", "csv")))
     before = {n: (out / n).read_bytes() for n in names}
     capsys.readouterr()
     assert main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--no-progress"]) == 0
-    # 6 simulations + 24 cells + the test crops + the colour histogram's mAP on them
-    assert "0 task(s) to run, 32 already finished" in capsys.readouterr().out
+    # 6 simulations + 24 cells + the test crops + the colour histogram's mAP on them + the paper's figures
+    # (2 simulations of 30 frames and 9 tasks: crop exports, trainings with their evaluations, the domain part)
+    assert "0 task(s) to run, 43 already finished" in capsys.readouterr().out
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
     assert {n: (out / n).read_bytes() for n in before} == before
 
@@ -123,7 +125,7 @@ def test_quick_study_resumes_without_recomputing(quick_study, capsys):
 def test_quick_study_process_pool_gives_the_same_numbers(quick_study, tmp_path):
     out = tmp_path / "pool"
     assert main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--workers", "2",
-                 "--sim-cache", str(quick_study / "sim"), "--no-progress"]) == 0
+                 "--sim-cache", str(quick_study / "sim"), "--no-progress", "--no-figures"]) == 0
     assert _cells_csv(out) == _cells_csv(quick_study)
     assert (out / "study_differences.csv").read_bytes() == (quick_study / "study_differences.csv").read_bytes()
 
@@ -136,7 +138,7 @@ def test_quick_study_on_ray_gives_the_same_numbers(request, tmp_path):
     out = tmp_path / "ray"
     assert main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--backend", "ray",
                  "--workers", "2", "--sim-cache", str(quick_study / "sim"),
-                 "--embed-cache", str(quick_study / "embed-cache"), "--no-progress"]) == 0
+                 "--embed-cache", str(quick_study / "embed-cache"), "--no-progress", "--no-figures"]) == 0
     assert len(list(out.glob("cells/*/seed*/*.json"))) == 24
     assert _cells_csv(out) == _cells_csv(quick_study)
     assert (out / "study_differences.csv").read_bytes() == (quick_study / "study_differences.csv").read_bytes()
@@ -358,7 +360,7 @@ def test_quick_study_on_an_existing_ray_cluster_via_address(request, tmp_path):
             try:
                 rc = main(["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--backend", "ray",
                            "--address", f"127.0.0.1:{port}", "--workers", "2", "--sim-cache", str(quick_study / "sim"),
-                           "--no-progress"])
+                           "--no-progress", "--no-figures"])
                 break
             except Exception:  # noqa: BLE001 - connection refused while the head starts
                 if time.time() > deadline or head.poll() is not None:
@@ -392,7 +394,7 @@ def test_study_readme_block_written_between_markers_and_stable_on_rerun(quick_st
     out = tmp_path / "q"
     args = ["study", "simulated", "--quick", "--frames", FRAMES, "--out", str(out), "--sim-cache",
             str(quick_study / "sim"), "--embed-cache", str(quick_study / "embed-cache"), "--no-progress",
-            "--readme", str(readme)]
+            "--no-figures", "--readme", str(readme)]
     assert main(args) == 0
     text = readme.read_text()
     assert text.startswith("# title\n\nbefore\n<!-- reidmot study quick: begin -->\n") and text.endswith(

@@ -55,7 +55,8 @@ def _cmd_simulated_grid(args) -> int:
     from reidmot.study.simulated import load_study_config, run_study
 
     seeds = int_list(args.seeds, "--seeds") if args.seeds else None
-    cfg = load_study_config(args.config, quick=args.quick, overrides={"frames": args.frames, "seeds": seeds})
+    cfg = load_study_config(args.config, quick=args.quick, overrides={"frames": args.frames, "seeds": seeds},
+                            figures=not args.no_figures)
     data = run_study(cfg, args.out, backend=args.backend, workers=args.workers, address=args.address,
                      sim_cache=args.sim_cache, embed_cache=args.embed_cache, progress=not args.no_progress,
                      allow_untrained=args.allow_untrained, readme=args.readme)
@@ -138,6 +139,8 @@ def register(sub) -> None:
     s.add_argument("--sim-cache", help="multi-seed study: folder of simulated sequences to reuse (default OUT/sim)")
     s.add_argument("--embed-cache", help="multi-seed study: embedding cache folder (default OUT/embed-cache)")
     s.add_argument("--no-progress", action="store_true", help="multi-seed study: no progress bar")
+    s.add_argument("--no-figures", action="store_true", help="multi-seed study: skip the paper's figures (the "
+                                                             "config's figures: section; docs/study.md)")
     s.add_argument("--readme", help="multi-seed study: Markdown file whose block between the lines "
                                     "'<!-- reidmot study NAME: begin -->' and '... end -->' gets the verdicts and tables")
     s.add_argument("--frames", type=int, help="frames per simulated sequence (default 150; overrides the config)")

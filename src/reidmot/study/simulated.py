@@ -139,6 +139,7 @@ QUICK_CONFIG: dict = {
     "windows": [10],
     "models": [{"label": "hist", "model": "color_histogram"}],
     "bootstrap": {"resamples": 10000, "seed": 0},
+    "figures": "quick",  # QUICK_FIGURES of reidmot.study.paper_figures: the paper's three figures, tiny
 }
 
 #: the full study's defaults (issue 11 item 1); a config file overrides any key
@@ -154,6 +155,7 @@ FULL_CONFIG: dict = {
     "windows": [1, 10, 50],
     "models": [{"label": "hist", "model": "color_histogram"}],
     "bootstrap": {"resamples": 10000, "seed": 0},
+    "figures": None,  # the paper's figures (reidmot.study.paper_figures); docs/study_full.yaml has them
 }
 
 _MODEL_KEYS = {"label", "model", "weights", "dim", "train", "calibrate"}
@@ -188,6 +190,7 @@ class StudyConfig:
     windows: tuple[int, ...]
     models: tuple[StudyModel, ...]
     bootstrap: dict
+    figures: dict | None = None  # the paper's figures (validated by reidmot.study.paper_figures.load_figures_config)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -195,7 +198,8 @@ class StudyConfig:
         return d
 
 
-def load_study_config(path=None, quick: bool = False, overrides: dict | None = None) -> StudyConfig:
+def load_study_config(path=None, quick: bool = False, overrides: dict | None = None,
+                      figures: bool = True) -> StudyConfig:
     """The built-in ``quick`` or ``full`` defaults, updated by the YAML file ``path`` and ``overrides``.
 
     Every error names the file and the field.
@@ -298,12 +302,21 @@ def load_study_config(path=None, quick: bool = False, overrides: dict | None = N
                                           f"{m.model!r} has none (no {m.weights or 'weights'}.calibration.json): run "
                                           "'reidmot reid calibrate', give the model a calibrate: {seeds: …} "
                                           "section, or give a number")
+    fig = None
+    if figures and cfg.get("figures") is not None:
+        from reidmot.study.paper_figures import QUICK_FIGURES, load_figures_config
+
+        fig = load_figures_config(QUICK_FIGURES if cfg["figures"] == "quick" else cfg["figures"], where)
+        if fig is not None:
+            overlap = set(fig["train"]["seeds"]) & set(cfg["seeds"])
+            if overlap:
+                raise bad("figures.train.seeds", f"seeds {sorted(overlap)} are test seeds: train on other seeds")
     return StudyConfig(name=str(cfg["name"]), frames=int(cfg["frames"]), scenarios=tuple(cfg["scenarios"]),
                        seeds=tuple(int(s) for s in cfg["seeds"]), preset=str(cfg["preset"]),
                        tracker=dict(cfg["tracker"]),
                        associations=tuple(cfg["associations"]), memories=tuple(cfg["memories"]),
                        windows=tuple(int(n) for n in cfg["windows"]), models=tuple(models),
-                       bootstrap=dict(cfg["bootstrap"]))
+                       bootstrap=dict(cfg["bootstrap"]), figures=fig)
 
 
 @dataclass(frozen=True)
@@ -594,6 +607,13 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
             model_keys[m.label] = (name, str(mdir / "done.json"), key, bool(m.train))
         else:
             model_keys[m.label] = (None, None, _file_sha(m.weights), False)
+    if cfg.figures is not None:  # the paper's figures: trainings and evaluations of the zoo, the domain part
+        from reidmot.study.paper_figures import build_figure_tasks
+
+        fig_tasks, fig_done, _ = build_figure_tasks(cfg.figures, out, sim_cache,
+                                                    lambda sc, seed, frames: sim(sc, int(seed), int(frames))[0])
+        tasks.extend(fig_tasks)
+        finished += fig_done
     # every model's mAP on the test sequences' identities (context for the tables; never used to select anything)
     test_sims = [sim(sc, seed, cfg.frames) for sc in cfg.scenarios for seed in cfg.seeds]
     crops_dir = out / "test_crops"
@@ -702,6 +722,11 @@ def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, a
     png, _ = paired_difference_figure(data["differences"], out / "figures" / "paired_differences.png",
                                       title=f"Study {cfg.name}", backend=backends, machine=machines)
     log(f"figure: {png} (+ .csv)")
+    if cfg.figures is not None:
+        from reidmot.study.paper_figures import write_paper_figures
+
+        for p in write_paper_figures(cfg.figures, out, log=log):
+            log(f"figure: {p}")
     if readme is not None:
         update_readme(readme, cfg.name, readme_block(data, cfg, header=study_header(cfg, out, runs, len(cell_paths))))
         log(f"updated the study {cfg.name} block of {readme}")
