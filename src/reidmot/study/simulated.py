@@ -728,9 +728,33 @@ def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, a
         for p in write_paper_figures(cfg.figures, out, log=log):
             log(f"figure: {p}")
     if readme is not None:
-        update_readme(readme, cfg.name, readme_block(data, cfg, header=study_header(cfg, out, runs, len(cell_paths))))
+        figs = publish_figures(out / "figures", Path(readme).resolve().parent / "docs" / "figures" / f"study-{cfg.name}")
+        links = "".join(f"![{p.stem}]({p.relative_to(Path(readme).resolve().parent).as_posix()})\n"
+                        for p in figs if p.suffix == ".png")
+        update_readme(readme, cfg.name, readme_block(data, cfg, header=study_header(cfg, out, runs, len(cell_paths)))
+                      + ("\n**Figures** (PNG + the CSV behind each, copied from `OUT/figures`):\n\n" + links if links else ""))
         log(f"updated the study {cfg.name} block of {readme}")
     return data
+
+
+FIGURE_NAMES = ("paired_differences", "fps_vs_map", "map_vs_dim", "domain_gap")
+
+
+def publish_figures(src: Path, dest: Path) -> list[Path]:
+    """Copy the study's figures (PNG + CSV) to ``dest`` (beside a README, to be committed); returns the copies."""
+    from reidmot.data.atomic import atomic_write_bytes
+
+    copies = []
+    for name in FIGURE_NAMES:
+        for ext in (".png", ".csv"):
+            f = src / f"{name}{ext}"
+            if f.is_file():
+                target = dest / f.name
+                if not target.is_file() or target.read_bytes() != f.read_bytes():
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    atomic_write_bytes(target, f.read_bytes())
+                copies.append(target)
+    return copies
 
 
 def study_header(cfg: StudyConfig, out: Path, runs: list[dict], n_cells: int) -> str:
