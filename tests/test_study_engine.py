@@ -285,6 +285,13 @@ def test_study_calibrates_the_models_it_trains_and_cells_use_that_threshold(tmp_
         assert cal["threshold"] == done["threshold"] and cal["false_match_rate"] == 0.01
         thresholds[label] = done["threshold"]
     assert thresholds["hist"] != thresholds["r18"]
+    # an interrupted training (done.json not yet written) resumes from last.pt instead of starting again
+    last = out / "models" / "r18" / "reid" / "last.pt"
+    stamp = last.stat().st_mtime_ns
+    (out / "models" / "r18" / "done.json").unlink()
+    assert main(["study", "simulated", "--config", str(cfg), "--out", str(out), "--no-progress"]) == 0
+    assert last.stat().st_mtime_ns == stamp and json.loads((out / "models" / "r18" / "done.json").read_text())[
+        "threshold"] == thresholds["r18"]
     # the trained model: calibrated on the held-out query/gallery identities of its training crops only
     r18_cal = json.loads((out / "models" / "r18" / "calibration.json").read_text())
     held_out = {p.name.split("_")[0] for d in ("query", "bounding_box_test")

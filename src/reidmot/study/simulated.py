@@ -58,8 +58,21 @@ def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model:
                                   embedding_dim=embedding_dim, epochs=epochs, input_size=input_size,
                                   warmup_epochs=warmup_epochs, batch_size=batch_size, device="cpu", progress=progress,
                                   **train_overrides)
-    res = train(cfg)
+    res = train(cfg, resume=_can_resume(Path(cfg.out_dir) / "last.pt", cfg))
     return res.get("best") or res["last"]
+
+
+def _can_resume(last: Path, cfg) -> bool:
+    """Whether an interrupted training of exactly this configuration left ``last.pt`` to continue from."""
+    if not last.is_file():
+        return False
+    from reidmot.reid.weights import load_weights
+
+    try:
+        ck = load_weights(last)
+    except Exception:  # noqa: BLE001 - a torn or foreign file: train from the start
+        return False
+    return isinstance(ck, dict) and ck.get("train_config") == cfg.to_dict()
 
 
 def calibrate_on_crops(model: str, weights, dim, crops, output, false_match_rate: float | None = None,
