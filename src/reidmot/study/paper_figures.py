@@ -38,6 +38,8 @@ DOMAIN_MODEL = "osnet_x0_25"
 DEFAULT_WEIGHTS = {"market": "reid/weights/osnet_x0_25_market1501.pt", "msmt17": "reid/weights/osnet_x0_25_msmt17.pth"}
 KITTI_EVAL_SEQS = ("0001", "0016")  # the sequences with camera images in ../shared/data
 SCRATCH_NOTE = "trained from scratch: no ImageNet weights offline"
+#: 3–6× the CPU time of a ResNet-18 epoch (docs/study.md): started first, so that no worker idles at the end
+SLOW_TO_TRAIN = ("vit_b_16", "swin_t", "vit_b_32", "resnet50")
 
 _KEYS = {"train", "test", "recipe", "epochs", "input_size", "zoo", "dims", "domain", "fps", "batch_size",
          "warmup_epochs", "kitti_seqs"}
@@ -344,13 +346,13 @@ def build_figure_tasks(fig_cfg: dict, out: Path, sim_cache: Path,
     tasks: list[Task] = []
     finished = 0
 
-    def add(name, fn, spec, deps, result):
+    def add(name, fn, spec, deps, result, priority=0):
         nonlocal finished
         done = _read_json(result)
         if done and done.get("key") == spec["key"]:
             finished += 1
         else:
-            tasks.append(Task(name, fn, spec, tuple(deps)))
+            tasks.append(Task(name, fn, spec, tuple(deps), priority=priority))
         return name
 
     needs = []
@@ -380,7 +382,8 @@ def build_figure_tasks(fig_cfg: dict, out: Path, sim_cache: Path,
         spec = {**base, "kind": "scratch", "model": model, "dim": d, "epochs": fig_cfg["epochs"],
                 "input_size": fig_cfg["input_size"], "out": str(fdir / "models" / f"{model}-d{d}")}
         spec["key"] = _digest({**{k: v for k, v in spec.items() if k not in ("out", "kitti")}, "data": data_key})
-        add(f"figs/train/{model}-d{d}", train_point_task, spec, deps, Path(spec["out"]) / "done.json")
+        add(f"figs/train/{model}-d{d}", train_point_task, spec, deps, Path(spec["out"]) / "done.json",
+            priority=1 if model in SLOW_TO_TRAIN else 0)
     for src, path in _domain_weights(fig_cfg).items():
         dom = fig_cfg["domain"]
         wkey = _file_digest(path)
