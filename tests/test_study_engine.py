@@ -425,3 +425,29 @@ def test_study_readme_block_written_between_markers_and_stable_on_rerun(quick_st
     capsys.readouterr()
     assert main([*args[:6], str(out2), *args[7:]]) == 2
     assert "needs the lines '<!-- reidmot study quick: begin -->'" in capsys.readouterr().err and not out2.exists()
+
+
+def test_study_figures_section_wired_and_checked_against_the_test_seeds(tmp_path):
+    bad = tmp_path / "study.yaml"
+    bad.write_text("seeds: [100, 101]\nfigures: {train: {scenarios: [crowd], seeds: [101], frames: 30},"
+                   " test: {scenarios: [crowd], seeds: [100], frames: 30}, zoo: [resnet18]}\n")
+    with pytest.raises(ValueError, match=r"study.yaml: field figures.train.seeds: seeds \[101\] are test seeds"):
+        load_study_config(bad)
+    bad.write_text("figures: {bogus: 1}\n")
+    with pytest.raises(ValueError, match=r"study.yaml: field figures.bogus: unknown field"):
+        load_study_config(bad)
+    assert load_study_config(bad, figures=False).figures is None  # --no-figures: the section is not even read
+    full = load_study_config(Path(__file__).resolve().parents[1] / "docs" / "study_full.yaml")
+    assert len(full.figures["zoo"]) == 9 and full.figures["dims"]["values"] == [128, 256, 512, 1024, 2048]
+    from reidmot.study.simulated import build_study_tasks
+
+    tasks, _, _ = build_study_tasks(load_study_config(quick=True, overrides={"frames": 10}), tmp_path / "o")
+    sims = {t.name: t.spec["root"] for t in tasks if t.name.startswith("sim/")}
+    crops = {t.name: t for t in tasks if t.name.startswith("figs/crops/")}
+    # the figures' simulations are the study's own tasks (frames in the name when they differ from the study's)
+    assert crops["figs/crops/train"].deps == ("sim/crowd/200/f30",) and crops["figs/crops/test"].deps == (
+        "sim/crossing/100/f30",)
+    assert sims["sim/crowd/200/f30"].endswith("crowd-s200-f30") and sims["sim/crossing/100"].endswith("crossing-s100-f10")
+    tasks, _, _ = build_study_tasks(load_study_config(quick=True), tmp_path / "o")
+    # same frames: the figures' test sequence IS the study's test simulation (one task, one root)
+    assert [t.name for t in tasks].count("sim/crossing/100") == 1 and not any(t.name.endswith("/f30") for t in tasks)
