@@ -413,7 +413,7 @@ def test_study_readme_block_written_between_markers_and_stable_on_rerun(quick_st
         assert f"{float(r['diff']):+.2f} [{float(r['lo']):+.2f}, {float(r['hi']):+.2f}] {r['verdict']}" in text
     assert "| Row | crossing | long_occlusion | all |" in text and "2 scenarios (crossing, long_occlusion)" in text
     runs = json.loads((out / "runs.json").read_text())["runs"]
-    assert f"Computed in {runs[0]['wall_s'] / 60:.0f} min ({runs[0]['tasks_run']} tasks" in text
+    assert f"Computed in {runs[0]['wall_s'] / 60:.0f} min of wall time over 1 run(s) ({runs[0]['tasks_run']} tasks" in text
     # the figure is copied beside the README (docs/figures/study-quick/) and linked from the block
     copy = tmp_path / "docs" / "figures" / "study-quick" / "paired_differences.png"
     assert copy.read_bytes() == (out / "figures" / "paired_differences.png").read_bytes()

@@ -773,9 +773,9 @@ def publish_figures(src: Path, dest: Path) -> list[Path]:
 def study_header(cfg: StudyConfig, out: Path, runs: list[dict], n_cells: int) -> str:
     """What was run, with which models (thresholds, held-out mAP) and how long it took: the README block's head.
 
-    The time is that of the run that computed the most tasks (a rerun from the cache leaves the text as it was).
+    The time is the sum over the runs that computed something (a rerun from the cache leaves the text as it was).
     """
-    first = max(runs, key=lambda r: r["tasks_run"]) if runs else None
+    worked = [r for r in runs if r["tasks_run"]]  # a rerun from the cache adds nothing: the text stays as it was
     lines = [f"{len(cfg.scenarios)} scenarios ({', '.join(cfg.scenarios)}) × {len(cfg.seeds)} held-out seeds "
              f"({cfg.frames} frames each) × {len(study_rows(cfg))} rows = {n_cells} cells; preset `{cfg.preset}`"
              + (f" with {', '.join(f'{k}: {v}' for k, v in cfg.tracker.items())}" if cfg.tracker else "") + "."]
@@ -797,8 +797,10 @@ def study_header(cfg: StudyConfig, out: Path, runs: list[dict], n_cells: int) ->
         if done.get("threshold") is not None:
             desc += f"; similarity threshold {done['threshold']:.3f} (calibrated: 1 % false matches on other seeds)"
         lines.append("- " + desc)
-    if first:
-        lines.append(f"\nComputed in {first['wall_s'] / 60:.0f} min ({first['tasks_run']} tasks, backend "
-                     f"{first['backend']}, {first['workers']} workers, {first['machine']}, started "
-                     f"{first['started_utc']}).")
+    if worked:
+        lines.append(f"\nComputed in {sum(r['wall_s'] for r in worked) / 60:.0f} min of wall time over "
+                     f"{len(worked)} run(s) ({sum(r['tasks_run'] for r in worked)} tasks; "
+                     + "; ".join(f"{r['started_utc']}: {r['wall_s'] / 60:.0f} min, {r['tasks_run']} tasks, backend "
+                                 f"{r['backend']}, {r['workers']} workers" for r in worked)
+                     + f"; {worked[-1]['machine']}).")
     return "\n".join(lines) + "\n\n"
