@@ -323,8 +323,12 @@ class TrackerNode(Node):
 def main(args=None, **overrides) -> int:
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args)
+    # SIGTERM: rclpy shuts the context down (ExternalShutdownException, a normal end). SIGINT is left to Python
+    # (KeyboardInterrupt, exit 130): with rclpy handling both, a Ctrl-C under load sometimes ended the spin through
+    # the shut-down context first and the node exited 0 (seen in CI)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGTERM)
     node = None
     rc = 0
     try:
