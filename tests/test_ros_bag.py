@@ -281,6 +281,7 @@ def test_a_detections_table_without_scores_is_unscored():
     assert full.score_scale == "logit" and full.scores.tolist() == [2.5]
 
 
+@pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")  # the reader closed twice
 def test_a_failed_replay_leaves_the_previous_results_folder(tmp_path):
     """bag run writes its results folder complete or not at all: an error (or Ctrl-C) mid-replay leaves the
     previous folder as it was and no partial folder; a folder that is not a results folder is refused."""

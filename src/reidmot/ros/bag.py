@@ -238,7 +238,14 @@ def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, 
         finally:
             gen.close()
 
-    info.close = reader.close  # for a caller that stops before iterating the frames
+    closed = []
+
+    def close_once():  # the caller (on an error) and the frames generator (when collected) may both close
+        if not closed:
+            closed.append(True)
+            reader.close()
+
+    info.close = close_once  # for a caller that stops before iterating the frames
 
     try:
         if calib is None and topics.camera_info is not None:
@@ -286,7 +293,7 @@ def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, 
             for fr in sync.pop(flush=True):
                 yield _sensor_frame(fr, topics, SensorFrame)
         finally:
-            reader.close()
+            close_once()
 
     return info, frames()
 
