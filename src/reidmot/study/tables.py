@@ -113,7 +113,8 @@ def verdicts_markdown(diff_rows) -> str:
 def _diffs_footnote(diff_rows) -> str:
     n = sum(r["t_verdict"] != r["verdict"] for r in diff_rows)
     return (f"\n\\* {n} verdict(s) differ from those of the Student-t interval of the same differences "
-            "(`t_lo`, `t_hi`, `t_verdict` in the CSV): too few sequences for either to be trusted there.\n") if n else ""
+            "(`t_lo`, `t_hi`, `t_verdict` in the CSV): an interval end lies close to zero there, so read those "
+            "verdicts as borderline (with 3 sequences, as in --quick, neither interval is to be trusted).\n") if n else ""
 
 
 def write_study_tables(cells: dict, rows, cfg, out) -> dict:
