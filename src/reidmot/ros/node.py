@@ -321,14 +321,18 @@ class TrackerNode(Node):
 
 
 def main(args=None, **overrides) -> int:
+    import signal
+
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
-    from rclpy.signals import SignalHandlerOptions
 
-    # SIGTERM: rclpy shuts the context down (ExternalShutdownException, a normal end). SIGINT is left to Python
-    # (KeyboardInterrupt, exit 130): with rclpy handling both, a Ctrl-C under load sometimes ended the spin through
-    # the shut-down context first and the node exited 0 (seen in CI)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGTERM)
+    # rclpy's own handlers (installed by init) wake the executor and shut the context down on SIGINT and SIGTERM,
+    # then chain to the handler installed before: this one, which only records a Ctrl-C. Whether the spin then
+    # ends by KeyboardInterrupt or by ExternalShutdownException is a race (under load CI saw both), so the exit
+    # code comes from the record: 130 after Ctrl-C, 0 after a shutdown from outside (SIGTERM, a launch system).
+    interrupted = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.append(signum))
+    rclpy.init(args=args)
     node = None
     rc = 0
     try:
@@ -339,12 +343,13 @@ def main(args=None, **overrides) -> int:
         rclpy.spin(node)
     except KeyboardInterrupt:  # Ctrl-C: the summary, then exit code 130 like every reidmot command
         rc = 130
-    except ExternalShutdownException:  # shut down from outside (e.g. a launch system): a normal end
-        pass
+    except ExternalShutdownException:  # the context was shut down: by our Ctrl-C, or from outside (normal end)
+        rc = 130 if interrupted else 0
     finally:
         if node is not None:
             print(f"reidmot ros2: {node.summary()}", flush=True)
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        signal.signal(signal.SIGINT, previous)
     return rc
