@@ -24,6 +24,31 @@ from dataclasses import dataclass, field
 BACKENDS = ("local", "ray")
 
 
+def digest(obj) -> str:
+    """A task's content key: the first 16 hex digits of the SHA-256 of ``obj`` as sorted JSON."""
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def read_json(path) -> dict | None:
+    """A task's result file, or ``None`` when it is missing or unreadable (a torn write counts as missing)."""
+    import json
+    from pathlib import Path
+
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def finished(path, key: str) -> dict | None:
+    """The result stored in ``path`` when it was made with content key ``key`` (the task is then skipped)."""
+    rec = read_json(path)
+    return rec if rec and rec.get("key") == key else None
+
+
 @dataclass
 class Task:
     """One unit of work: ``fn(spec)`` after every task named in ``deps`` has finished."""

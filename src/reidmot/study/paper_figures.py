@@ -22,11 +22,11 @@ part); :func:`write_paper_figures` writes ``fps_vs_map``, ``map_vs_dim`` and ``d
 
 from __future__ import annotations
 
-import hashlib
-import json
 import warnings
 from collections.abc import Callable
 from pathlib import Path
+
+from reidmot.study.engine import digest, read_json
 
 #: Torchreid MODEL_ZOO.md, "Same-domain ReID", osnet_x0_25 (Rank-1 (mAP)): market1501 91.2 (75.0), msmt17 61.4
 #: (29.5) — https://github.com/KaiyangZhou/deep-person-reid/blob/master/docs/MODEL_ZOO.md. Published, not measured
@@ -57,17 +57,6 @@ QUICK_FIGURES: dict = {
     "domain": {"weights": {"market": None}, "finetune_epochs": 1, "input_size": [64, 32]},
     "fps": {"backends": ["torch", "onnxruntime"], "threads": 1, "batch": 1, "iters": 5},
 }
-
-
-def _digest(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-def _read_json(path) -> dict | None:
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return None
 
 
 def _write_json(path, obj) -> None:
@@ -228,26 +217,12 @@ def _kitti_root() -> str | None:
 # --------------------------------------------------------------------------------------------------- tasks
 
 
-def export_crops_task(spec: dict) -> dict:
-    """Export the simulator crops of ``roots`` to ``out`` (once per key: ``done.json``)."""
-    from reidmot.sim import export_reid_crops
-
-    out = Path(spec["out"])
-    done = _read_json(out / "done.json")
-    if done and done.get("key") == spec["key"]:
-        return done
-    counts = export_reid_crops(list(spec["roots"]), out, test_fraction=spec["test_fraction"])
-    rec = {"key": spec["key"], "counts": counts}
-    _write_json(out / "done.json", rec)
-    return rec
-
-
 def kitti_crops_task(spec: dict) -> dict:
     """Cut the real KITTI-ReID crops once (the cache is keyed by every input)."""
     from reidmot.reid.datasets import load_reid_split
 
     out = Path(spec["out"])
-    done = _read_json(out / "done.json")
+    done = read_json(out / "done.json")
     if done and done.get("key") == spec["key"]:
         return done
     split = load_reid_split(spec["root"], "kitti", cache_dir=out, eval_sequences=tuple(spec["seqs"]), progress=False)
@@ -284,7 +259,7 @@ def train_point_task(spec: dict) -> dict:
     from reidmot.reid.training import TrainConfig, train
 
     out = Path(spec["out"])
-    done = _read_json(out / "done.json")
+    done = read_json(out / "done.json")
     if done and done.get("key") == spec["key"]:
         return done
     torch.set_num_threads(1)
@@ -312,7 +287,7 @@ def direct_eval_task(spec: dict) -> dict:
     from reidmot.reid.embedder import build_embedder
 
     out = Path(spec["out"])
-    done = _read_json(out / "done.json")
+    done = read_json(out / "done.json")
     if done and done.get("key") == spec["key"]:
         return done
     torch.set_num_threads(1)
@@ -325,11 +300,9 @@ def direct_eval_task(spec: dict) -> dict:
 
 
 def _file_digest(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:16]
+    from reidmot.data.atomic import file_sha256
+
+    return file_sha256(path)[:16]
 
 
 def build_figure_tasks(fig_cfg: dict, out: Path, sim_cache: Path,
@@ -340,6 +313,7 @@ def build_figure_tasks(fig_cfg: dict, out: Path, sim_cache: Path,
     the caller must schedule under ``sim_task_name(sc, seed, frames)``; no simulation task is created here.
     """
     from reidmot.study.engine import Task
+    from reidmot.study.simulated import export_crops_task  # the study's own crop export (one task function)
 
     out, sim_cache = Path(out), Path(sim_cache)
     fdir = out / "figures"
@@ -348,7 +322,7 @@ def build_figure_tasks(fig_cfg: dict, out: Path, sim_cache: Path,
 
     def add(name, fn, spec, deps, result, priority=0):
         nonlocal finished
-        done = _read_json(result)
+        done = read_json(result)
         if done and done.get("key") == spec["key"]:
             finished += 1
         else:
@@ -362,7 +336,7 @@ def build_figure_tasks(fig_cfg: dict, out: Path, sim_cache: Path,
         needs += [(sc, seed, f) for sc, seed, f, _ in roots]
         deps = [sim_task_name(sc, seed, f) for sc, seed, f, _ in roots]
         d = fdir / f"{part}_crops"
-        key = _digest({"roots": [(sc, seed, f) for sc, seed, f, _ in roots], "test_fraction": frac})
+        key = digest({"roots": [(sc, seed, f) for sc, seed, f, _ in roots], "test_fraction": frac})
         spec = {"out": str(d), "roots": [str(r) for *_, r in roots], "test_fraction": frac, "key": key}
         crops[part] = (add(f"figs/crops/{part}", export_crops_task, spec, deps, d / "done.json"), str(d), key)
     kitti = None
@@ -371,7 +345,7 @@ def build_figure_tasks(fig_cfg: dict, out: Path, sim_cache: Path,
     if root and fig_cfg["kitti_seqs"]:
         kdir = fdir / "kitti_crops"
         spec = {"out": str(kdir), "root": root, "seqs": fig_cfg["kitti_seqs"],
-                "key": _digest({"root": root, "seqs": fig_cfg["kitti_seqs"]})}
+                "key": digest({"root": root, "seqs": fig_cfg["kitti_seqs"]})}
         kitti_deps = [add("figs/crops/kitti", kitti_crops_task, spec, [], kdir / "done.json")]
         kitti = {"root": root, "cache": str(kdir), "seqs": fig_cfg["kitti_seqs"], "key": spec["key"]}
     base = {"train_crops": crops["train"][1], "test_crops": crops["test"][1], "kitti": kitti,
@@ -381,7 +355,7 @@ def build_figure_tasks(fig_cfg: dict, out: Path, sim_cache: Path,
     for model, d in figure_points(fig_cfg):
         spec = {**base, "kind": "scratch", "model": model, "dim": d, "epochs": fig_cfg["epochs"],
                 "input_size": fig_cfg["input_size"], "out": str(fdir / "models" / f"{model}-d{d}")}
-        spec["key"] = _digest({**{k: v for k, v in spec.items() if k not in ("out", "kitti")}, "data": data_key})
+        spec["key"] = digest({**{k: v for k, v in spec.items() if k not in ("out", "kitti")}, "data": data_key})
         add(f"figs/train/{model}-d{d}", train_point_task, spec, deps, Path(spec["out"]) / "done.json",
             priority=1 if model in SLOW_TO_TRAIN else 0)
     for src, path in _domain_weights(fig_cfg).items():
@@ -389,11 +363,11 @@ def build_figure_tasks(fig_cfg: dict, out: Path, sim_cache: Path,
         wkey = _file_digest(path)
         common = {**base, "model": DOMAIN_MODEL, "source": src, "init": path, "input_size": dom["input_size"]}
         spec = {**common, "out": str(fdir / "domain" / f"{src}-direct")}
-        spec["key"] = _digest({"direct": wkey, "data": data_key, "input_size": dom["input_size"]})
+        spec["key"] = digest({"direct": wkey, "data": data_key, "input_size": dom["input_size"]})
         add(f"figs/domain/{src}/direct", direct_eval_task, spec, deps, Path(spec["out"]) / "done.json")
         spec = {**common, "kind": "finetuned", "dim": 512, "epochs": dom["finetune_epochs"],
                 "out": str(fdir / "domain" / f"{src}-finetuned")}
-        spec["key"] = _digest({**{k: v for k, v in spec.items() if k not in ("out", "kitti", "init")},
+        spec["key"] = digest({**{k: v for k, v in spec.items() if k not in ("out", "kitti", "init")},
                                "weights": wkey, "data": data_key})
         add(f"figs/domain/{src}/finetune", train_point_task, spec, deps, Path(spec["out"]) / "done.json")
     return tasks, finished, {"needs_sims": list(dict.fromkeys(needs))}
@@ -426,8 +400,8 @@ def measure_fps(fig_cfg: dict, path: Path, log=print) -> list[dict]:
     points = figure_points(fig_cfg)
     key_obj = {"machine": machine_label(), **_versions(), "points": points, "input_size": fig_cfg["input_size"],
                "threads": f["threads"], "batch": f["batch"], "iters": f["iters"], "backends": f["backends"]}
-    key = _digest(key_obj)
-    cached = _read_json(path)
+    key = digest(key_obj)
+    cached = read_json(path)
     if cached and cached.get("key") == key:
         return cached["rows"]
     if "onnxruntime" in f["backends"] and _versions()["onnxruntime"] is None:
@@ -453,11 +427,11 @@ def measure_fps(fig_cfg: dict, path: Path, log=print) -> list[dict]:
 def _results(fdir: Path) -> tuple[dict, dict]:
     scratch, domain = {}, {}
     for p in sorted((fdir / "models").glob("*/done.json")):
-        r = _read_json(p)
+        r = read_json(p)
         if r:
             scratch[(r["model"], int(r["dim"]))] = r
     for p in sorted((fdir / "domain").glob("*/done.json")):
-        r = _read_json(p)
+        r = read_json(p)
         if r:
             domain[(r["source"], r["kind"])] = r
     return scratch, domain

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from reidmot.online.appearance import AppearanceSettings
 from reidmot.online.run import RunSettings, track_run
+from reidmot.study.engine import digest, finished, read_json
 from reidmot.study.grid import format_markdown, run_grid, strategy_memory_grid
 from reidmot.tracking.config import TrackerConfig, get_preset
 
@@ -51,7 +52,7 @@ def train_reid_on_simulator(out: Path, scenario: str, frames: int, seeds, model:
 
     key = {"sources": [str(r) for r in sim_roots] if isinstance(sim_roots, list) else str(sim_roots),
            "test_fraction": 0.2}
-    if (_read_json(crops / "export.json") or {}).get("key") != key:  # an interrupted export is redone
+    if (read_json(crops / "export.json") or {}).get("key") != key:  # an interrupted export is redone
         counts = export_reid_crops(sim_roots, crops, test_fraction=0.2)
         atomic_write_json(crops / "export.json", {"key": key, "counts": counts})
     cfg = TrainConfig.from_preset(recipe, data=str(crops), out_dir=str(out / "reid"), model=model,
@@ -361,32 +362,10 @@ def study_rows(cfg: StudyConfig) -> list[StudyRow]:
     return rows
 
 
-def _digest(obj) -> str:
-    import hashlib
-    import json
-
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
 def _file_sha(path) -> str | None:
-    import hashlib
+    from reidmot.data.atomic import file_sha256
 
-    if not path or not Path(path).is_file():
-        return None
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def _read_json(path) -> dict | None:
-    import json
-
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return None
+    return file_sha256(path) if path and Path(path).is_file() else None
 
 
 def simulate_task(spec: dict) -> dict:
@@ -396,7 +375,7 @@ def simulate_task(spec: dict) -> dict:
     root = Path(spec["root"])
     marker = root / "done.json"
     want = {"scenario": spec["scenario"], "seed": spec["seed"], "frames": spec["frames"]}
-    if _read_json(marker) != want:
+    if read_json(marker) != want:
         simulate_sequences(root, spec["scenario"], spec["frames"], [spec["seed"]], images=True, progress=False)
         atomic_write_json(marker, want)
     return want
@@ -407,7 +386,7 @@ def train_task(spec: dict) -> dict:
     from reidmot.data.atomic import atomic_write_json
 
     out = Path(spec["out"])
-    done = _read_json(out / "done.json")
+    done = read_json(out / "done.json")
     if done and done.get("key") == spec["key"] and Path(done["weights"]).is_file():
         return done
     import torch
@@ -439,7 +418,7 @@ def calibrate_task(spec: dict) -> dict:
     from reidmot.sim import export_reid_crops
 
     out = Path(spec["out"])
-    done = _read_json(out / "done.json")
+    done = read_json(out / "done.json")
     if done and done.get("key") == spec["key"] and Path(done.get("calibration", "")).is_file():
         return done
     crops = out / "calibration_crops"
@@ -452,16 +431,17 @@ def calibrate_task(spec: dict) -> dict:
     return rec
 
 
-def test_crops_task(spec: dict) -> dict:
-    """Export the ground-truth crops of every test sequence once (every identity a query/gallery identity)."""
+def export_crops_task(spec: dict) -> dict:
+    """Export the ground-truth crops of the simulated ``roots`` to ``out`` (``test_fraction`` of the identities as
+    query/gallery), once per content key (``done.json``)."""
     from reidmot.data.atomic import atomic_write_json
     from reidmot.sim import export_reid_crops
 
     out = Path(spec["out"])
-    done = _read_json(out / "done.json")
-    if done and done.get("key") == spec["key"]:
+    done = finished(out / "done.json", spec["key"])
+    if done:
         return done
-    counts = export_reid_crops([Path(r) for r in spec["sim_roots"]], out, test_fraction=0.99)
+    counts = export_reid_crops([Path(r) for r in spec["roots"]], out, test_fraction=spec["test_fraction"])
     rec = {"key": spec["key"], "counts": counts}
     atomic_write_json(out / "done.json", rec)
     return rec
@@ -475,12 +455,12 @@ def reid_eval_task(spec: dict) -> dict:
     from reidmot.reid.evaluation import evaluate_embedder
 
     result = Path(spec["result"])
-    old = _read_json(result)
-    if old and old.get("key") == spec["key"]:
-        return old
+    done = finished(result, spec["key"])
+    if done:
+        return done
     weights = spec.get("weights")
     if spec.get("weights_from") and spec.get("trained"):
-        weights = _read_json(spec["weights_from"])["weights"]
+        weights = read_json(spec["weights_from"])["weights"]
     split = load_reid_split(spec["crops"], "market")
     emb = build_embedder(spec["model"], weights=weights, embedding_dim=spec.get("dim"))
     m = evaluate_embedder(emb, split.query, split.gallery, progress=False)
@@ -498,9 +478,9 @@ def cell_task(spec: dict) -> dict:
     from reidmot.data.atomic import atomic_write_json
 
     result_path = Path(spec["result"])
-    old = _read_json(result_path)
-    if old and old.get("key") == spec["key"]:
-        return old
+    done = finished(result_path, spec["key"])
+    if done:
+        return done
     sim_root = Path(spec["sim_root"])
     settings = RunSettings(kitti_root=str(sim_root), detections=str(sim_root / "detections"),
                            split=str(sim_root / "evaluate_tracking.seqmap.sim"))
@@ -510,7 +490,7 @@ def cell_task(spec: dict) -> dict:
         from reidmot.online.appearance import appearance_hook_factory, resolve_emb_threshold
 
         app = dict(spec["appearance"])
-        done = _read_json(spec["weights_from"]) if spec.get("weights_from") else None
+        done = read_json(spec["weights_from"]) if spec.get("weights_from") else None
         if app.get("weights") is None and done and spec.get("trained"):
             app["weights"] = done["weights"]
         if done and done.get("calibration"):
@@ -531,7 +511,7 @@ def cell_task(spec: dict) -> dict:
     m = metrics[seqs[0]]
     from reidmot.study.tables import CELL_METRICS
 
-    state = _read_json(run_dir / "state.json") or {}
+    state = read_json(run_dir / "state.json") or {}
     app_info = state.get("sequences", {}).get(seqs[0], {}).get("appearance")
 
     rec = {"key": spec["key"], "scenario": spec["scenario"], "seed": spec["seed"], "row": spec["row"],
@@ -581,7 +561,7 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
         if name not in sims:
             sims[name] = root
             want = {"scenario": sc, "seed": seed, "frames": frames}
-            if _read_json(root / "done.json") != want:
+            if read_json(root / "done.json") != want:
                 tasks.append(Task(name, simulate_task, {"root": str(root), **want}, priority=priority))
             else:
                 finished += 1
@@ -603,10 +583,10 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
                     n, r = sim(sc, int(seed), int(prep.get("frames", 150)), priority=2)
                     names.append(n)
                     roots.append(str(r))
-            key = _digest({kind: prep, "model": m.model, "weights": _file_sha(m.weights), "dim": m.dim,
+            key = digest({kind: prep, "model": m.model, "weights": _file_sha(m.weights), "dim": m.dim,
                            "version": PREP_VERSION})
             mdir = out / "models" / m.label
-            done = _read_json(mdir / "done.json")
+            done = read_json(mdir / "done.json")
             name = f"{kind}/{m.label}"
             if done and done.get("key") == key and Path(done.get("calibration", "")).is_file():
                 finished += 1
@@ -630,18 +610,18 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
     # every model's mAP on the test sequences' identities (context for the tables; never used to select anything)
     test_sims = [sim(sc, seed, cfg.frames) for sc in cfg.scenarios for seed in cfg.seeds]
     crops_dir = out / "test_crops"
-    crops_key = _digest({"sims": [str(r) for _, r in test_sims], "frames": cfg.frames})
-    if (_read_json(crops_dir / "done.json") or {}).get("key") != crops_key:
-        tasks.append(Task("crops/test", test_crops_task, {"out": str(crops_dir), "key": crops_key,
-                                                          "sim_roots": [str(r) for _, r in test_sims]},
+    crops_key = digest({"sims": [str(r) for _, r in test_sims], "frames": cfg.frames})
+    if (read_json(crops_dir / "done.json") or {}).get("key") != crops_key:
+        tasks.append(Task("crops/test", export_crops_task, {"out": str(crops_dir), "key": crops_key, "test_fraction": 0.99,
+                                                            "roots": [str(r) for _, r in test_sims]},
                           tuple(n for n, _ in test_sims)))
     else:
         finished += 1
     for m in cfg.models:
         prep_name, weights_from, model_key, trained = model_keys[m.label]
-        key = _digest({"crops": crops_key, "model": m.model, "weights": model_key, "dim": m.dim})
+        key = digest({"crops": crops_key, "model": m.model, "weights": model_key, "dim": m.dim})
         result = out / "models" / m.label / "test_reid.json"
-        if (_read_json(result) or {}).get("key") == key:
+        if (read_json(result) or {}).get("key") == key:
             finished += 1
             continue
         tasks.append(Task(f"reid_eval/{m.label}", reid_eval_task,
@@ -668,12 +648,12 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
                     if row.model.label in first_of_model:
                         deps.append(first_of_model[row.model.label])
                 tracker = row.config.to_dict()
-                key = _digest({"tracker": tracker, "sim": want, "model": asdict(row.model) if row.model else None,
+                key = digest({"tracker": tracker, "sim": want, "model": asdict(row.model) if row.model else None,
                                "weights": model_key})
                 name = f"cell/{sc}/{seed}/{row.row_id}"
                 result = out / "cells" / sc / f"seed{seed}" / f"{row.row_id}.json"
                 cell_paths[(sc, seed, row.row_id)] = result
-                old = _read_json(result)
+                old = read_json(result)
                 if old and old.get("key") == key:
                     finished += 1
                     continue
@@ -721,7 +701,7 @@ def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, a
         f"{len(cell_paths)} cells; {len(tasks)} task(s) to run, {finished} already finished; backend {backend}")
     t0 = time.time()
     run_tasks(tasks, backend=backend, workers=workers, address=address, already_done=finished, progress=progress)
-    runs = (_read_json(out / "runs.json") or {}).get("runs", [])
+    runs = (read_json(out / "runs.json") or {}).get("runs", [])
     runs.append({"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t0)),
                  "wall_s": round(time.time() - t0, 1), "tasks_run": len(tasks), "already_finished": finished,
                  "backend": backend, "workers": workers, "machine": _machine()})
@@ -780,17 +760,17 @@ def study_header(cfg: StudyConfig, out: Path, runs: list[dict], n_cells: int) ->
              f"({cfg.frames} frames each) × {len(study_rows(cfg))} rows = {n_cells} cells; preset `{cfg.preset}`"
              + (f" with {', '.join(f'{k}: {v}' for k, v in cfg.tracker.items())}" if cfg.tracker else "") + "."]
     for m in cfg.models:
-        done = _read_json(out / "models" / m.label / "done.json") or {}
+        done = read_json(out / "models" / m.label / "done.json") or {}
         desc = f"`{m.label}`: {m.model}" + (f" (d = {m.dim})" if m.dim else "")
         if m.train:
             t = m.train
-            tm = _read_json(Path(done.get("weights", "")).parent / "test_metrics.json") if done.get("weights") else None
+            tm = read_json(Path(done.get("weights", "")).parent / "test_metrics.json") if done.get("weights") else None
             desc += (f", trained by the study ({t.get('recipe', 'paper')} recipe, {t.get('epochs', 6)} epochs, input "
                      f"{'×'.join(map(str, t.get('input_size', (128, 64))))}) on seeds {t['seeds']} of "
                      f"{', '.join(t.get('scenarios', ['long_occlusion']))}")
             if tm:
                 desc += f"; mAP {100 * tm['mAP']:.1f} on {tm.get('num_queries', '?')} queries of held-out training identities"
-        ev = _read_json(out / "models" / m.label / "test_reid.json")
+        ev = read_json(out / "models" / m.label / "test_reid.json")
         if ev:
             desc += (f"; on the {ev['identities']} test identities (never trained or calibrated on): mAP "
                      f"{100 * ev['mAP']:.1f}, rank-1 {100 * ev['rank1']:.1f} ({ev['num_queries']} queries)")
