@@ -43,7 +43,7 @@ def read_json(path) -> dict | None:
         return None
 
 
-def finished(path, key: str) -> dict | None:
+def finished_result(path, key: str) -> dict | None:
     """The result stored in ``path`` when it was made with content key ``key`` (the task is then skipped)."""
     rec = read_json(path)
     return rec if rec and rec.get("key") == key else None

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from reidmot.online.appearance import AppearanceSettings
 from reidmot.online.run import RunSettings, track_run
-from reidmot.study.engine import digest, finished, read_json
+from reidmot.study.engine import digest, finished_result, read_json
 from reidmot.study.grid import format_markdown, run_grid, strategy_memory_grid
 from reidmot.tracking.config import TrackerConfig, get_preset
 
@@ -438,7 +438,7 @@ def export_crops_task(spec: dict) -> dict:
     from reidmot.sim import export_reid_crops
 
     out = Path(spec["out"])
-    done = finished(out / "done.json", spec["key"])
+    done = finished_result(out / "done.json", spec["key"])
     if done:
         return done
     counts = export_reid_crops([Path(r) for r in spec["roots"]], out, test_fraction=spec["test_fraction"])
@@ -455,7 +455,7 @@ def reid_eval_task(spec: dict) -> dict:
     from reidmot.reid.evaluation import evaluate_embedder
 
     result = Path(spec["result"])
-    done = finished(result, spec["key"])
+    done = finished_result(result, spec["key"])
     if done:
         return done
     weights = spec.get("weights")
@@ -478,7 +478,7 @@ def cell_task(spec: dict) -> dict:
     from reidmot.data.atomic import atomic_write_json
 
     result_path = Path(spec["result"])
-    done = finished(result_path, spec["key"])
+    done = finished_result(result_path, spec["key"])
     if done:
         return done
     sim_root = Path(spec["sim_root"])
@@ -553,6 +553,7 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
     finished = 0
     cell_paths = {}
     sims: dict[str, Path] = {}  # task name -> root (each sequence simulated once, whoever needs it)
+    sim_tasks: dict[str, Task] = {}  # the simulations still to run, by name
 
     def sim(sc: str, seed: int, frames: int, priority: int = 0) -> tuple[str, Path]:
         nonlocal finished
@@ -562,13 +563,12 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
             sims[name] = root
             want = {"scenario": sc, "seed": seed, "frames": frames}
             if read_json(root / "done.json") != want:
-                tasks.append(Task(name, simulate_task, {"root": str(root), **want}, priority=priority))
+                sim_tasks[name] = Task(name, simulate_task, {"root": str(root), **want}, priority=priority)
+                tasks.append(sim_tasks[name])
             else:
                 finished += 1
-        else:  # already asked for: raise its priority if a training needs it
-            for t in tasks:
-                if t.name == name:
-                    t.priority = max(t.priority, priority)
+        elif name in sim_tasks:  # already asked for: raise its priority if a training needs it
+            sim_tasks[name].priority = max(sim_tasks[name].priority, priority)
         return name, root
 
     # label -> (task name or None, done.json of the study's training/calibration or None, key, trained?)
