@@ -451,3 +451,20 @@ def test_study_figures_section_wired_and_checked_against_the_test_seeds(tmp_path
     tasks, _, _ = build_study_tasks(load_study_config(quick=True), tmp_path / "o")
     # same frames: the figures' test sequence IS the study's test simulation (one task, one root)
     assert [t.name for t in tasks].count("sim/crossing/100") == 1 and not any(t.name.endswith("/f30") for t in tasks)
+
+
+def test_a_task_with_a_finished_result_of_the_same_key_does_no_work(tmp_path):
+    """A task submitted although its result exists (e.g. by another driver) returns the stored record; a result
+    of another key (or a torn file) is redone."""
+    from reidmot.study.engine import finished_result
+    from reidmot.study.simulated import export_crops_task
+
+    out = tmp_path / "crops"
+    out.mkdir()
+    (out / "done.json").write_text(json.dumps({"key": "k1", "counts": {"query": 3}}))
+    spec = {"out": str(out), "key": "k1", "roots": [str(tmp_path / "no-such-simulation")], "test_fraction": 0.5}
+    assert export_crops_task(spec) == {"key": "k1", "counts": {"query": 3}}  # no export attempted
+    with pytest.raises(FileNotFoundError, match="no-such-simulation"):
+        export_crops_task({**spec, "key": "k2"})
+    (out / "done.json").write_text('{"key": "k1", "cou')
+    assert finished_result(out / "done.json", "k1") is None
