@@ -118,6 +118,22 @@ def embed_frame(embedder, image: np.ndarray, boxes: np.ndarray, P2: np.ndarray, 
     return rows, used, t1 - t0, t2 - t1
 
 
+def warm_up_embedder(embedder, settings: AppearanceSettings | None = None, P2: np.ndarray | None = None) -> None:
+    """Run ``embedder`` once before the first frame: on a grey dummy crop (a batch of one), on a full chunk of
+    ``embedder.batch_size`` crops (onnxruntime's first run of a batch shape allocates its buffers and picks its
+    kernels), and, with a camera matrix ``P2``, through :func:`embed_frame` (projection, crop cutting) on a grey
+    image with one pedestrian-sized box 8 m ahead."""
+    crop = np.full((128, 64, 3), 127, dtype=np.uint8)
+    embedder.embed([crop])
+    batch = int(getattr(embedder, "batch_size", 1) or 1)
+    if batch > 1:
+        embedder.embed([crop] * batch)
+    if P2 is not None:
+        image = np.full((375, 1242, 3), 127, dtype=np.uint8)
+        box = np.array([[0.0, 1.6, 8.0, 0.0, 0.8, 0.6, 1.7]])
+        embed_frame(embedder, image, box, P2, settings or AppearanceSettings(model="none"))
+
+
 def attach_embeddings(dets: Detections3D, embeddings: np.ndarray) -> Detections3D:
     """``dets`` with ``embeddings`` attached; everything else (scores and their scale included) unchanged."""
     return Detections3D(dets.boxes, dets.scores, dets.labels, dets.boxes2d, dets.alphas, embeddings=embeddings,

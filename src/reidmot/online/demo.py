@@ -50,13 +50,22 @@ def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_
         ),
     }
     results = {}
+    from reidmot.tracking.warmup import warm_up_tracker
+
     print("[2/4] tracking")
+    # warm start: the compiled kernels are loaded (or compiled, on a fresh install) before the first timed frame,
+    # so the first run's frame rate is not that of the compiler (it read "geometry only: 9 frames/s" before)
+    warm = sum(warm_up_tracker(cfg) for cfg, _ in runs.values())
+    print(f"      warm-up (numba kernels loaded/compiled, every tracker stage run once): {warm:.2f} s")
     for i, (name, (cfg, hook)) in enumerate(runs.items()):
         run_dir = out / "runs" / f"run{i}"
         observe = rec.kitti_observer if (rec is not None and i == len(runs) - 1) else None
         timing = track_run(settings, cfg, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None,
                            frame_observer_factory=observe)
-        print(f"      {name}: tracker {timing['tracker_fps']:.0f} frames/s, {timing['total_ms_per_frame']:.2f} ms/frame in all")
+        ms = timing["ms_per_frame"]
+        crops = ms.get("project_crop", 0.0) + ms.get("embed", 0.0)
+        print(f"      {name}: tracker alone (association, Kalman, life cycle) {timing['tracker_fps']:.0f} frames/s; "
+              f"per frame {timing['total_ms_per_frame']:.2f} ms with crops + embedding ({crops:.2f} ms of it)")
         results[name] = run_dir
     if rec is not None:
         print(f"      rerun recording: {rec.close()}")

@@ -148,6 +148,7 @@ class Pipeline:
         self.tracker = None
         self._last_stamp: float | None = None
         self._warned: set[str] = set()
+        self._warm_up_seconds: dict | None = None
 
     # ------------------------------------------------------------------ helpers
     def _ensure_tracker(self, image) -> None:
@@ -178,6 +179,39 @@ class Pipeline:
     @property
     def frames(self) -> int:
         return self.info["frames"]
+
+    def warm_up(self) -> dict:
+        """Load and compile everything the first frame would, before it comes (idempotent: later calls return
+        the first call's timings and do nothing).
+
+        Runs a throwaway tracker with this pipeline's settings through a few synthetic frames
+        (:func:`reidmot.tracking.warmup.warm_up_tracker`: numba kernels loaded from their on-disk cache or
+        compiled, SciPy's solver, every stage of the configured association), the embedder once on dummy crops
+        (a batch of one and a full chunk: onnxruntime's first runs allocate and pick kernels), the crop path, and
+        the detector's own ``warm_up()`` when it has one. The pipeline's tracker and counters are not touched.
+        Returns seconds per part (``tracker``, ``embedder``, ``detector``, ``total``).
+        """
+        if self._warm_up_seconds is not None:
+            return self._warm_up_seconds
+        from reidmot.tracking.warmup import warm_up_tracker
+
+        clock = time.perf_counter
+        t0 = clock()
+        P2 = self.calib.P2 if self.calib is not None else None
+        sec = {"tracker": warm_up_tracker(self.config, self.classes, P2=P2, image_size=self.image_size,
+                                          embedding_dim=int(getattr(self.embedder, "embedding_dim", 0) or 8))}
+        t1 = clock()
+        if self.embedder is not None:
+            from reidmot.online.appearance import warm_up_embedder
+
+            warm_up_embedder(self.embedder, self.appearance, P2)
+        t2 = clock()
+        if self.detector is not None and callable(getattr(self.detector, "warm_up", None)):
+            self.detector.warm_up()
+        t3 = clock()
+        sec.update(embedder=t2 - t1, detector=t3 - t2, total=t3 - t0)
+        self._warm_up_seconds = sec
+        return sec
 
     # ------------------------------------------------------------------ one frame
     def step(self, frame: SensorFrame) -> FrameResult:

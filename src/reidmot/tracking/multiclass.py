@@ -73,12 +73,16 @@ class MultiClassTracker:
         self.__init__(self.config, self.classes, self.P2, self.image_size, self._kalman)
 
     # ------------------------------------------------------------------ main step
-    def update(self, detections: Detections3D | None, pose=None) -> list[TrackOutput]:
+    def update(self, detections: Detections3D | None, pose=None, embed=None) -> list[TrackOutput]:
         """Process one frame: split the detections by label, update every class's tracker (each is
         stepped every frame, with or without detections), and return all reported tracks with IDs
-        unique across classes (classes in ``self.classes`` order)."""
+        unique across classes (classes in ``self.classes`` order).
+
+        ``embed(indices) -> rows`` (indices into ``detections``; see :meth:`Tracker.update`) is handed to the
+        trackers whose class uses appearance, each with its own detections' indices mapped back."""
         self.frame_count += 1
         per_class: dict[str, Detections3D | None] = dict.fromkeys(self.classes)
+        class_embed: dict[str, object] = dict.fromkeys(self.classes)
         if detections is not None and len(detections):
             labels = detections.labels
             unknown = sorted(set(labels.tolist()) - set(self.classes))
@@ -94,9 +98,11 @@ class MultiClassTracker:
                     if d.embeddings is not None and not self.trackers[c].config.uses_appearance:
                         d.embeddings = None  # appearance off for this class: its tracker never sees them
                     per_class[c] = d
+                    if embed is not None and self.trackers[c].config.uses_appearance:
+                        class_embed[c] = _class_embed(embed, idx)
         out: list[TrackOutput] = []
         for c in self.classes:
-            for t in self.trackers[c].update(per_class[c], pose=pose):
+            for t in self.trackers[c].update(per_class[c], pose=pose, embed=class_embed[c]):
                 key = (c, t.track_id)
                 gid = self._global_ids.get(key)
                 if gid is None:
@@ -106,6 +112,14 @@ class MultiClassTracker:
                     t.__dict__["track_id"] = gid  # the frozen output is this call's own object
                 out.append(t)
         return out
+
+
+def _class_embed(embed, global_index: np.ndarray):
+    """``embed`` for one class's detections: its indices are positions in ``global_index``."""
+    def class_embed(idx):
+        return embed(global_index[np.asarray(idx, dtype=np.int64)])
+
+    return class_embed
 
 
 def build_tracker(config: TrackerConfig, classes: Iterable[str] | None = None, P2=None, image_size=None,

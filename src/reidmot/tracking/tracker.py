@@ -226,7 +226,7 @@ class Tracker:
         self.__init__(self.config, self.P2, self.image_size, self.kf.model)
 
     # ------------------------------------------------------------------ main step
-    def update(self, detections: Detections3D | None, pose=None) -> list[TrackOutput]:
+    def update(self, detections: Detections3D | None, pose=None, embed=None) -> list[TrackOutput]:
         """Process one frame and return the tracks to report in it.
 
         Args:
@@ -235,6 +235,9 @@ class Tracker:
                 appearance association.
             pose: optional ``(3, 4)``/``(4, 4)`` pose of this frame's camera in the world (first
                 frame) camera frame; used when ``config.ego_motion`` is on.
+            embed: optional ``embed(indices) -> (k, d)`` float32 rows (L2-normalised, NaN = no embedding) for
+                the detections ``indices`` of this frame, used when ``detections.embeddings`` is ``None``
+                and the configuration uses appearance; called at most once per frame.
         """
         cfg = self.config
         clock = time.perf_counter
@@ -262,6 +265,9 @@ class Tracker:
                 det_boxes = transform_boxes(det_boxes, world_from_cam)
         self._world_from_cam = world_from_cam
         uses_memory = cfg.uses_appearance
+        emb_rows = detections.embeddings if n_det else None
+        if emb_rows is None and embed is not None and n_det and uses_memory:
+            emb_rows = np.asarray(embed(np.arange(n_det)), dtype=np.float32)
 
         # 1. predict
         n = self._n
@@ -278,8 +284,8 @@ class Tracker:
         # 2. associate
         t1 = clock()
         similarity = None
-        if uses_memory and n_det and n and detections.embeddings is not None:
-            emb = detections.embeddings
+        if uses_memory and n_det and n and emb_rows is not None:
+            emb = emb_rows
             if cfg.association == "two_step":  # only the leftovers of the geometric round need appearance
                 def similarity(d_idx, t_idx, _emb=emb):
                     return self.memory.similarity(_emb[d_idx], tracks=t_idx).T
@@ -317,8 +323,8 @@ class Tracker:
             rows[:, _TSU] = 0.0
             tracks[t_idx] = rows
             self._labels[t_idx] = detections.labels[d_idx]
-            if uses_memory and detections.embeddings is not None:
-                self.memory.update(t_idx, detections.embeddings[d_idx])
+            if uses_memory and emb_rows is not None:
+                self.memory.update(t_idx, emb_rows[d_idx])
 
         # 4. birth
         t3 = clock()
@@ -326,7 +332,7 @@ class Tracker:
         if cfg.birth_min_score is not None and len(new):
             new = new[detections.scores[new] >= cfg.birth_min_score]
         if len(new):
-            self._birth(det_table, detections, new)
+            self._birth(det_table, detections, new, emb_rows)
 
         # 5. output, then delete
         if self._n:
@@ -344,7 +350,7 @@ class Tracker:
         return out
 
     # ------------------------------------------------------------------ helpers
-    def _birth(self, det_table: np.ndarray, dets: Detections3D, idx: np.ndarray) -> None:
+    def _birth(self, det_table: np.ndarray, dets: Detections3D, idx: np.ndarray, emb_rows=None) -> None:
         n, b = self._n, len(idx)
         if n + b > len(self._table):  # grow the capacity geometrically
             cap = max(2 * len(self._table), n + b)
@@ -365,7 +371,7 @@ class Tracker:
         if not self._unwrapped_yaw and (np.abs(new[:, 3]) > np.pi).any():
             self._unwrapped_yaw = True
         if self.config.uses_appearance:
-            self.memory.add(None if dets.embeddings is None else dets.embeddings[idx], b)
+            self.memory.add(None if emb_rows is None else emb_rows[idx], b)
 
     def _keep(self, mask: np.ndarray) -> None:
         n = self._n
