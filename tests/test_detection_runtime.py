@@ -7,6 +7,7 @@ import importlib.util
 import numpy as np
 import pytest
 import torch
+from helpers_parity import assert_same_detections
 
 from reidmot.detection.config import small_config
 from reidmot.detection.detector import PointPillarsDetector, fov_mask, resolve_backend
@@ -82,9 +83,9 @@ def test_detector_backend_gives_the_same_detections(small, backend):
         assert det.backend == b and det.network().backend == b
         dets[b] = det.detect_scan(pts, calib, (1242, 375))
     ref, got = dets["torch"], dets[backend]
-    assert len(ref) > 10 and len(got) == len(ref)
-    np.testing.assert_allclose(got.boxes, ref.boxes, atol=TOL)
-    np.testing.assert_allclose(got.scores, ref.scores, atol=TOL)
+    assert len(ref) > 10
+    # the same detections as a set: two whose scores differ by ~1e-8 may come out in either order
+    assert_same_detections(got, ref, atol=TOL)
 
 
 def test_backend_selection():

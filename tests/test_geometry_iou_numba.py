@@ -1,10 +1,8 @@
 """The compiled (numba) overlap engine against the NumPy engine (the reference) and shapely, and the
 switch between them (``REIDMOT_NO_NUMBA``); on the real KITTI val split, the tracker writes the same
-bytes with either engine."""
+tracks with either engine (to the written precision)."""
 
 from __future__ import annotations
-
-import filecmp
 
 import numpy as np
 import pytest
@@ -15,6 +13,7 @@ from reidmot.geometry import iou
 from reidmot.geometry.iou import bev_iou, box3d_giou, box3d_iou
 
 pytest.importorskip("numba")
+from helpers_parity import assert_same_tracking_results  # noqa: E402
 from test_geometry_iou import ATOL, reference  # noqa: E402  (the shapely reference)
 
 FUNCS = {"iou": box3d_iou, "giou": box3d_giou, "bev": bev_iou}
@@ -123,11 +122,10 @@ def test_tracker_results_are_byte_identical_with_and_without_numba(preset, share
     track_run(settings_, get_preset(preset), tmp_path / "numba", progress=False)
     monkeypatch.setenv(iou.NO_NUMBA_ENV, "1")
     track_run(settings_, get_preset(preset), tmp_path / "numpy", progress=False)
-    files = sorted(p.name for p in (tmp_path / "numba" / "data").glob("*.txt"))
-    assert len(files) == 11
-    match, mismatch, errors = filecmp.cmpfiles(tmp_path / "numba" / "data", tmp_path / "numpy" / "data", files,
-                                               shallow=False)
-    assert mismatch == [] and errors == [] and len(match) == 11
+    # the same tracks (rows as sets, numbers to the written precision), not byte equality: the engines agree to
+    # 1e-12, which can move the sixth written decimal
+    assert len(list((tmp_path / "numba" / "data").glob("*.txt"))) == 11
+    assert assert_same_tracking_results(tmp_path / "numba" / "data", tmp_path / "numpy" / "data") > 100
 
 
 def test_an_unusable_numba_install_warns_through_the_logger_and_falls_back(monkeypatch, caplog):

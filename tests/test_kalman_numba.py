@@ -1,4 +1,5 @@
-"""The compiled Kalman update of ``CompactKalman`` is bit-identical to its NumPy code (the reference)."""
+"""The compiled Kalman update of ``CompactKalman`` equals its NumPy code (the reference) to 1e-12: the two are
+the same arithmetic, but a compiler may reorder or fuse it (not bit-identity: that would test a compiler version)."""
 
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ def states(rng, k):
     return x, cov, z
 
 
-def test_compiled_update_is_bit_identical_to_numpy(monkeypatch):
+def test_compiled_update_equals_numpy(monkeypatch):
     rng = np.random.default_rng(0)
     monkeypatch.delenv(NO_NUMBA_ENV, raising=False)
     kf = CompactKalman()
@@ -38,6 +39,7 @@ def test_compiled_update_is_bit_identical_to_numpy(monkeypatch):
         x_ref, cov_ref = table.copy(), table.copy()
         kf.update(x_ref[:, :10], cov_ref[:, 10:14], z)
         monkeypatch.delenv(NO_NUMBA_ENV)
-        assert np.array_equal(x_fast, x_ref) and np.array_equal(cov_fast, cov_ref)
+        np.testing.assert_allclose(x_fast, x_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(cov_fast, cov_ref, rtol=1e-12, atol=1e-12)
         assert not np.array_equal(x_fast[:, :10], x)  # it did update
         assert np.all(np.abs(x_fast[:, 3]) <= np.pi)
