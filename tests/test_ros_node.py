@@ -57,9 +57,10 @@ def image_of(dets):
 
 def offline_tracks(cfg, embedder=None, info=None):
     pipe = Pipeline(cfg, calib=Calibration(P2=P2), image_size=(1242, 375), embedder=embedder)
-    out = [M.tracks_to_table(pipe.step(SensorFrame(stamp=(BASE + f * 100_000_000) * 1e-9, detections=d,
-                                                   image=image_of(d))).tracks)
-           for f, d in enumerate(scene())]
+    out = []
+    for f, d in enumerate(scene()):
+        tracks = pipe.step(SensorFrame(stamp=(BASE + f * 100_000_000) * 1e-9, detections=d, image=image_of(d))).tracks
+        out.append(M.tracks_to_table(tracks, 10.0, None, M.track_covariances(pipe.tracker)))
     if info is not None:
         info.update(pipe.info)
     return out
@@ -131,11 +132,12 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
             pub_img.publish(M.serialize(M.image_to_msg(image_of(dets), s), M.IMAGE))
             pub_det.publish(M.serialize(M.detections_to_cloud(dets, s), M.POINTCLOUD2))
             assert spin_until(lambda s=s: s in got, 20), f"no tracks for frame {f}: " + (tmp_path / "node.log").read_text()
-        # an out-of-order frame (the stamp of frame 5 again) is rejected with a message, not tracked
+        # an out-of-order frame (the stamp of frame 34 again: less than reset_on_jump_back before the last one)
+        # is rejected with a message, not tracked
         n_before = len(got)
-        old = BASE + 5 * 100_000_000
-        pub_img.publish(M.serialize(M.image_to_msg(image_of(scene()[5]), old), M.IMAGE))
-        pub_det.publish(M.serialize(M.detections_to_cloud(scene()[5], old), M.POINTCLOUD2))
+        old = BASE + (FRAMES - 2) * 100_000_000
+        pub_img.publish(M.serialize(M.image_to_msg(image_of(scene()[FRAMES - 2]), old), M.IMAGE))
+        pub_det.publish(M.serialize(M.detections_to_cloud(scene()[FRAMES - 2], old), M.POINTCLOUD2))
         assert spin_until(lambda: "out-of-order frame stamp" in (tmp_path / "node.log").read_text(), 20)
         spin_until(lambda: False, 0.5)
         assert len(got) == n_before
@@ -158,17 +160,18 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
     expected = offline_tracks(cfg, ColorHistogramEmbedder(), info)
     # the node embedded the crops of every frame's image, as the offline pipeline did
     text = (tmp_path / "node.log").read_text()
-    assert f"frames tracked {FRAMES}, dropped 1" in text, text
+    assert f"frames received {FRAMES + 1}, tracked {FRAMES}, dropped 1 {{'out_of_order': 1}}" in text, text
     assert f"'crops_embedded': {info['crops_embedded']}," in text and info["crops_embedded"] == 2 * FRAMES - len(OCCLUDED)
     assert "'frames_geometry_only': 0" in text
     for f, (a, b) in enumerate(zip(tables, expected, strict=True)):
-        assert np.array_equal(a, b), f"frame {f}: node {a[:, :2]} vs offline {b[:, :2]}"
+        assert np.array_equal(a, b), f"frame {f}: node {a[:, :3]} vs offline {b[:, :3]}"
     # person A (x < 0 before the occlusion) keeps its ID across it
+    X = M.TRACK_FIELDS.index("x")
     before = tables[OCCLUDED.start - 1]
     after = tables[OCCLUDED.stop + 1]
-    id_a = int(before[before[:, 1] < 0.5, 0][0])
-    id_b = int(before[before[:, 1] > 1.0, 0][0])
-    a_after = after[np.abs(after[:, 1] - (-2.0 + 0.05 * (OCCLUDED.stop + 1))) < 0.5]
+    id_a = int(before[before[:, X] < 0.5, 0][0])
+    id_b = int(before[before[:, X] > 1.0, 0][0])
+    a_after = after[np.abs(after[:, X] - (-2.0 + 0.05 * (OCCLUDED.stop + 1))) < 0.5]
     assert int(a_after[0, 0]) == id_a and id_b in after[:, 0].astype(int) and id_a != id_b
     assert {int(r[0]) for t in tables for r in t} == {id_a, id_b}
     # with the preset's max_age (10) the same occlusion breaks A's identity: the parameter reached the tracker

@@ -36,9 +36,13 @@ TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 
 #: columns of a detections table (PointCloud2, float64 each); class: 1 Pedestrian, 2 Car, 3 Cyclist
 DETECTION_FIELDS = ("x", "y", "z", "ry", "l", "w", "h", "score", "alpha", "x1", "y1", "x2", "y2", "class")
-#: columns of a track table (PointCloud2, float64 each); velocity in metres per frame; confirmed 0/1
-TRACK_FIELDS = ("track_id", "x", "y", "z", "ry", "l", "w", "h", "vx", "vy", "vz", "score", "hits", "age",
-                "time_since_update", "confirmed")
+#: columns of a track table (PointCloud2, float64 each), in the table's frame (``frame_id``): ``x y z`` the box's
+#: bottom centre (m), ``qx qy qz qw`` its orientation, ``ry`` the KITTI yaw (rad, about the camera y axis), ``l w h``
+#: (m), ``vx vy vz`` the velocity in metres per **second**, ``class`` as in :data:`CLASS_IDS`, confirmed 0/1, and
+#: the Kalman covariance, isotropic per axis: ``var_pos`` (m²), ``cov_pos_vel`` (m²/s), ``var_vel`` (m²/s²) (NaN:
+#: not given)
+TRACK_FIELDS = ("track_id", "class", "x", "y", "z", "qx", "qy", "qz", "qw", "ry", "l", "w", "h", "vx", "vy", "vz",
+                "score", "hits", "age", "time_since_update", "confirmed", "var_pos", "cov_pos_vel", "var_vel")
 CLASS_IDS = {"Pedestrian": 1, "Car": 2, "Cyclist": 3}
 CLASS_NAMES = {v: k for k, v in CLASS_IDS.items()}
 
@@ -114,7 +118,15 @@ def cloud_fields(msg) -> dict[str, np.ndarray]:
     step = int(msg.point_step)
     if n == 0:
         return {f.name: np.zeros(0) for f in msg.fields}
-    if raw.size < n * step:
+    if step <= 0:
+        raise ValueError(f"PointCloud2 has point_step {step} for {n} points")
+    for f in msg.fields:
+        if f.datatype in _PF_SIZES and int(f.offset) + _PF_SIZES[f.datatype] > step:
+            raise ValueError(f"PointCloud2 field {f.name!r} at offset {f.offset} does not fit point_step {step}")
+    if int(msg.height) > 1 and int(msg.row_step) < step * int(msg.width):
+        raise ValueError(f"PointCloud2 row_step {msg.row_step} is shorter than width {msg.width} x point_step {step}")
+    need = n * step if int(msg.height) <= 1 else (int(msg.height) - 1) * int(msg.row_step) + step * int(msg.width)
+    if raw.size < need:
         raise ValueError(f"PointCloud2 holds {raw.size} bytes for {n} points of {step} bytes")
     rows = raw[: n * step].reshape(n, step) if int(msg.row_step) == step * int(msg.width) else _rows(msg, raw)
     out = {}
@@ -163,7 +175,7 @@ def detections_to_cloud(dets, stamp: int, frame_id: str = "camera_rect"):
     return table_to_cloud(table, DETECTION_FIELDS, stamp, frame_id)
 
 
-def cloud_to_detections(msg, source: str = ""):
+def cloud_to_detections(msg, source: str = "", drop_invalid: bool = False):
     from reidmot.data.detections import Detections3D
 
     cols = cloud_fields(msg)
@@ -171,19 +183,87 @@ def cloud_to_detections(msg, source: str = ""):
     if missing:
         raise ValueError(f"detections PointCloud2 has no field(s) {missing} (it has {sorted(cols)}; "
                          f"expected {list(DETECTION_FIELDS)})")
+    if drop_invalid:
+        cols, _ = drop_invalid_detections(cols)
     n = len(cols["x"])
     boxes = np.column_stack([cols[c] for c in ("x", "y", "z", "ry", "l", "w", "h")]) if n else np.zeros((0, 7))
     nan = np.full(n, np.nan)
     scores = cols.get("score")  # no score field: unscored (a tracker with a score threshold refuses them)
     b2 = np.column_stack([cols.get(c, nan) for c in ("x1", "y1", "x2", "y2")]) if n else np.zeros((0, 4))
-    labels = [CLASS_NAMES.get(int(c), "Pedestrian") for c in cols.get("class", np.ones(n))]
+    labels = [CLASS_NAMES.get(int(c), "Pedestrian") if np.isfinite(c) else "Pedestrian"
+              for c in cols.get("class", np.ones(n))]
     return Detections3D(boxes, scores=scores, labels=labels, boxes2d=b2, alphas=cols.get("alpha", nan), source=source)
 
 
-def tracks_to_table(tracks, frame_rate: float = 10.0) -> np.ndarray:
-    """Track list → rows of :data:`TRACK_FIELDS` (velocity in metres per frame)."""
-    rows = [[t.track_id, *t.box, *t.velocity, t.score, t.hits, t.age, t.time_since_update,
-             1.0 if t.state != "tentative" else 0.0] for t in tracks]
+def drop_invalid_detections(cols: dict) -> tuple[dict, int]:
+    """The rows of a detections table whose box (and score, when there is one) is finite with sizes > 0, and how
+    many rows were dropped (the ROS node tracks what remains and reports the rest)."""
+    box = np.column_stack([cols[c] for c in ("x", "y", "z", "ry", "l", "w", "h")])
+    ok = np.all(np.isfinite(box), axis=1) & np.all(box[:, 4:7] > 0, axis=1)
+    if "score" in cols:
+        ok &= np.isfinite(cols["score"])
+    bad = int((~ok).sum())
+    return ({k: v[ok] for k, v in cols.items()} if bad else cols), bad
+
+
+def detections_from_cloud_checked(msg, source: str = ""):
+    """The node's reader: (detections of the valid rows, rows dropped) — see :func:`drop_invalid_detections`."""
+    cols = cloud_fields(msg)
+    missing = [c for c in ("x", "y", "z", "ry", "l", "w", "h") if c not in cols]
+    if missing:
+        return cloud_to_detections(msg, source), 0  # raises, naming the fields
+    _, bad = drop_invalid_detections(cols)
+    return cloud_to_detections(msg, source, drop_invalid=True), bad
+
+
+def box_pose(box, transform=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A KITTI box ``[x, y, z, ry, l, w, h]`` (camera frame) → (bottom centre, geometric centre, quaternion
+    ``(x, y, z, w)``) in the frame ``transform`` (3×4, that frame ← camera frame; ``None``: the camera frame)."""
+    x, y, z, ry, _, _, h = (float(v) for v in box)
+    bottom, centre = np.array([x, y, z]), np.array([x, y - h / 2, z])  # y points down
+    R = np.array([[np.cos(ry), 0.0, np.sin(ry)], [0.0, 1.0, 0.0], [-np.sin(ry), 0.0, np.cos(ry)]])  # yaw about y
+    if transform is not None:
+        T = np.asarray(transform, dtype=np.float64).reshape(3, 4)
+        bottom, centre, R = T[:, :3] @ bottom + T[:, 3], T[:, :3] @ centre + T[:, 3], T[:, :3] @ R
+    return bottom, centre, quaternion_from_matrix(R)
+
+
+def track_covariances(tracker) -> dict:
+    """Track ID (as reported) → (var_pos m², cov_pos_vel m²/frame, var_vel m²/frame²) of the Kalman filter, for a
+    ``Tracker`` or a ``MultiClassTracker`` (``None``: empty). The filter's covariance is isotropic per axis."""
+    if tracker is None:
+        return {}
+    from reidmot.tracking.multiclass import MultiClassTracker
+
+    out = {}
+    if isinstance(tracker, MultiClassTracker):
+        ids = tracker._global_ids  # (class, per-class ID) -> reported ID (no public accessor yet)
+        for c, t in tracker.trackers.items():
+            for tid, P in zip(t.ids.tolist(), t.P, strict=True):
+                if (c, tid) in ids:
+                    out[ids[(c, tid)]] = (float(P[0, 0]), float(P[0, 7]), float(P[7, 7]))
+    else:
+        for tid, P in zip(tracker.ids.tolist(), tracker.P, strict=True):
+            out[int(tid)] = (float(P[0, 0]), float(P[0, 7]), float(P[7, 7]))
+    return out
+
+
+def tracks_to_table(tracks, frame_rate: float = 10.0, transform=None, covariances=None) -> np.ndarray:
+    """Track list → rows of :data:`TRACK_FIELDS`: velocity in metres per second (``frame_rate`` frames per
+    second), positions and velocities mapped by ``transform`` (3×4, output frame ← camera frame; ``None``:
+    camera frame), covariances from ``covariances`` (track ID → (var_pos m², cov_pos_vel m²/frame, var_vel
+    m²/frame²), converted to seconds; missing: NaN)."""
+    rot = None if transform is None else np.asarray(transform, dtype=np.float64).reshape(3, 4)[:, :3]
+    rows = []
+    for t in tracks:
+        bottom, _, q = box_pose(t.box, transform)
+        v = np.asarray(t.velocity, dtype=np.float64) * frame_rate
+        if rot is not None:
+            v = rot @ v
+        a, b, c = (covariances or {}).get(int(t.track_id), (np.nan, np.nan, np.nan))
+        rows.append([t.track_id, CLASS_IDS.get(str(t.label), 0), *bottom, *q, *np.asarray(t.box)[3:7], *v, t.score,
+                     t.hits, t.age, t.time_since_update, 1.0 if t.state != "tentative" else 0.0,
+                     a, b * frame_rate, c * frame_rate ** 2])
     return np.array(rows, dtype=np.float64).reshape(-1, len(TRACK_FIELDS))
 
 
@@ -206,6 +286,8 @@ def msg_to_image(msg) -> np.ndarray:
         raise ValueError(f"image encoding {msg.encoding!r} is not supported (use one of {sorted(_ENCODINGS)})")
     ch, order = _ENCODINGS[enc]
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    if h <= 0 or w <= 0:
+        raise ValueError(f"image of {w}x{h} pixels is empty")
     raw = np.asarray(msg.data, dtype=np.uint8)
     if raw.size < h * step or step < w * ch:
         raise ValueError(f"image of {w}x{h} {enc} needs {h * step} bytes with step {step}, has {raw.size}")
@@ -226,11 +308,20 @@ def calibration_from_camera_info(msg, tr_velo_to_cam=None):
     from reidmot.geometry.frames import Calibration
 
     P = np.asarray(msg.p, dtype=np.float64).reshape(3, 4)
+    R = np.asarray(msg.r, dtype=np.float64).reshape(3, 3)
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(R))):
+        raise ValueError("CameraInfo has a non-finite number in p or r")
     if not np.any(P):
         raise ValueError("CameraInfo has an all-zero projection matrix p")
-    R = np.asarray(msg.r, dtype=np.float64).reshape(3, 3)
+    if P[0, 0] <= 0 or P[1, 1] <= 0 or abs(np.linalg.det(P[:, :3])) < 1e-9 * abs(P[0, 0] * P[1, 1]):
+        raise ValueError(f"CameraInfo projection matrix p is singular or has a focal length <= 0 (fx {P[0, 0]:g}, "
+                         f"fy {P[1, 1]:g})")
+    if int(msg.width) <= 0 or int(msg.height) <= 0:
+        raise ValueError(f"CameraInfo has an image size of {msg.width}x{msg.height} pixels")
     if not np.any(R):
         R = np.eye(3)
+    elif not np.allclose(R @ R.T, np.eye(3), atol=1e-3) or np.linalg.det(R) <= 0:
+        raise ValueError("CameraInfo rectification matrix r is not a rotation")
     Tr = np.eye(4)[:3] if tr_velo_to_cam is None else np.asarray(tr_velo_to_cam, dtype=np.float64).reshape(3, 4)
     return Calibration(P2=P, R0_rect=R, Tr_velo_to_cam=Tr), (int(msg.width), int(msg.height))
 
@@ -312,16 +403,34 @@ def transform_matrix(tf) -> np.ndarray:
 
 
 def find_transform(transforms, parent: str, child: str):
-    """``(3, 4)`` mapping ``child`` coordinates into ``parent`` from a list of TransformStamped (either direction;
-    leading ``/`` ignored), or ``None``."""
+    """``(3, 4)`` mapping ``child`` coordinates into ``parent`` from a list of TransformStamped, or ``None``.
+
+    The transforms form a graph (each edge usable in either direction; leading ``/`` ignored; a later transform
+    between the same two frames replaces an earlier one): the result is the product along the shortest chain,
+    e.g. ``camera ← base_link ← velodyne`` as a robot's ``/tf_static`` publishes it."""
     def norm(name):
         return str(name).lstrip("/")
 
+    edges: dict[str, dict[str, np.ndarray]] = {}
     for tf in transforms:
         p, c = norm(tf.header.frame_id), norm(tf.child_frame_id)
-        if (p, c) == (norm(parent), norm(child)):
-            return transform_matrix(tf)
-        if (p, c) == (norm(child), norm(parent)):
-            T = np.vstack([transform_matrix(tf), [0, 0, 0, 1]])
-            return np.linalg.inv(T)[:3]
+        T = np.vstack([transform_matrix(tf), [0, 0, 0, 1]])  # p <- c
+        edges.setdefault(p, {})[c] = T
+        edges.setdefault(c, {})[p] = np.linalg.inv(T)
+    start, goal = norm(child), norm(parent)
+    if start == goal:
+        return np.eye(4)[:3]
+    # breadth first from the child; acc maps the child's coordinates into the frame reached
+    seen = {start: np.eye(4)}
+    frontier = [start]
+    while frontier:
+        nxt = []
+        for f in frontier:
+            for g, T in edges.get(f, {}).items():  # T: g <- f
+                if g not in seen:
+                    seen[g] = T @ seen[f]
+                    if g == goal:
+                        return seen[g][:3]
+                    nxt.append(g)
+        frontier = nxt
     return None

@@ -20,6 +20,7 @@ class SyncedFrame:
     image: object | None
     image_stamp: int | None
     pose: object | None
+    arrival: float = 0.0  # wall seconds (monotonic) when the driving message arrived
 
 
 class FrameSync:
@@ -30,7 +31,14 @@ class FrameSync:
         self.pending: deque = deque()
 
     def add_image(self, stamp: int, image) -> None:
+        """An image (``None``: one that arrived unusable; it still releases the frames waiting for its stamp)."""
         self.images.append((int(stamp), image))
+
+    def reset(self) -> None:
+        """Forget every image, pose and pending frame (time jumped back: a replay restarted)."""
+        self.images.clear()
+        self.poses.clear()
+        self.pending.clear()
 
     def add_pose(self, stamp: int, pose) -> None:
         self.poses.append((int(stamp), pose))
@@ -61,5 +69,5 @@ class FrameSync:
             self.pending.popleft()
             image, istamp = self._nearest(self.images, s, self.slop)
             pose, _ = self._nearest(self.poses, s, self.slop)
-            out.append(SyncedFrame(s, payload, image, istamp, pose))
+            out.append(SyncedFrame(s, payload, image, istamp, pose, arrival))
         return out
