@@ -17,7 +17,8 @@ def test_run_with_pointpillars_on_simulated_scans(tmp_path, capsys):
     sim = simulate("crossing", 2, 0, tmp_path / "sim", images=False, lidar=True)
     out = tmp_path / "res"
     rc = main(["run", "--kitti-root", str(sim.root), "--split", str(sim.root / "evaluate_tracking.seqmap.sim"),
-               "--detector", "pointpillars", "--preset", "paper", "--out", str(out), "--no-progress"])
+               "--detector", "pointpillars", "--allow-untrained", "--preset", "paper", "--out", str(out),
+               "--no-progress"])
     assert rc == 0
     assert (out / "data" / "0000.txt").is_file()
     cfg = (out / "config.yaml").read_text()

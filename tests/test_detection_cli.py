@@ -41,7 +41,7 @@ def test_detect_run_writes_ab3dmot_files(synth_root, tmp_path, capsys):
     ckpt = tiny_checkpoint(tmp_path / "tiny.pth")
     out = tmp_path / "dets"
     rc = main(["detect", "run", "--data", str(synth_root), "--checkpoint", str(ckpt), "--out", str(out),
-               "--split", "0000,0001", "--quiet"])
+               "--split", "0000,0001", "--quiet", "--allow-untrained"])
     assert rc == 0
     text = capsys.readouterr().out
     assert "pillarize_ms" in text
@@ -53,7 +53,7 @@ def test_detect_run_writes_ab3dmot_files(synth_root, tmp_path, capsys):
         assert np.isfinite(d.boxes2d).all()
     # the same detections through the library API and through the precomputed-file detector
     seq = KittiTracking(synth_root).sequence("0000")
-    det = PointPillarsDetector(checkpoint=ckpt, default_image_size=(1242, 375))
+    det = PointPillarsDetector(checkpoint=ckpt, default_image_size=(1242, 375), allow_untrained=True)
     assert isinstance(det, Detector)
     live = det.detect_sequence(seq, frames=[0], progress=False)
     pre = PrecomputedDetections(out)
@@ -102,14 +102,14 @@ def test_detect_run_names_sequences_without_scans_before_work(synth_root, tmp_pa
     shutil.rmtree(train / "velodyne" / "0001")
     ckpt = tiny_checkpoint(tmp_path / "tiny.pth")
     rc = main(["detect", "run", "--data", str(root), "--checkpoint", str(ckpt), "--out", str(tmp_path / "d"),
-               "--split", "0000,0001", "--quiet"])
+               "--split", "0000,0001", "--quiet", "--allow-untrained"])
     cap = capsys.readouterr()
     assert rc == 0 and (tmp_path / "d" / "0000.txt").is_file() and not (tmp_path / "d" / "0001.txt").exists()
     warned = [line for line in cap.err.splitlines() if line.startswith("warning:") and "0001" in line]
     assert len(warned) == 1 and "skipped" in warned[0] and "0001" not in cap.out
     shutil.rmtree(train / "velodyne")
     rc = main(["detect", "run", "--data", str(root), "--checkpoint", str(ckpt), "--out", str(tmp_path / "e"),
-               "--split", "0000,0001", "--quiet"])
+               "--split", "0000,0001", "--quiet", "--allow-untrained"])
     err = capsys.readouterr().err
     assert rc == 2 and "no sequence with velodyne scans" in err and len(err.strip().splitlines()) == 1
 

@@ -14,7 +14,7 @@ from reidmot.detection.nms import bev_corners_lidar  # noqa: E402
 from reidmot.geometry.boxes import wrap_angle  # noqa: E402
 from reidmot.geometry.projection import project_boxes_to_image  # noqa: E402
 
-pytestmark = [pytest.mark.shared, pytest.mark.filterwarnings("ignore:PointPillarsDetector without a checkpoint")]
+pytestmark = [pytest.mark.shared, pytest.mark.filterwarnings("ignore:untrained detector allowed")]
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +72,7 @@ def test_object_label_errors(tmp_path):
 def test_real_scans_end_to_end(kitti_object):
     torch.manual_seed(0)
     # random weights give scores ≈ sigmoid(-4.6); a zero threshold keeps 4096 boxes for NMS
-    det = PointPillarsDetector(checkpoint=None, classes=None, score_thresh=0.0, backend="torch")
+    det = PointPillarsDetector(checkpoint=None, classes=None, score_thresh=0.0, backend="torch", allow_untrained=True)
     cfg: PointPillarsConfig = det.cfg
     r = cfg.point_cloud_range
     for f in kitti_object.frames():
@@ -128,11 +128,12 @@ def test_real_scans_end_to_end(kitti_object):
 
 def test_detect_scan_filters_classes(kitti_object, caplog):
     torch.manual_seed(1)
-    det = PointPillarsDetector(classes=("Pedestrian",), score_thresh=0.0, backend="torch")
+    det = PointPillarsDetector(classes=("Pedestrian",), score_thresh=0.0, backend="torch", allow_untrained=True)
     d = det.detect_scan(kitti_object.velodyne(0), kitti_object.calibration(0), kitti_object.image_size(0))
     assert len(d) > 0 and set(d.labels) == {"Pedestrian"}
     torch.manual_seed(1)
-    logit = PointPillarsDetector(classes=("Pedestrian",), score_thresh=0.0, score_format="logit", backend="torch")
+    logit = PointPillarsDetector(classes=("Pedestrian",), score_thresh=0.0, score_format="logit", backend="torch",
+                                 allow_untrained=True)
     d2 = logit.detect_scan(kitti_object.velodyne(0), kitti_object.calibration(0), kitti_object.image_size(0))
     np.testing.assert_allclose(d2.boxes, d.boxes)
     np.testing.assert_allclose(d2.scores, np.log(d.scores / (1 - d.scores)), rtol=1e-6)
@@ -140,9 +141,9 @@ def test_detect_scan_filters_classes(kitti_object, caplog):
 
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="reidmot"):  # through the project's logger
-        PointPillarsDetector()
+        PointPillarsDetector(allow_untrained=True)
     assert [r for r in caplog.records if r.name.startswith("reidmot") and "random weights" in r.getMessage()]
     with pytest.raises(ValueError, match="score_format"):
-        PointPillarsDetector(score_format="raw")
+        PointPillarsDetector(score_format="raw", allow_untrained=True)
     with pytest.raises(ValueError, match="not predicted"):
-        PointPillarsDetector(classes=("Tram",))
+        PointPillarsDetector(classes=("Tram",), allow_untrained=True)

@@ -95,7 +95,7 @@ def test_bad_bags_name_the_topic_and_list_the_bag(sim_bag, tmp_path, capsys):
     w._w.add_connection("/cam_info", M.CAMERA_INFO, typestore=M.TYPESTORE)
     w.close()
     rc = main(["bag", "run", "--bag", str(tmp_path / "empty"), "--lidar-topic", "/cloud", "--detector",
-               "pointpillars", "--camera-info-topic", "/cam_info", "--out", str(tmp_path / "d")])
+               "pointpillars", "--allow-untrained", "--camera-info-topic", "/cam_info", "--out", str(tmp_path / "d")])
     err = capsys.readouterr().err
     assert rc == 2 and "topic /cam_info (camera_info) has no messages" in err, err
 
@@ -148,8 +148,8 @@ def test_lidar_extrinsic_from_tf_static_or_a_clear_error(sim_bag, tmp_path, caps
                 w.write(conn.topic, conn.msgtype, M.deserialize(raw, conn.msgtype), t)
     w.close()
     rc = main(["bag", "run", "--bag", str(tmp_path / "bare"), "--lidar-topic", DEFAULT_TOPICS["lidar"], "--detector",
-               "pointpillars", "--camera-info-topic", DEFAULT_TOPICS["camera_info"], "--preset", "paper",
-               "--out", str(tmp_path / "o")])
+               "pointpillars", "--allow-untrained", "--camera-info-topic", DEFAULT_TOPICS["camera_info"],
+               "--preset", "paper", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert rc == 2 and "no static transform camera <- velodyne (camera info frame <- cloud frame) on /tf_static " \
                        "(it has: none); give --calib FILE" in err, err

@@ -75,7 +75,7 @@ def build_components(args):
 
         detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=classes,
                                         score_format="logit", backend=args.detector_backend,
-                                        nms_overlap=args.nms_overlap)
+                                        nms_overlap=args.nms_overlap, allow_untrained=args.allow_untrained)
         info["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint, "backend": args.detector_backend}
     return cfg, detector, embedder, app, info
 

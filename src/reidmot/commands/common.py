@@ -86,7 +86,9 @@ def check_weights(path, what: str = "weights") -> None:
         return
     from pathlib import Path
 
-    p = Path(path)
+    from reidmot.detection.shipped import resolve_checkpoint
+
+    p = Path(resolve_checkpoint(path))  # "sim-pedestrian": the packaged detector
     if not p.is_file():
         raise FileNotFoundError(f"{what} not found: {p}")
     if p.suffix == ".onnx":

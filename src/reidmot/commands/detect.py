@@ -51,9 +51,12 @@ def _parse_sequences(text: str | None):
 
 def _check_torch_inputs(args) -> None:
     from reidmot.commands.common import check_device, check_weights, need_torch
+    from reidmot.detection.shipped import resolve_checkpoint
 
     need_torch(f"detect {args.detect_command}")
     check_device(args.device)
+    if getattr(args, "checkpoint", None) is not None:
+        args.checkpoint = str(resolve_checkpoint(args.checkpoint))  # "sim-pedestrian": the shipped detector
     check_weights(getattr(args, "checkpoint", None), "checkpoint")
 
 
@@ -82,7 +85,7 @@ def _cmd_run(args) -> int:
     det = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=_parse_list(args.classes),
                                score_thresh=args.score_thresh, default_image_size=(1242, 375),
                                score_format=args.score_format, backend=args.detector_backend,
-                               nms_overlap=args.nms_overlap)
+                               nms_overlap=args.nms_overlap, allow_untrained=args.allow_untrained)
     out = Path(args.out)
     frames = _parse_frames(args.frames)
     for name in seqs:
@@ -138,6 +141,10 @@ def _print_eval(ev: dict) -> None:
     for t, r in ev["at"].items():
         print(f"  score ≥ {t}: precision {r['precision']:.3f}  recall {r['recall']:.3f}  "
               f"(tp {r['tp']}, fp {r['fp']}, fn {r['fn']})")
+    for band, r in ev.get("bands", {}).items():
+        at = r["at"].get("0.3") or next(iter(r["at"].values()))
+        print(f"  {band} m: {r['num_gt']} boxes, AP {r['ap']:.3f}, score ≥ 0.3: precision {at['precision']:.3f} "
+              f"recall {at['recall']:.3f}")
 
 
 def _cmd_train(args) -> int:
@@ -173,6 +180,11 @@ def add_detector_runtime_args(p) -> None:
                    help="NMS overlap; unset: openpcdet for OpenPCDet checkpoints, else the checkpoint's")
 
 
+def add_allow_untrained_arg(p) -> None:
+    p.add_argument("--allow-untrained", action="store_true",
+                   help="accept a detector checkpoint with random weights (timing only; refused by default)")
+
+
 def _cmd_eval(args) -> int:
     _check_torch_inputs(args)
     from reidmot.data.atomic import atomic_write_json
@@ -181,12 +193,13 @@ def _cmd_eval(args) -> int:
 
     det = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=None,
                                score_thresh=args.score_thresh, backend=args.detector_backend,
-                               nms_overlap=args.nms_overlap)
+                               nms_overlap=args.nms_overlap, allow_untrained=args.allow_untrained)
     samples = _samples(args, _parse_sequences(args.sequences), _parse_frames(args.frames))
     if not samples:
         raise FileNotFoundError(f"no labelled scans under {args.data}")
+    bands = [float(v) for v in _parse_list(args.bands)] if args.bands else None
     ev = evaluate(det, samples, class_name=args.eval_class, iou_thresh=args.iou, progress=not args.quiet,
-                  min_points=args.min_points)
+                  min_points=args.min_points, distance_bands=bands)
     _print_eval(ev)
     if args.json:
         atomic_write_json(args.json, ev)
@@ -222,7 +235,8 @@ def register(subparsers) -> None:
 
     r = sub.add_parser("run", help="detect in every scan of a KITTI tracking layout, write AB3DMOT files")
     common(r, "KITTI tracking root (with training/velodyne/<seq>/ and calib/)")
-    r.add_argument("--checkpoint", required=True, help="OpenPCDet pointpillar_7728.pth or a reidmot checkpoint")
+    r.add_argument("--checkpoint", required=True, help="OpenPCDet pointpillar_7728.pth, a reidmot checkpoint, or "
+                   "sim-pedestrian (the shipped pedestrian detector)")
     r.add_argument("--out", required=True, help="output folder for <seq>.txt")
     r.add_argument("--split", default=None, help="val, train, trainval, a list '0001,0006' or a seqmap file")
     r.add_argument("--frames", default=None, help="frame list/ranges, e.g. '0-99'")
@@ -232,6 +246,7 @@ def register(subparsers) -> None:
     r.add_argument("--score-format", choices=("probability", "logit"), default="probability",
                    help="write sigmoid probabilities (OpenPCDet) or logits (PointRCNN/AB3DMOT scale)")
     add_detector_runtime_args(r)
+    add_allow_untrained_arg(r)
     r.set_defaults(func=_cmd_run)
 
     t = sub.add_parser("train", help="train PointPillars (KITTI object or tracking layout)")
@@ -265,7 +280,7 @@ def register(subparsers) -> None:
 
     e = sub.add_parser("eval", help="precision/recall at BEV IoU on labelled scans")
     common(e, "KITTI object or tracking root with labels")
-    e.add_argument("--checkpoint", required=True, help="detector checkpoint (.pth)")
+    e.add_argument("--checkpoint", required=True, help="detector checkpoint (.pth, or sim-pedestrian: the shipped one)")
     layout(e)
     e.add_argument("--sequences", default=None, help="sequences to use (comma-separated; default: all)")
     e.add_argument("--frames", default=None, help="frames to use (default: all)")
@@ -275,8 +290,11 @@ def register(subparsers) -> None:
         help="score threshold of the detections (default: the checkpoint's)")
     e.add_argument("--min-points", type=int, default=0,
                    help="ground truth with fewer LiDAR points inside is 'don't care'")
+    e.add_argument("--bands", default=None,
+                   help="also score per distance band: increasing edges in metres (BEV, from the camera), e.g. 0,10,20,36")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
     add_detector_runtime_args(e)
+    add_allow_untrained_arg(e)
     e.set_defaults(func=_cmd_eval)
 
     s = sub.add_parser("synth", help="write small synthetic LiDAR sequences (KITTI tracking layout)")

@@ -126,8 +126,8 @@ def add_reid_arguments(a, threshold: bool = True) -> None:
     a.add_argument("--reid-calibration", help="calibration JSON for emb_threshold auto (unset: the sidecar "
                                               "<weights>.calibration.json)")
     a.add_argument("--allow-untrained", action="store_true",
-                   help="accept a ReID model without trained weights (random networks match almost anything: "
-                        "for timing runs only)")
+                   help="accept a ReID model or a detector checkpoint without trained weights (random networks "
+                        "match almost anything: for timing runs only)")
 
 
 def appearance_settings_from_args(args, cache_dir: str):
@@ -271,7 +271,7 @@ def _run_track(args, before_commit=None) -> dict:
 
         detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=settings.classes,
                                         score_format=args.detector_score_format, backend=args.detector_backend,
-                                        nms_overlap=args.nms_overlap)
+                                        nms_overlap=args.nms_overlap, allow_untrained=args.allow_untrained)
         settings.extra["detector"] = {"name": "pointpillars", "checkpoint": args.checkpoint,
                                       "score_format": args.detector_score_format}
     hook_factory = None

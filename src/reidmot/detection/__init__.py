@@ -14,6 +14,9 @@ _LAZY = {
     "kitti_config": "reidmot.detection.config",
     "CheckpointMismatchError": "reidmot.detection.checkpoint",
     "load_weights": "reidmot.detection.checkpoint",
+    "UntrainedDetectorError": "reidmot.detection.shipped",
+    "SHIPPED_NAME": "reidmot.detection.shipped",
+    "SHIPPED_CHECKPOINT": "reidmot.detection.shipped",
 }
 
 

@@ -32,6 +32,7 @@ from reidmot.detection.config import PointPillarsConfig
 from reidmot.detection.nms import nms_rotated_bev
 from reidmot.detection.pillars import pillarize
 from reidmot.detection.pointpillars import PointPillars
+from reidmot.detection.shipped import UNTRAINED_HINT, UntrainedDetectorError, resolve_checkpoint, untrained_reason
 from reidmot.geometry.boxes import wrap_angle
 from reidmot.geometry.frames import Calibration
 from reidmot.geometry.projection import project_boxes_to_image
@@ -223,6 +224,11 @@ class PointPillarsDetector:
         threads: CPU threads of the ONNX-based runtimes (default: ``torch.get_num_threads()``).
         nms_overlap: override the config's NMS overlap (``"openpcdet"``, the default for OpenPCDet
             checkpoints, or ``"exact"``).
+        allow_untrained: accept random weights (no checkpoint, or a reidmot checkpoint saved before any
+            training step) with a warning, for timing runs and tests; by default they raise
+            :class:`~reidmot.detection.shipped.UntrainedDetectorError` (one line). ``checkpoint`` may be
+            ``"sim-pedestrian"``, the pedestrian detector shipped in the package
+            (:mod:`reidmot.detection.shipped`).
     """
 
     def __init__(
@@ -237,18 +243,23 @@ class PointPillarsDetector:
         backend: str = "auto",
         threads: int | None = None,
         nms_overlap: str | None = None,
+        allow_untrained: bool = False,
     ):
         if score_format not in ("probability", "logit"):
             raise ValueError(f"score_format must be 'probability' or 'logit', got {score_format!r}")
         self.score_format = score_format
-        if checkpoint is None:
-            from reidmot.log import get_logger
-
-            get_logger(__name__).warning("PointPillarsDetector without a checkpoint has random weights: its "
-                                         "detections are meaningless (fine for tests and before training)")
+        checkpoint = resolve_checkpoint(checkpoint)
         ckpt = None
         if checkpoint is not None:
             ckpt = read_checkpoint(checkpoint) if isinstance(checkpoint, (str, Path)) else dict(checkpoint)
+        reason = untrained_reason(checkpoint, ckpt)
+        if reason is not None:  # the one place every caller (run, detect, bag, node, Pipeline users) goes through
+            if not allow_untrained:
+                raise UntrainedDetectorError(f"untrained detector: {reason}; {UNTRAINED_HINT}")
+            from reidmot.log import get_logger
+
+            get_logger(__name__).warning(f"untrained detector allowed (allow_untrained, timing only): {reason}")
+        self.trained = reason is None
         cfg = config or (config_from_checkpoint(ckpt) if ckpt is not None else PointPillarsConfig())
         from dataclasses import replace
 
@@ -290,6 +301,7 @@ class PointPillarsDetector:
         det.default_image_size = None
         det.score_format = "probability"
         det.times = StageTimes()
+        det.trained = True  # the caller's model (training, evaluation): its state is the caller's to judge
         det.backend, det.threads, det._runner = "torch", None, None  # the weights may still change
         return det
 

@@ -424,15 +424,44 @@ def count_points_in_boxes(points: np.ndarray, boxes_lidar: np.ndarray) -> np.nda
     return out
 
 
+def _bev_distance(boxes_camera: np.ndarray) -> np.ndarray:
+    """Ground-plane distance (metres) of camera-frame boxes from the camera: ``sqrt(x² + z²)``."""
+    return np.hypot(boxes_camera[:, 0], boxes_camera[:, 2]) if len(boxes_camera) else np.zeros(0)
+
+
+def _band_results(preds, scores, gts, ignored, edges, iou_thresh) -> dict:
+    """Precision/recall/AP per distance band ``[edges[k], edges[k + 1])`` (metres from the camera, BEV).
+
+    In a band, ground truth of the band counts; ground truth of the other bands is "don't care" (a
+    detection just across the edge of its box is neither a hit nor a false positive); predictions count
+    in the band of their own centre.
+    """
+    out = {}
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        bp, bs, bg, bi = [], [], [], []
+        for p, sc, g, ig in zip(preds, scores, gts, ignored, strict=True):
+            dp, dg = _bev_distance(p), _bev_distance(g)
+            keep_p = (dp >= lo) & (dp < hi)
+            keep_g = (dg >= lo) & (dg < hi)
+            bp.append(p[keep_p])
+            bs.append(sc[keep_p])
+            bg.append(g[keep_g])
+            bi.append(np.concatenate([ig.reshape(-1, 7), g[~keep_g]]))
+        out[f"{lo:g}-{hi:g}"] = precision_recall(bp, bs, bg, iou_thresh, ignore_boxes=bi)
+    return out
+
+
 def evaluate(detector: PointPillarsDetector, samples: list[Sample], class_name: str = "Pedestrian",
-             iou_thresh: float = 0.5, progress: bool = True, min_points: int = 0) -> dict:
+             iou_thresh: float = 0.5, progress: bool = True, min_points: int = 0,
+             distance_bands: Sequence[float] | None = None) -> dict:
     """Detect in ``samples`` and score ``class_name`` against the labels at BEV IoU ``iou_thresh``.
 
     Ground truth outside the model's x–y range is not counted; ground truth with fewer than
     ``min_points`` LiDAR points inside its box, and boxes of the neighbouring class (``Person`` for
     ``Pedestrian``, ``Van`` for ``Car``) are "don't care" (neither missed nor, when detected, a false
     positive). Boxes are compared in the camera frame (so this also checks the
-    LiDAR → camera conversion of the outputs).
+    LiDAR → camera conversion of the outputs). ``distance_bands`` (increasing edges in metres, BEV
+    distance from the camera) adds ``"bands"``: the same scores per band (see :func:`_band_results`).
     """
     cfg = detector.cfg
     preds, scores, gts, ignored = [], [], [], []
@@ -453,6 +482,11 @@ def evaluate(detector: PointPillarsDetector, samples: list[Sample], class_name: 
         similar = s.gt_boxes_camera[np.isin(s.gt_names, SIMILAR_CLASSES.get(class_name, ()))]
         ignored.append(np.concatenate([g[few], similar]))
     res = precision_recall(preds, scores, gts, iou_thresh, ignore_boxes=ignored)
+    if distance_bands is not None:
+        edges = [float(e) for e in distance_bands]
+        if len(edges) < 2 or any(b <= a for a, b in zip(edges[:-1], edges[1:], strict=True)):
+            raise ValueError(f"distance bands must be at least two increasing edges, got {distance_bands}")
+        res["bands"] = _band_results(preds, scores, gts, ignored, edges, iou_thresh)
     res.update({"class": class_name, "frames": len(samples), "min_points": int(min_points),
                 "ignored_gt": int(sum(len(i) for i in ignored)), "latency_ms": detector.times.ms_per_scan()})
     return res
