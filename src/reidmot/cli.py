@@ -90,7 +90,10 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        rc = args.func(args)
+        from reidmot.data.lock import command_output_lock
+
+        with command_output_lock(args):  # one writer per --out: a folder in use is refused at once (exit 2)
+            rc = args.func(args)
     except ModuleNotFoundError as err:
         if (err.name or "").split(".")[0] not in _OPTIONAL_DEPENDENCIES:
             raise

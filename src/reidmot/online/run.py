@@ -9,8 +9,9 @@ Results folder (one per run)::
     <out>/metrics.csv       (the first class; metrics_<class>.csv for each of several classes)
     <out>/evaluators.json  {class: the evaluator that produced its numbers}
 
-Everything is written atomically; with ``resume`` a sequence whose result file was written under
-the same configuration is not tracked again.
+Everything is written atomically, by one writer at a time (:func:`~reidmot.data.lock.results_folder_lock`: a
+second process that targets the folder is refused at once); with ``resume`` a sequence whose result file was
+written under the same configuration is not tracked again.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from reidmot.data.detections import (
     read_score_scale_header,
 )
 from reidmot.data.kitti import KittiTracking, Sequence, read_poses, read_seqmap
+from reidmot.data.lock import results_folder_lock
 from reidmot.data.results import (
     drop_rows_without_box2d,
     filter_by_mean_score,
@@ -393,6 +395,15 @@ def _prepare_staging(out: Path, stage: Path, digest: str, resume: bool, log) -> 
     return {}
 
 
+def _restore_interrupted_swap(out: Path, log) -> None:
+    """A run stopped between the two renames of :func:`_swap_in` leaves ``.<out>.old`` and no ``out``: put the
+    previous complete run back before anything else reads the folder."""
+    old = out.parent / f".{out.name}.old"
+    if old.is_dir() and not out.exists():
+        os.replace(old, out)
+        _LOG.warning(f"{out}: restored the previous results from {old} (a run was stopped while swapping them)")
+
+
 def _swap_in(stage: Path, out: Path) -> None:
     """Replace ``out`` by the complete ``stage`` folder (two renames; the old folder is removed after)."""
     import shutil
@@ -439,7 +450,15 @@ def track_run(
             (e.g. the evaluation of ``reidmot run``, so that metrics and results are replaced together).
         on_checked: ``f(checked_inputs)`` called once the inputs passed their checks (e.g. to print the config).
     """
+    with results_folder_lock(out_dir):  # one writer per results folder (refused at once when in use)
+        return _track_run_locked(settings, config, out_dir, detector, frame_hook_factory, resume, progress, log,
+                                 frame_observer_factory, before_commit, on_checked)
+
+
+def _track_run_locked(settings, config, out_dir, detector, frame_hook_factory, resume, progress, log,
+                      frame_observer_factory, before_commit, on_checked) -> dict:
     out = Path(out_dir)
+    _restore_interrupted_swap(out, log)
     warn = WarnOnce(_LOG)
     kitti = KittiTracking(settings.kitti_root)
     lengths = sequence_lengths(kitti, settings.split)
@@ -621,9 +640,15 @@ def evaluate_run(out_dir, kitti_root, split: str | None = None, classes=("pedest
     field of a bad value, a cut-off last line, frames beyond the sequence); a missing result file is an error
     listing them all unless ``allow_missing`` (then it counts as a sequence without tracks).
     """
+    with results_folder_lock(out_dir):  # not while a run is writing (or swapping in) the folder
+        return _evaluate_run_locked(out_dir, kitti_root, split, classes, allow_missing, force_split, log)
+
+
+def _evaluate_run_locked(out_dir, kitti_root, split, classes, allow_missing, force_split, log) -> dict:
     from reidmot.eval.kitti import evaluate_kitti, metrics_to_csv
 
     out = Path(out_dir)
+    _restore_interrupted_swap(out, log)
     data = out / "data"
     if not data.is_dir():
         raise FileNotFoundError(f"no results in {out} (expected {data}/<seq>.txt)")
