@@ -415,8 +415,8 @@ def find_transform(transforms, parent: str, child: str):
     for tf in transforms:
         p, c = norm(tf.header.frame_id), norm(tf.child_frame_id)
         T = np.vstack([transform_matrix(tf), [0, 0, 0, 1]])  # p <- c
-        edges.setdefault(p, {})[c] = T
-        edges.setdefault(c, {})[p] = np.linalg.inv(T)
+        edges.setdefault(c, {})[p] = T  # edges[f][g]: g <- f
+        edges.setdefault(p, {})[c] = np.linalg.inv(T)
     start, goal = norm(child), norm(parent)
     if start == goal:
         return np.eye(4)[:3]
