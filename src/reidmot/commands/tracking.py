@@ -371,7 +371,11 @@ def cmd_eval(args) -> int:
 
 
 def cmd_run(args) -> int:
-    classes = parse_eval_classes(args.eval_classes, tuple(c.strip() for c in args.classes.split(",")))
+    from reidmot.online.run import check_eval_classes
+
+    tracked = tuple(c.strip() for c in args.classes.split(",") if c.strip())
+    classes = parse_eval_classes(args.eval_classes, tracked)
+    check_eval_classes(classes, tracked, f"--classes {args.classes}")  # before any tracking
 
     def evaluate(stage):  # inside the staging folder: results and metrics are swapped in together
         _run_eval(stage, args.kitti_root, None, classes, title=args.out)

@@ -626,6 +626,37 @@ def recorded_split(out_dir) -> str | None:
     return None if split is None else str(split)
 
 
+def recorded_eval_classes(out_dir) -> tuple[str, ...] | None:
+    """The evaluation classes (``pedestrian``, ``car``, ``cyclist``) of the detection classes a results folder
+    tracked (``run.classes`` of its ``config.yaml``), or ``None`` when the folder does not record them."""
+    p = Path(out_dir) / "config.yaml"
+    if not p.is_file():
+        return None
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise ValueError(f"{p}: not valid YAML ({str(err).splitlines()[0]})") from None
+    run = data.get("run") if isinstance(data, dict) else None
+    tracked = run.get("classes") if isinstance(run, dict) else None
+    if not tracked:
+        return None
+    return tuple(str(c).lower() for c in tracked if str(c).lower() in EVAL_CLASSES)
+
+
+def check_eval_classes(classes, tracked, where) -> None:
+    """An evaluation class that was not tracked would score zeros (every ground-truth object missed): an error
+    naming the tracked classes. ``tracked`` are detection classes (``Car``) or evaluation classes (``car``);
+    ``None`` (unknown) accepts anything."""
+    if tracked is None:
+        return
+    tracked = tuple(dict.fromkeys(str(c).lower() for c in tracked))
+    untracked = [c for c in classes if c not in tracked]
+    if untracked:
+        shown = ", ".join(tracked) if tracked else "no evaluable class"
+        raise ValueError(f"{where}: --eval-classes {','.join(untracked)}: not tracked by this run (it tracked "
+                         f"{shown}); its metrics would be zeros: evaluate one of the tracked classes")
+
+
 def _split_tag(split: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", Path(str(split)).name.replace("evaluate_tracking.seqmap.", "")).strip("_")
 
@@ -636,7 +667,9 @@ def evaluate_run(out_dir, kitti_root, split: str | None = None, classes=("pedest
 
     ``split=None`` evaluates the split recorded in the folder's ``config.yaml``. Another split (other sequences)
     is an error unless ``force_split``; its metrics go to ``metrics-<split>.json`` / ``.csv`` and never replace
-    those of the recorded split. Every result file is read with the project's reader first (file, line and
+    those of the recorded split. ``metrics.json`` holds the recorded evaluation (the recorded split, every tracked
+    class): an evaluation of some of the tracked classes goes beside it (``metrics-car.json``), and a class the run
+    did not track is an error naming the tracked ones. Every result file is read with the project's reader first (file, line and
     field of a bad value, a cut-off last line, frames beyond the sequence); a missing result file is an error
     listing them all unless ``allow_missing`` (then it counts as a sequence without tracks).
     """
@@ -658,6 +691,8 @@ def _evaluate_run_locked(out_dir, kitti_root, split, classes, allow_missing, for
                          f"reidmot evaluates {', '.join(EVAL_CLASSES)}")
     kitti = KittiTracking(kitti_root)
     recorded = recorded_split(out)
+    tracked = recorded_eval_classes(out)
+    check_eval_classes(classes, tracked, f"{out / 'config.yaml'}")
     if split is None:
         if recorded is None:
             raise ValueError(f"{out} has no config.yaml recording its split: give --split")
@@ -672,6 +707,8 @@ def _evaluate_run_locked(out_dir, kitti_root, split, classes, allow_missing, for
                                  "asked for: leave --split out to evaluate the recorded split, or add --force-split "
                                  f"(writes metrics-{_split_tag(split)}.json)")
             name = f"metrics-{_split_tag(split)}"
+    if tracked is not None and set(classes) != set(tracked):  # not the recorded evaluation: beside it
+        name = f"{name}-{'-'.join(classes)}"
     missing = [s for s in lengths if not (data / f"{s}.txt").is_file()]
     if missing and not allow_missing:
         raise FileNotFoundError(f"{len(missing)} result file(s) missing in {data}: {', '.join(missing)} "
@@ -694,7 +731,13 @@ def _evaluate_run_locked(out_dir, kitti_root, split, classes, allow_missing, for
     if len(metrics) > 1:
         for cls, table in metrics.items():
             atomic_write_text(out / f"{name}_{cls}.csv", metrics_to_csv(table))
-    atomic_write_json(out / "evaluators.json", {cls: evaluator_name(cls) for cls in metrics})
+    evaluators = out / "evaluators.json"  # merged: an evaluation of fewer classes keeps the others' entries
+    try:
+        known = json.loads(evaluators.read_text()) if evaluators.is_file() else {}
+    except (OSError, ValueError):
+        known = {}
+    known = known if isinstance(known, dict) else {}
+    atomic_write_json(evaluators, {**known, **{cls: evaluator_name(cls) for cls in metrics}})
     return metrics
 
 
