@@ -118,20 +118,65 @@ def embed_frame(embedder, image: np.ndarray, boxes: np.ndarray, P2: np.ndarray, 
     return rows, used, t1 - t0, t2 - t1
 
 
-def warm_up_embedder(embedder, settings: AppearanceSettings | None = None, P2: np.ndarray | None = None) -> None:
-    """Run ``embedder`` once before the first frame: on a grey dummy crop (a batch of one), on a full chunk of
+def warm_up_embedder(embedder, settings: AppearanceSettings | None = None, P2: np.ndarray | None = None) -> float:
+    """Run ``embedder`` before the first frame: on a grey dummy crop (a batch of one), twice on a full chunk of
     ``embedder.batch_size`` crops (onnxruntime's first run of a batch shape allocates its buffers and picks its
     kernels), and, with a camera matrix ``P2``, through :func:`embed_frame` (projection, crop cutting) on a grey
-    image with one pedestrian-sized box 8 m ahead."""
+    image with one pedestrian-sized box 8 m ahead. Returns the seconds per crop of the last full chunk."""
     crop = np.full((128, 64, 3), 127, dtype=np.uint8)
     embedder.embed([crop])
-    batch = int(getattr(embedder, "batch_size", 1) or 1)
+    batch = max(int(getattr(embedder, "batch_size", 1) or 1), 1)
     if batch > 1:
         embedder.embed([crop] * batch)
+    t0 = time.perf_counter()
+    embedder.embed([crop] * batch)
+    per_crop = (time.perf_counter() - t0) / batch
     if P2 is not None:
         image = np.full((375, 1242, 3), 127, dtype=np.uint8)
         box = np.array([[0.0, 1.6, 8.0, 0.0, 0.8, 0.6, 1.7]])
         embed_frame(embedder, image, box, P2, settings or AppearanceSettings(model="none"))
+    return per_crop
+
+
+class FrameCropEmbedder:
+    """``embed(indices) -> (k, d)`` for one frame of the streaming pipeline: the crops of the detections asked
+    for (and ``wanted``) are cut and embedded in one :func:`embed_frame` call per request (the tracker makes one per
+    frame); rows are NaN for a detection without a usable crop. Keeps what it did: ``requested``/``used`` masks,
+    ``crop_seconds``/``embed_seconds``, and :meth:`attach` puts the rows on the detections."""
+
+    def __init__(self, embedder, image: np.ndarray, boxes: np.ndarray, P2: np.ndarray, settings: AppearanceSettings,
+                 wanted: np.ndarray | None = None):
+        self.embedder, self.image, self.boxes, self.P2, self.settings = embedder, image, boxes, P2, settings
+        n = len(boxes)
+        self.wanted = None if wanted is None else np.asarray(wanted, dtype=bool)
+        self.requested = np.zeros(n, dtype=bool)
+        self.used = np.zeros(n, dtype=bool)
+        self.rows: np.ndarray | None = None
+        self.crop_seconds = self.embed_seconds = 0.0
+        self.calls = 0
+
+    def __call__(self, indices) -> np.ndarray:
+        idx = np.asarray(indices, dtype=np.int64)
+        ask = np.zeros(len(self.boxes), dtype=bool)
+        ask[idx] = True
+        if self.wanted is not None:
+            ask &= self.wanted
+        self.requested |= ask
+        self.calls += 1
+        rows, used, crop_s, emb_s = embed_frame(self.embedder, self.image, self.boxes, self.P2, self.settings, ask)
+        self.crop_seconds += crop_s
+        self.embed_seconds += emb_s
+        if rows is not None:
+            if self.rows is None:
+                self.rows = np.full_like(rows, np.nan)
+            self.rows[used] = rows[used]
+            self.used |= used
+            return rows[idx]
+        return np.full((len(idx), int(self.embedder.embedding_dim)), np.nan, dtype=np.float32)
+
+    def attach(self, dets: Detections3D) -> Detections3D:
+        """``dets`` with the rows embedded this frame (NaN for the others); unchanged when none was."""
+        return dets if self.rows is None else attach_embeddings(dets, self.rows)
 
 
 def attach_embeddings(dets: Detections3D, embeddings: np.ndarray) -> Detections3D:

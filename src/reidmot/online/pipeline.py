@@ -85,6 +85,9 @@ class FrameResult:
     latency: dict  # stage -> milliseconds of this frame (STAGES)
     used_image: bool  # the appearance branch ran on this frame's image
     image_status: str  # "used", "none" (no image), "stale", "no_embedder", "no_detections", "precomputed"
+    #: detections whose embedding the tracker asked for and got this frame (crops cut and embedded, or rows read
+    #: from precomputed embeddings); the tracker's embed_policy decides which (reidmot.tracking.embeddings)
+    crops: int = 0
 
     @property
     def total_ms(self) -> float:
@@ -113,6 +116,13 @@ class Pipeline:
             stamps jump by ``k ≥ 2`` periods (frames lost upstream, e.g. best-effort QoS), the tracker first steps
             through the ``k − 1`` missing frames without detections (at most ``max_gap_frames``), so predictions
             and track ages stay in frames.
+        embed_budget_ms: milliseconds of embedding allowed per frame (``None``: no budget): turned into the
+            tracker's ``max_crops`` for the frame from the embedder's measured milliseconds per crop (running mean;
+            first from :meth:`warm_up`), on top of ``TrackerConfig.embed_max_crops``.
+
+    Embeddings on demand: the tracker is handed a callable that cuts and embeds the crops of the detections it
+    asks for (``TrackerConfig.embed_policy``: every detection, or only those association and memory need), in
+    one batch per frame; the returned :attr:`FrameResult.detections` carry those rows (NaN for the others).
     """
 
     config: TrackerConfig
@@ -125,10 +135,11 @@ class Pipeline:
     classes: tuple[str, ...] | None = None
     frame_period: float | None = None
     max_gap_frames: int = 50
+    embed_budget_ms: float | None = None
     stage_seconds: dict = field(default_factory=lambda: dict.fromkeys(STAGES, 0.0))
     info: dict = field(default_factory=lambda: {"frames": 0, "frames_geometry_only": 0, "images_stale": 0,
                                                 "images_missing": 0, "crops_embedded": 0, "crops_skipped": 0,
-                                                "frames_inserted": 0})
+                                                "crops_not_requested": 0, "frames_inserted": 0})
 
     def __post_init__(self):
         if self.appearance is None:
@@ -149,6 +160,7 @@ class Pipeline:
         self._last_stamp: float | None = None
         self._warned: set[str] = set()
         self._warm_up_seconds: dict | None = None
+        self._seconds_per_crop: float | None = None  # the embedder's running mean (embed_budget_ms)
 
     # ------------------------------------------------------------------ helpers
     def _ensure_tracker(self, image) -> None:
@@ -204,7 +216,9 @@ class Pipeline:
         if self.embedder is not None:
             from reidmot.online.appearance import warm_up_embedder
 
-            warm_up_embedder(self.embedder, self.appearance, P2)
+            per_crop = warm_up_embedder(self.embedder, self.appearance, P2)
+            if self._seconds_per_crop is None:
+                self._seconds_per_crop = per_crop
         t2 = clock()
         if self.detector is not None and callable(getattr(self.detector, "warm_up", None)):
             self.detector.warm_up()
@@ -242,10 +256,14 @@ class Pipeline:
                 dets = dets.subset(keep)
         lat["detect"] = clock() - t0
 
-        # 2-3. appearance
+        # 2-3. appearance: the tracker asks for the crops it needs (embed_policy), cut and embedded in one batch
         status = self._appearance_status(frame, dets)
+        embed = None
         if status == "used":
-            dets = self._embed(frame.image, dets, lat)
+            from reidmot.online.appearance import FrameCropEmbedder
+
+            wanted = None if self._embed_labels is None else np.isin(dets.labels.astype(str), self._embed_labels)
+            embed = FrameCropEmbedder(self.embedder, frame.image, dets.boxes, self.calib.P2, self.appearance, wanted)
         elif status in ("none", "stale") and self.embedder is not None:
             self.info["frames_geometry_only"] += 1
 
@@ -256,15 +274,32 @@ class Pipeline:
         gap = self._missing_frames(stamp)
         for _ in range(gap):
             self.tracker.update(Detections3D.empty(), pose=frame.pose)
-        tracks = self.tracker.update(dets, pose=frame.pose)
+        tracks = self.tracker.update(dets, pose=frame.pose, embed=embed, max_crops=self._crop_budget())
         lat["track"] = clock() - t0
+        crops = int(self.tracker.last_frame_crops)
+        if embed is not None:  # the embedding ran inside the tracker's update: counted as its own stages
+            lat["project_crop"], lat["embed"] = embed.crop_seconds, embed.embed_seconds
+            lat["track"] = max(lat["track"] - embed.crop_seconds - embed.embed_seconds, 0.0)
+            self.info["crops_embedded"] += int(embed.used.sum())
+            self.info["crops_skipped"] += int((embed.requested & ~embed.used).sum())
+            self.info["crops_not_requested"] += int((~embed.requested).sum())
+            if embed.used.any() and embed.embed_seconds > 0:
+                per = embed.embed_seconds / int(embed.used.sum())
+                self._seconds_per_crop = per if self._seconds_per_crop is None else 0.8 * self._seconds_per_crop + 0.2 * per
+            dets = embed.attach(dets)
 
         for k, v in lat.items():
             self.stage_seconds[k] += v
         self.info["frames"] += 1
         self._last_stamp = stamp
         return FrameResult(index, stamp, tracks, dets, {k: 1000.0 * v for k, v in lat.items()},
-                           status == "used", status)
+                           status == "used", status, crops)
+
+    def _crop_budget(self) -> int | None:
+        """This frame's ``max_crops`` from ``embed_budget_ms`` and the measured milliseconds per crop."""
+        if self.embed_budget_ms is None or self._seconds_per_crop is None:
+            return None
+        return int(self.embed_budget_ms / (1000.0 * self._seconds_per_crop))
 
     def _check_unapplied_class_settings(self, dets: Detections3D) -> None:
         """Without ``classes`` one tracker with the base settings tracks every detection: a class whose
@@ -316,18 +351,6 @@ class Pipeline:
         if self.calib is None:
             raise ValueError("embedding crops needs the camera matrix P2 (calibration)")
         return "used"
-
-    def _embed(self, image: np.ndarray, dets: Detections3D, lat: dict) -> Detections3D:
-        from reidmot.online.appearance import attach_embeddings, embed_frame
-
-        wanted = None if self._embed_labels is None else np.isin(dets.labels.astype(str), self._embed_labels)
-        rows, used, crop_s, emb_s = embed_frame(self.embedder, image, dets.boxes, self.calib.P2, self.appearance,
-                                                wanted)
-        lat["project_crop"] = crop_s
-        lat["embed"] = emb_s
-        self.info["crops_embedded"] += int(used.sum())
-        self.info["crops_skipped"] += int((len(dets) if wanted is None else wanted.sum()) - used.sum())
-        return dets if rows is None else attach_embeddings(dets, rows)
 
     def latency_summary(self) -> dict:
         """Mean milliseconds per frame of every stage over the frames seen so far."""

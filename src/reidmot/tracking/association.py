@@ -187,6 +187,8 @@ def associate(
     trk_boxes: np.ndarray,
     similarity=None,
     recoverable: np.ndarray | None = None,
+    affinity: np.ndarray | None = None,
+    on_geometric=None,
 ) -> tuple[Matches, np.ndarray]:
     """Run the configured strategy. Returns the matches and the geometric affinity matrix.
 
@@ -200,11 +202,15 @@ def associate(
     whose geometric affinity is below ``geometry_threshold``); ``None``: every track. The tracker
     passes its confirmed tracks when ``recovery_tracks="confirmed"``. Every returned pair carries
     ``Matches.appearance_only``.
+
+    ``affinity``: the geometric affinity matrix when the caller computed it already (it is not computed again).
+    ``on_geometric(matches)``: with a callable ``similarity`` and ``two_step``, called once with the geometric
+    round's matches before ``similarity`` is (the tracker's on-demand embeddings decide there what to embed).
     """
     n_det, n_trk = len(det_boxes), len(trk_boxes)
     if n_det == 0 or n_trk == 0:
         return Matches.none(n_det, n_trk), np.zeros((n_det, n_trk))
-    aff = geometry_affinity(det_boxes, trk_boxes, config.geometry_metric)
+    aff = geometry_affinity(det_boxes, trk_boxes, config.geometry_metric) if affinity is None else affinity
     thr = config.geometry_threshold
     if similarity is None:  # no appearance at all: every strategy is the geometry-only one
         matches = _geometric_stage(config, aff)  # every kept pair passed the geometry threshold
@@ -213,6 +219,8 @@ def associate(
     if callable(similarity):
         if config.association == "two_step":
             matches = _geometric_stage(config, aff)
+            if on_geometric is not None:
+                on_geometric(matches)
             ud, ut = matches.unmatched_dets, matches.unmatched_trks
             if recoverable is not None:
                 ut = ut[recoverable[ut]]

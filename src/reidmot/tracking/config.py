@@ -36,6 +36,12 @@ PERSON_REID_CLASSES = ("Pedestrian",)
 GEOMETRY_GATINGS = ("after", "before")
 RECOVERY_UPDATES = ("kalman", "reinit")
 RECOVERY_TRACKS = ("all", "confirmed")
+# issue 20: which detections are embedded (reidmot.tracking.embeddings)
+EMBED_POLICIES = ("all", "on_demand")
+#: fields added after results and study keys were first written: omitted from to_dict() while they hold their
+#: defaults, so a configuration that does not use them keeps its config.yaml, its resume digest and its study key
+LATE_FIELDS_DEFAULTS = {"embed_policy": "all", "embed_refresh_every": 5, "embed_refresh_near": 1.0,
+                        "embed_max_crops": None}
 
 
 @dataclass(frozen=True)
@@ -108,6 +114,22 @@ class TrackerConfig:
             set to the detection, the velocity to 0 and the covariance to ``P0``).
         recovery_tracks: which tracks may take an appearance-only match: ``all`` or ``confirmed``
             (tracks that have met ``min_hits``).
+    Appearance on demand (issue 20, :mod:`reidmot.tracking.embeddings`)
+        embed_policy: ``all`` (every detection is embedded every frame: the behaviour before issue 20) or
+            ``on_demand`` (the tracker asks for what it uses: for ``two_step`` the detections its geometric round
+            left over (when a leftover track has a template), the detections that may start a track, and the
+            memory refreshes below; for ``wsum``/``emb`` every detection with a geometrically plausible pair plus
+            those that may start a track).
+        embed_refresh_every: ``on_demand``, ``two_step``: a track matched by geometry has its memory refreshed
+            when at least this many frames passed since its last embedding (1: every frame). Always refreshed,
+            whatever this says: a track without a template, a track back from coasting, and one near another.
+        embed_refresh_near: ``on_demand``: refresh a geometrically matched track when another detection or another
+            track's prediction lies within this bird's-eye distance (metres, x–z) of its detection; ``None``: never
+            for that reason.
+        embed_max_crops: the most detections embedded in one frame (``None``: no budget). Over budget, requests
+            are served in this order: the appearance round's detections, births, tracks without a template, tracks
+            back from coasting, tracks near another, other consumers, periodic refreshes (ties: higher detection
+            score first).
     """
 
     association: str = "giou"
@@ -140,6 +162,11 @@ class TrackerConfig:
     wsum_emb_gate: float | None = None
     recovery_update: str = "kalman"
     recovery_tracks: str = "all"
+    # --- issue 20: embeddings on demand (see "Appearance on demand" above; LATE_FIELDS_DEFAULTS)
+    embed_policy: str = "all"
+    embed_refresh_every: int = 5
+    embed_refresh_near: float | None = 1.0
+    embed_max_crops: int | None = None
     name: str = field(default="custom", compare=False)
     # --- per-class settings (issue 15, perclass) ---
     # appearance: whether this class's detections feed their ReID embeddings into association; None = on
@@ -165,6 +192,13 @@ class TrackerConfig:
         choice("geometry_gating", GEOMETRY_GATINGS)
         choice("recovery_update", RECOVERY_UPDATES)
         choice("recovery_tracks", RECOVERY_TRACKS)
+        choice("embed_policy", EMBED_POLICIES)
+        if self.embed_refresh_every < 1:
+            raise ValueError(f"TrackerConfig.embed_refresh_every must be >= 1 (frames), got {self.embed_refresh_every}")
+        if self.embed_refresh_near is not None and not self.embed_refresh_near > 0:
+            raise ValueError(f"TrackerConfig.embed_refresh_near must be > 0 (metres) or null, got {self.embed_refresh_near}")
+        if self.embed_max_crops is not None and self.embed_max_crops < 0:
+            raise ValueError(f"TrackerConfig.embed_max_crops must be >= 0 or null, got {self.embed_max_crops}")
         if self.min_hits < 0:
             raise ValueError(f"TrackerConfig.min_hits must be >= 0, got {self.min_hits}")
         if self.max_age < 1:
@@ -243,7 +277,12 @@ class TrackerConfig:
         return dataclasses.replace(self, per_class=per_class)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """Every field, except the :data:`LATE_FIELDS_DEFAULTS` that hold their defaults (see there)."""
+        d = dataclasses.asdict(self)
+        for k, v in LATE_FIELDS_DEFAULTS.items():
+            if d[k] == v and type(d[k]) is type(v):
+                del d[k]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "") -> TrackerConfig:
@@ -295,6 +334,7 @@ FIELD_CHOICES: dict[str, tuple[str, ...]] = {
     # issue 10 (appear-track) enums and the calibrated threshold's one word (appear-reid)
     "geometry_gating": GEOMETRY_GATINGS, "recovery_update": RECOVERY_UPDATES, "recovery_tracks": RECOVERY_TRACKS,
     "emb_threshold": ("auto",),
+    "embed_policy": EMBED_POLICIES,
 }
 _NULL_WORDS = ("null", "none", "~", "")
 _TRUE_WORDS = ("true", "yes", "on", "1")

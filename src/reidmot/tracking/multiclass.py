@@ -68,18 +68,38 @@ class MultiClassTracker:
                 total[k] = total.get(k, 0.0) + v
         return total
 
+    @property
+    def last_frame_crops(self) -> int:
+        """Detections embedded in the last update, over every class."""
+        return sum(t.last_frame_crops for t in self.trackers.values())
+
+    @property
+    def embed_stats(self) -> dict:
+        """:attr:`Tracker.embed_stats` summed over the classes."""
+        total: dict = {"by_priority": {}}
+        for t in self.trackers.values():
+            for k, v in t.embed_stats.items():
+                if k == "by_priority":
+                    for name, c in v.items():
+                        total["by_priority"][name] = total["by_priority"].get(name, 0) + c
+                else:
+                    total[k] = total.get(k, 0) + v
+        return total
+
     def reset(self) -> None:
         """Forget every track of every class and restart ID allocation (a new sequence)."""
         self.__init__(self.config, self.classes, self.P2, self.image_size, self._kalman)
 
     # ------------------------------------------------------------------ main step
-    def update(self, detections: Detections3D | None, pose=None, embed=None) -> list[TrackOutput]:
+    def update(self, detections: Detections3D | None, pose=None, embed=None,
+               max_crops: int | None = None) -> list[TrackOutput]:
         """Process one frame: split the detections by label, update every class's tracker (each is
         stepped every frame, with or without detections), and return all reported tracks with IDs
         unique across classes (classes in ``self.classes`` order).
 
         ``embed(indices) -> rows`` (indices into ``detections``; see :meth:`Tracker.update`) is handed to the
-        trackers whose class uses appearance, each with its own detections' indices mapped back."""
+        trackers whose class uses appearance, each with its own detections' indices mapped back (one batch per
+        class that uses appearance); ``max_crops`` is each such class's budget."""
         self.frame_count += 1
         per_class: dict[str, Detections3D | None] = dict.fromkeys(self.classes)
         class_embed: dict[str, object] = dict.fromkeys(self.classes)
@@ -102,7 +122,7 @@ class MultiClassTracker:
                         class_embed[c] = _class_embed(embed, idx)
         out: list[TrackOutput] = []
         for c in self.classes:
-            for t in self.trackers[c].update(per_class[c], pose=pose, embed=class_embed[c]):
+            for t in self.trackers[c].update(per_class[c], pose=pose, embed=class_embed[c], max_crops=max_crops):
                 key = (c, t.track_id)
                 gid = self._global_ids.get(key)
                 if gid is None:

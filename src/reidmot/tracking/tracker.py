@@ -33,8 +33,18 @@ import numpy as np
 from reidmot.data.detections import Detections3D
 from reidmot.geometry.frames import pose_to_4x4, transform_boxes
 from reidmot.geometry.projection import project_boxes_to_image
-from reidmot.tracking.association import Matches, associate
+from reidmot.tracking.association import Matches, associate, geometry_affinity
 from reidmot.tracking.config import TrackerConfig
+from reidmot.tracking.embeddings import (
+    PRIORITY_ASSOCIATION,
+    PRIORITY_BIRTH,
+    PRIORITY_NAMES,
+    PRIORITY_NEAR,
+    PRIORITY_NO_TEMPLATE,
+    PRIORITY_PERIODIC,
+    PRIORITY_RETURNING,
+    FrameEmbeddings,
+)
 from reidmot.tracking.kalman import CompactKalman, KalmanModel, compact_to_full, wrap_pi_once
 from reidmot.tracking.memory import build_memory
 
@@ -53,7 +63,8 @@ _HITS, _STREAK, _AGE, _TSU, _ID = 21, 22, 23, 24, 25  # matches, consecutive mat
 _HITS_STREAK = slice(21, 23)
 _AGE_TSU = slice(23, 25)
 _CONFIRMED = 26  # 1.0 once the track has met the min_hits rule (never cleared: a miss does not re-impose it)
-_NUM_COLUMNS = 27
+_EMB_FRAME = 27  # frame_count of the track's last embedding folded into its memory (-1: none yet)
+_NUM_COLUMNS = 28
 # A frame's detections as a table: box (7), box2d (4), score, alpha, score again (for score_sum),
 # laid out so that columns 7–14 map onto the track columns 14–21.
 _DET_TO_TRACK = slice(7, 14)
@@ -91,6 +102,25 @@ class Tracker:
         kalman: noise model (AB3DMOT's by default).
 
     The appearance memory (``memory``) is only maintained for configurations that use appearance.
+
+    **Embeddings on demand** (issue 20). ``update(detections, embed=f)``: ``f(indices) -> (k, d)`` float32 rows
+    for those detections of the frame (L2-normalised; NaN: none, e.g. no usable crop), or embeddings attached to the
+    detections (then the rows not asked for stay hidden). ``config.embed_policy`` says what is asked for:
+    ``all`` (every detection: the results of before issue 20, byte for byte) or ``on_demand`` (for ``two_step``, after
+    the geometric round: its leftover detections when a leftover track has a template, the detections that may be
+    born, and the memory refreshes of :attr:`TrackerConfig.embed_refresh_every` / ``embed_refresh_near`` / tracks
+    without a template / back from coasting; for ``wsum``/``emb`` the detections with a plausible pair, and births).
+    Everything of a frame is asked for in **one** call of ``f``, within ``config.embed_max_crops`` and the call's
+    ``max_crops``, in the priority order of :mod:`reidmot.tracking.embeddings`.
+
+    The frame's requests live in :attr:`frame_embeddings` (a
+    :class:`~reidmot.tracking.embeddings.FrameEmbeddings`). Another consumer (e.g. a gallery of lost tracks) asks
+    the same way: a callable in :attr:`embedding_consumers`, ``consumer(tracker, frame_embeddings, matches)``,
+    runs just before the frame's batch and adds ``frame_embeddings.request(indices, priority)``; ``matches`` is
+    the association's result known at that moment (the geometric round's for ``two_step`` on demand, the final
+    one on a frame without tracks) or ``None`` (asked before association: ``all``, ``wsum``/``emb``). After
+    the batch, ``frame_embeddings.get(indices)`` returns rows (a late request is a second, counted batch).
+    :attr:`embed_stats` counts detections, crops, batches and crops per priority over all frames.
     """
 
     def __init__(self, config: TrackerConfig, P2=None, image_size=None, kalman: KalmanModel | None = None):
@@ -121,6 +151,15 @@ class Tracker:
         self._new_row = np.zeros(_NUM_COLUMNS)
         self._new_row[_COV] = self.kf.cov0
         self._new_row[_HITS_STREAK] = 1.0
+        self._new_row[_EMB_FRAME] = -1.0
+        #: this frame's :class:`~reidmot.tracking.embeddings.FrameEmbeddings` (``None`` without appearance)
+        self.frame_embeddings: FrameEmbeddings | None = None
+        #: ``consumer(tracker, frame_embeddings, matches)`` called before the frame's embeddings are resolved
+        #: (``matches``: the geometric round's for ``two_step`` on demand, else ``None``): it may add requests
+        self.embedding_consumers: list = []
+        #: cumulative: frames with embeddings asked for, detections embedded (``crops``), requests over the budget,
+        #: detections embedded per priority name, batches (source calls)
+        self.embed_stats = {"frames": 0, "detections": 0, "crops": 0, "over_budget": 0, "batches": 0, "by_priority": {}}
         #: [highest score, frames with detections, lowest score] until SCORE_WATCH_FRAMES frames were seen (then None)
         self._score_watch = [-np.inf, 0, np.inf] if config.output_min_score is not None else None
 
@@ -226,7 +265,8 @@ class Tracker:
         self.__init__(self.config, self.P2, self.image_size, self.kf.model)
 
     # ------------------------------------------------------------------ main step
-    def update(self, detections: Detections3D | None, pose=None, embed=None) -> list[TrackOutput]:
+    def update(self, detections: Detections3D | None, pose=None, embed=None,
+               max_crops: int | None = None) -> list[TrackOutput]:
         """Process one frame and return the tracks to report in it.
 
         Args:
@@ -237,7 +277,10 @@ class Tracker:
                 frame) camera frame; used when ``config.ego_motion`` is on.
             embed: optional ``embed(indices) -> (k, d)`` float32 rows (L2-normalised, NaN = no embedding) for
                 the detections ``indices`` of this frame, used when ``detections.embeddings`` is ``None``
-                and the configuration uses appearance; called at most once per frame.
+                and the configuration uses appearance: called once per frame, with the detections the
+                ``embed_policy`` asks for (see the class docstring).
+            max_crops: this frame's budget of embedded detections (the smaller of it and
+                ``config.embed_max_crops`` applies; ``None``: none), e.g. from a milliseconds budget.
         """
         cfg = self.config
         clock = time.perf_counter
@@ -265,9 +308,18 @@ class Tracker:
                 det_boxes = transform_boxes(det_boxes, world_from_cam)
         self._world_from_cam = world_from_cam
         uses_memory = cfg.uses_appearance
-        emb_rows = detections.embeddings if n_det else None
-        if emb_rows is None and embed is not None and n_det and uses_memory:
-            emb_rows = np.asarray(embed(np.arange(n_det)), dtype=np.float32)
+        fe = None  # this frame's embeddings, asked for on demand (reidmot.tracking.embeddings)
+        if uses_memory and n_det:
+            source = detections.embeddings if detections.embeddings is not None else embed
+            if source is not None:
+                budgets = [b for b in (cfg.embed_max_crops, max_crops) if b is not None]
+                fe = FrameEmbeddings(n_det, source, detections.scores, min(budgets) if budgets else None)
+        self.frame_embeddings = fe
+        on_demand = fe is not None and cfg.embed_policy == "on_demand"
+        if fe is not None and not on_demand:  # every detection, in one batch (before issue 20: always)
+            fe.request_all()
+            self._consumer_requests(fe, None)
+            fe.resolve()
 
         # 1. predict
         n = self._n
@@ -284,19 +336,47 @@ class Tracker:
         # 2. associate
         t1 = clock()
         similarity = None
-        if uses_memory and n_det and n and emb_rows is not None:
-            emb = emb_rows
-            if cfg.association == "two_step":  # only the leftovers of the geometric round need appearance
-                def similarity(d_idx, t_idx, _emb=emb):
-                    return self.memory.similarity(_emb[d_idx], tracks=t_idx).T
-            else:
-                similarity = self.memory.similarity(emb).T  # (n_det, T)
+        recoverable = None
+        if n_det and n and cfg.recovery_tracks == "confirmed":
+            recoverable = tracks[:, _CONFIRMED] > 0
+        aff = None
+        on_geometric = None
+        if fe is not None and n:
+            if not on_demand:
+                emb = fe.rows
+                if emb is None:
+                    similarity = None
+                elif cfg.association == "two_step":  # only the leftovers of the geometric round need appearance
+                    def similarity(d_idx, t_idx, _emb=emb):
+                        return self.memory.similarity(_emb[d_idx], tracks=t_idx).T
+                else:
+                    similarity = self.memory.similarity(emb).T  # (n_det, T)
+            elif cfg.association == "two_step":
+                def on_geometric(geo, _boxes=det_boxes, _rec=recoverable):
+                    self._request_two_step(fe, geo, _boxes, tracks, _rec)
+
+                def similarity(d_idx, t_idx):
+                    emb = fe.rows
+                    if emb is None:
+                        return np.full((len(d_idx), len(t_idx)), np.nan)
+                    return self.memory.similarity(emb[d_idx], tracks=t_idx).T
+            else:  # wsum / emb: the detections with a geometrically plausible pair, then births
+                aff = geometry_affinity(det_boxes, tracks[:, _BOX], cfg.geometry_metric)
+                self._request_fused(fe, aff, detections.scores)
+                emb = fe.resolve()
+                similarity = None if emb is None else self.memory.similarity(emb).T
         if n_det and n:
-            recoverable = tracks[:, _CONFIRMED] > 0 if cfg.recovery_tracks == "confirmed" else None
-            matches, _ = associate(cfg, det_boxes, tracks[:, _BOX], similarity, recoverable)
+            matches, _ = associate(cfg, det_boxes, tracks[:, _BOX], similarity, recoverable, affinity=aff,
+                                   on_geometric=on_geometric)
         else:
             matches = Matches.none(n_det, n)
+        if on_demand and fe.batches == 0:  # no appearance round ran (no tracks, or no leftovers): births only
+            self._request_births(fe, matches.unmatched_dets, detections.scores)
+            self._consumer_requests(fe, matches)
+            fe.resolve()
+        emb_rows = None if fe is None else fe.rows
         self.last_matches = matches
+        self._count_embeddings(fe)
 
         # 3. update matched tracks
         t2 = clock()
@@ -324,7 +404,9 @@ class Tracker:
             tracks[t_idx] = rows
             self._labels[t_idx] = detections.labels[d_idx]
             if uses_memory and emb_rows is not None:
-                self.memory.update(t_idx, emb_rows[d_idx])
+                got = emb_rows[d_idx]
+                self.memory.update(t_idx, got)
+                tracks[t_idx[np.all(np.isfinite(got), axis=1)], _EMB_FRAME] = self.frame_count
 
         # 4. birth
         t3 = clock()
@@ -349,6 +431,99 @@ class Tracker:
         st["birth_output"] += t4 - t3
         return out
 
+    # ------------------------------------------------------------------ embeddings on demand
+    def _request_births(self, fe: FrameEmbeddings, dets_idx: np.ndarray, scores: np.ndarray) -> None:
+        """The detections among ``dets_idx`` that may start a track (``birth_min_score``)."""
+        thr = self.config.birth_min_score
+        idx = dets_idx if thr is None else dets_idx[scores[dets_idx] >= thr]
+        fe.request(idx, PRIORITY_BIRTH)
+
+    def _consumer_requests(self, fe: FrameEmbeddings, matches) -> None:
+        for consumer in self.embedding_consumers:
+            consumer(self, fe, matches)
+
+    def _request_two_step(self, fe: FrameEmbeddings, geo: Matches, det_boxes: np.ndarray, tracks: np.ndarray,
+                          recoverable) -> None:
+        """``two_step`` on demand, after the geometric round: ask, in one batch, for the leftover detections (when
+        a leftover track that may recover has a template; within ``two_step_max_distance`` of one when set), the
+        detections that may start a track, and the memory refreshes of the geometric matches (no template yet,
+        back from coasting, near another detection or track, or ``embed_refresh_every`` frames since the last)."""
+        cfg = self.config
+        ud, ut = geo.unmatched_dets, geo.unmatched_trks
+        if recoverable is not None:
+            ut = ut[recoverable[ut]]
+        ut = ut[tracks[ut, _EMB_FRAME] >= 0]  # only a track with a template can be compared
+        if len(ud) and len(ut):
+            cand = ud
+            if cfg.two_step_max_distance is not None:
+                d = det_boxes[ud][:, None, [0, 2]] - tracks[ut][None, :, [0, 2]]
+                cand = ud[(np.hypot(d[..., 0], d[..., 1]) <= cfg.two_step_max_distance).any(axis=1)]
+            fe.request(cand, PRIORITY_ASSOCIATION)
+        self._request_births(fe, ud, fe.scores)
+        pairs = geo.pairs
+        if len(pairs):
+            d_idx, t_idx = pairs[:, 0], pairs[:, 1]
+            last = tracks[t_idx, _EMB_FRAME]
+            no_template = last < 0
+            returning = tracks[t_idx, _TSU] >= 2  # unmatched in the previous frame (tsu was incremented)
+            near = np.zeros(len(pairs), dtype=bool)
+            if cfg.embed_refresh_near is not None:
+                r2 = cfg.embed_refresh_near ** 2
+                xz = det_boxes[:, [0, 2]]
+                dd = ((xz[d_idx][:, None, :] - xz[None, :, :]) ** 2).sum(-1)
+                dd[np.arange(len(pairs)), d_idx] = np.inf  # not the detection itself
+                near = (dd < r2).any(axis=1)
+                if len(tracks) > 1:
+                    txz = tracks[:, [0, 2]]
+                    dt = ((xz[d_idx][:, None, :] - txz[None, :, :]) ** 2).sum(-1)
+                    dt[np.arange(len(pairs)), t_idx] = np.inf  # not the matched track
+                    near |= (dt < r2).any(axis=1)
+            periodic = self.frame_count - last >= cfg.embed_refresh_every
+            fe.request(d_idx[no_template], PRIORITY_NO_TEMPLATE)
+            fe.request(d_idx[returning], PRIORITY_RETURNING)
+            fe.request(d_idx[near], PRIORITY_NEAR)
+            fe.request(d_idx[periodic], PRIORITY_PERIODIC)
+        self._consumer_requests(fe, geo)
+        fe.resolve()
+
+    def _request_fused(self, fe: FrameEmbeddings, aff: np.ndarray, scores: np.ndarray) -> None:
+        """``wsum``/``emb`` on demand: the detections whose association could depend on their embedding, i.e. with
+        a pair that passes the geometry threshold or could pass the fused gates (``emb``: every detection, since an
+        appearance-only pair has no geometric gate), then the other detections that may start a track."""
+        cfg = self.config
+        n_det = aff.shape[0]
+        if cfg.association == "emb":
+            need = np.ones(n_det, dtype=bool)
+        else:
+            thr = cfg.geometry_threshold
+            gate = thr if cfg.wsum_geometry_gate is None else cfg.wsum_geometry_gate
+            limit = 1.0 - thr if cfg.wsum_cost_threshold is None else cfg.wsum_cost_threshold
+            w = cfg.wsum_weight
+            # the fused cost w (1 − a) + (1 − w)(1 − S) is at least w (1 − a): no similarity can bring it under limit
+            could = (aff >= gate) & (w * (1.0 - aff) <= limit + 1e-12)
+            need = ((aff >= thr) | could).any(axis=1)
+        fe.request(np.flatnonzero(need), PRIORITY_ASSOCIATION)
+        self._request_births(fe, np.flatnonzero(~need), scores)
+        self._consumer_requests(fe, None)
+
+    def _count_embeddings(self, fe: FrameEmbeddings | None) -> None:
+        if fe is None:
+            return
+        st = self.embed_stats
+        st["frames"] += 1
+        st["detections"] += fe.n
+        st["crops"] += fe.crops
+        st["over_budget"] += fe.over_budget
+        st["batches"] += fe.batches
+        for p, k in fe.by_priority.items():
+            name = PRIORITY_NAMES.get(p, str(p))
+            st["by_priority"][name] = st["by_priority"].get(name, 0) + k
+
+    @property
+    def last_frame_crops(self) -> int:
+        """Detections embedded (handed to the embedding source) in the last update."""
+        return 0 if self.frame_embeddings is None else self.frame_embeddings.crops
+
     # ------------------------------------------------------------------ helpers
     def _birth(self, det_table: np.ndarray, dets: Detections3D, idx: np.ndarray, emb_rows=None) -> None:
         n, b = self._n, len(idx)
@@ -371,7 +546,10 @@ class Tracker:
         if not self._unwrapped_yaw and (np.abs(new[:, 3]) > np.pi).any():
             self._unwrapped_yaw = True
         if self.config.uses_appearance:
-            self.memory.add(None if emb_rows is None else emb_rows[idx], b)
+            got = None if emb_rows is None else emb_rows[idx]
+            self.memory.add(got, b)
+            if got is not None:
+                block[np.all(np.isfinite(got), axis=1), _EMB_FRAME] = self.frame_count
 
     def _keep(self, mask: np.ndarray) -> None:
         n = self._n
