@@ -280,3 +280,79 @@ def test_a_cuda_device_without_a_gpu_is_one_line(capsys):
         TrackerNode(detections_topic=f"{NS}/dets", device="cuda", reid_model="color_histogram").destroy_node()
     finally:
         rclpy.shutdown()
+
+
+def _launch_command(launch_file: Path, **args) -> list[str]:
+    """The command of the shipped ROS 2 YAML launch description, its substitutions resolved as ``ros2 launch``
+    does (``$(dirname)``, ``$(var NAME)`` with the arguments' defaults); ``reidmot`` run from this checkout."""
+    import re
+    import shlex
+
+    import yaml
+
+    entries = yaml.safe_load(launch_file.read_text())["launch"]
+    values = {e["arg"]["name"]: e["arg"].get("default", "") for e in entries if "arg" in e}
+    values.update(args)
+    (exe,) = [e["executable"] for e in entries if "executable" in e]
+
+    def resolve(text):
+        text = re.sub(r"\$\(var (\w+)\)", lambda m: values[m.group(1)], text)
+        return text.replace("$(dirname)", str(launch_file.parent))
+
+    cmd = shlex.split(resolve(exe["cmd"]))
+    assert cmd[:2] == ["reidmot", "ros2"], cmd
+    return [sys.executable, "-m", "reidmot.cli", *cmd[1:]]
+
+
+def test_the_shipped_launch_description_starts_the_node_with_the_shipped_parameters(ros_env, tmp_path):
+    """reidmot.launch.yaml runs ``reidmot ros2 --ros-args --params-file reidmot_params.yaml``: the node starts with
+    the file's settings, says ready, and a runtime change over the parameter service applies or is refused."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from reidmot.commands.ros import SHIPPED
+
+    cmd = _launch_command(SHIPPED["launch"], fastdds="--fastdds-profile")
+    params_file = cmd[cmd.index("--params-file") + 1]
+    assert Path(params_file) == SHIPPED["params"] and SHIPPED["params"].is_file()
+    log = open(tmp_path / "node.log", "w")  # noqa: SIM115
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    rclpy.init()
+    node = rclpy.create_node("reidmot_test_param_client")
+    try:
+        end = time.monotonic() + 120
+        while "ready: models loaded" not in (tmp_path / "node.log").read_text() and time.monotonic() < end:
+            assert proc.poll() is None, (tmp_path / "node.log").read_text()
+            time.sleep(0.1)
+        text = (tmp_path / "node.log").read_text()
+        # the file's values (the preset's would be ego_motion True and no topics)
+        assert "driving topic /reidmot/detections, image /camera/image_raw, camera info /camera/camera_info; " \
+               "inputs auto" in text, text
+        assert "'ego_motion': False" in text and "'max_age': 10" in text, text
+        client = AsyncParameterClient(node, "reidmot_tracker")
+        assert client.wait_for_services(timeout_sec=60), text
+
+        def call(name, value):
+            fut = client.set_parameters([Parameter(name, value=value)])
+            rclpy.spin_until_future_complete(node, fut, timeout_sec=30)
+            assert fut.done(), (tmp_path / "node.log").read_text()
+            return fut.result().results[0]
+
+        ok = call("max_age", 12)
+        refused = call("memory", "ema")
+        assert ok.successful and not refused.successful and "restart the node" in refused.reason, refused.reason
+        get = client.get_parameters(["max_age", "memory"])
+        rclpy.spin_until_future_complete(node, get, timeout_sec=30)
+        assert [v.integer_value for v in get.result().values][:1] == [12] and get.result().values[1].string_value == "cma"
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        log.close()
+    text = (tmp_path / "node.log").read_text()
+    assert proc.returncode == 143 and "parameters max_age=12: applied from the next frame" in text, text
