@@ -202,7 +202,7 @@ def cmd_eval(args) -> int:
 
 def cmd_calibrate(args) -> int:
     from reidmot.data.kitti import AB3DMOT_VAL
-    from reidmot.reid.calibration import calibrate_embedder, write_calibration
+    from reidmot.reid.calibration import calibrate_embedder, calibration_samples, write_calibration
     from reidmot.reid.datasets import load_reid_split
     from reidmot.reid.embedder import build_embedder
     from reidmot.reid.weights import check_trained
@@ -221,17 +221,7 @@ def cmd_calibrate(args) -> int:
                              f"on; calibrate on other sequences (or --allow-val-seqs if you evaluate elsewhere)")
     split = load_reid_split(args.data, args.data_format, cache_dir=args.kitti_cache, train_sequences=seqs,
                             progress=not args.quiet)
-    samples = split.train + split.query + split.gallery  # a validation set: every labelled crop in it
-    if split.train and (split.query or split.gallery):
-        # training ids are relabelled 0..C-1; keep them apart from the query/gallery ids
-        off = max([s.pid for s in split.query + split.gallery] + [0]) + 1
-        from reidmot.data.market1501 import ReIDSample
-
-        samples = [ReIDSample(s.path, s.pid + off, s.camid) for s in split.train] + split.query + split.gallery
-    elif split.train:
-        from reidmot.data.market1501 import ReIDSample
-
-        samples = [ReIDSample(s.path, s.pid + 1, s.camid) for s in split.train]  # relabelled from 0: keep > 0
+    samples = calibration_samples(split)  # a validation set: every labelled crop in it, each once
     emb = build_embedder(args.model, weights=args.weights, backend=args.backend, device=args.device,
                          embedding_dim=args.dim, num_threads=args.threads, input_size=_size(args.input_size))
     rec = calibrate_embedder(emb, samples, args.false_match_rate, max_images=args.max_images,

@@ -98,6 +98,23 @@ def with_segment_cameras(samples: list[ReIDSample], num_segments: int = 2) -> li
     return multi + assign_pseudo_cameras(single, num_segments)
 
 
+def calibration_samples(split) -> list[ReIDSample]:
+    """Every labelled crop of a :class:`~reidmot.data.market1501.ReIDSplit` once, for calibration.
+
+    Query and gallery keep their identities; training identities (relabelled ``0…C-1``) are moved above them so
+    that the two never share an id. A crop that is both a training and a query/gallery sample (a folder layout
+    read with ``eval_fraction=0``, where every identity is also split into query/gallery) is counted once, under
+    its query/gallery identity: the folder and Market layouts of the same crops give the same counts.
+    """
+    evals = list(split.query) + list(split.gallery)
+    seen = {str(Path(s.path).resolve()) for s in evals}
+    train = [s for s in split.train if str(Path(s.path).resolve()) not in seen]
+    if not train:
+        return evals
+    off = max([s.pid for s in evals] + [0]) + 1  # also lifts train id 0 above the distractor id 0
+    return [ReIDSample(s.path, s.pid + off, s.camid) for s in train] + evals
+
+
 def calibrate_embedder(embedder, samples: list[ReIDSample], false_match_rate: float = DEFAULT_FALSE_MATCH_RATE,
                        max_images: int = 3000, seed: int = 0, bins: int = 50, progress: bool = False) -> dict:
     """Embed ``samples`` (validation crops with identities) and return the calibration record (see the module)."""
