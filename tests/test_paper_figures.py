@@ -14,13 +14,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from reidmot.reid.bench import pareto_front
-from reidmot.study.paper_figures import (
-    QUICK_FIGURES,
-    TORCHREID_REFERENCE_MAP,
-    build_figure_tasks,
-    load_figures_config,
-    write_paper_figures,
-)
+from reidmot.study.figure_config import QUICK_FIGURES, TORCHREID_REFERENCE_MAP, load_figures_config
+from reidmot.study.paper_figures import write_paper_figures
+from reidmot.study.plan import build_figure_tasks
 
 
 def _sim_name(sc, seed, frames):
@@ -29,7 +25,7 @@ def _sim_name(sc, seed, frames):
 
 def _run_figures(cfg, out: Path):
     from reidmot.study.engine import Task, run_tasks
-    from reidmot.study.simulated import simulate_task
+    from reidmot.study.tasks import simulate_task
 
     tasks, finished, info = build_figure_tasks(cfg, out, out / "sim", _sim_name)
     sims = [Task(_sim_name(sc, seed, f), simulate_task,
@@ -159,7 +155,7 @@ def quick_run(tmp_path_factory):
 
 
 def test_quick_figures_written_with_expected_rows(quick_run):
-    from reidmot.study.paper_figures import _domain_weights
+    from reidmot.study.figure_config import domain_weights
 
     cfg, out, tasks, finished, written, _ = quick_run
     fdir = out / "figures"
@@ -183,14 +179,14 @@ def test_quick_figures_written_with_expected_rows(quick_run):
     dims = _read_csv(fdir / "map_vs_dim.csv")
     assert sorted((r["model"], int(r["embedding_dim"])) for r in dims) == sorted(points)
     has_kitti = all(r["kitti_mAP"] != "" for r in dims)
-    from reidmot.study.paper_figures import _kitti_root
+    from reidmot.study.figure_config import kitti_root
 
-    assert has_kitti == (_kitti_root() is not None)
+    assert has_kitti == (kitti_root() is not None)
     dom = _read_csv(fdir / "domain_gap.csv")
     bars = [r["bar"] for r in dom]
     assert "simulator→simulator" in bars
     assert ("simulator→KITTI" in bars) == has_kitti
-    if _domain_weights(cfg, warn=lambda m: None):
+    if domain_weights(cfg, warn=lambda m: None):
         ref = next(r for r in dom if r["kind"] == "published")
         assert ref["bar"] == "Market-1501→Market-1501 (published reference)" and float(ref["mAP"]) == 0.75
         assert "Market-1501→simulator" in bars and "fine-tuned (1 ep.)→simulator" in bars

@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 
 from reidmot.cli import main
+from reidmot.study.config import load_study_config, study_rows
 from reidmot.study.engine import Task, run_tasks
-from reidmot.study.simulated import load_study_config, study_rows
-from reidmot.study.tables import DIFF_METRICS, study_tables, summarise_verdicts, verdicts_markdown
-from reidmot.study.uncertainty import HELPS, HURTS, verdict
+from reidmot.study.statistics import DIFF_METRICS, HELPS, HURTS, verdict
+from reidmot.study.tables import study_tables, summarise_verdicts, verdicts_markdown
 
 FRAMES = "10"  # the --quick grid (2 scenarios × 3 seeds × 4 rows) on 10-frame sequences keeps the test short
 
@@ -308,7 +308,7 @@ def test_study_calibrates_the_models_it_trains_and_cells_use_that_threshold(tmp_
     for label in ("hist", "r18"):
         ev = json.loads((out / "models" / label / "test_reid.json").read_text())
         assert ev["identities"] == len(test_ids) > 2 and 0 < ev["mAP"] <= 1 and ev["num_queries"] >= len(test_ids)
-    from reidmot.study.simulated import study_header
+    from reidmot.study.tables import study_header
 
     runs = json.loads((out / "runs.json").read_text())["runs"]
     header = study_header(load_study_config(cfg), out, runs, 3)
@@ -439,7 +439,7 @@ def test_study_figures_section_wired_and_checked_against_the_test_seeds(tmp_path
     assert load_study_config(bad, figures=False).figures is None  # --no-figures: the section is not even read
     full = load_study_config(Path(__file__).resolve().parents[1] / "docs" / "study_full.yaml")
     assert len(full.figures["zoo"]) == 9 and full.figures["dims"]["values"] == [128, 256, 512, 1024, 2048]
-    from reidmot.study.simulated import build_study_tasks
+    from reidmot.study.plan import build_study_tasks
 
     tasks, _, _ = build_study_tasks(load_study_config(quick=True, overrides={"frames": 10}), tmp_path / "o")
     sims = {t.name: t.spec["root"] for t in tasks if t.name.startswith("sim/")}
@@ -457,7 +457,7 @@ def test_a_task_with_a_finished_result_of_the_same_key_does_no_work(tmp_path):
     """A task submitted although its result exists (e.g. by another driver) returns the stored record; a result
     of another key (or a torn file) is redone."""
     from reidmot.study.engine import finished_result
-    from reidmot.study.simulated import export_crops_task
+    from reidmot.study.tasks import export_crops_task
 
     out = tmp_path / "crops"
     out.mkdir()

@@ -1,4 +1,4 @@
-"""Bootstrap intervals and verdicts of the study (reidmot.study.uncertainty)."""
+"""Bootstrap intervals and verdicts of the study (reidmot.study.statistics)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reidmot.study.uncertainty import (
+from reidmot.study.statistics import (
     HELPS,
     HURTS,
     NO_EFFECT,

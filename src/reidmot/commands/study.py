@@ -52,7 +52,8 @@ def cmd_simulated(args) -> int:
 
 
 def _cmd_simulated_grid(args) -> int:
-    from reidmot.study.simulated import load_study_config, run_study
+    from reidmot.study.config import load_study_config
+    from reidmot.study.simulated import run_study
 
     seeds = int_list(args.seeds, "--seeds") if args.seeds else None
     cfg = load_study_config(args.config, quick=args.quick, overrides={"frames": args.frames, "seeds": seeds},

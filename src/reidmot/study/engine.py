@@ -43,6 +43,15 @@ def read_json(path) -> dict | None:
         return None
 
 
+def machine_label() -> str:
+    """The machine a task ran on, for the records and the figures: host name, CPU, core count."""
+    import os
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    return f"{platform.node() or 'host'} ({cpu}, {os.cpu_count()} CPU cores)"
+
+
 def finished_result(path, key: str) -> dict | None:
     """The result stored in ``path`` when it was made with content key ``key`` (the task is then skipped)."""
     rec = read_json(path)

@@ -3,24 +3,16 @@
 :func:`paired_difference_figure`: for each of HOTA, AssA, IDSW, IDF1 one panel; every appearance row is a
 point at its mean ``appearance − geometry`` difference with its 95 % paired-bootstrap interval as a bar,
 one colour per scenario (and ``all``); the zero line is the geometry row. Labelled with the machine and
-the backend that produced the cells.
+the backend that produced the cells. :func:`publish_figures` copies the study's figures beside a README.
 """
 
 from __future__ import annotations
 
-import platform
 from pathlib import Path
 
 from reidmot.data.atomic import atomic_write_bytes, atomic_write_csv
-from reidmot.study.tables import DIFF_METRICS
-from reidmot.study.uncertainty import HIGHER_IS_BETTER
-
-
-def machine_label() -> str:
-    import os
-
-    cpu = platform.processor() or platform.machine()
-    return f"{platform.node() or 'host'} ({cpu}, {os.cpu_count()} CPU cores)"
+from reidmot.study.engine import machine_label
+from reidmot.study.statistics import DIFF_METRICS, HIGHER_IS_BETTER
 
 
 def paired_difference_figure(diff_rows: list[dict], out_png, title: str, backend: str, machine: str | None = None):
@@ -73,3 +65,24 @@ def paired_difference_figure(diff_rows: list[dict], out_png, title: str, backend
     csv_path = out_png.with_suffix(".csv")
     atomic_write_csv(csv_path, plotted, ["scenario", "label", "metric", "n", "diff", "lo", "hi", "verdict", "y"])
     return out_png, csv_path
+
+
+FIGURE_NAMES = ("paired_differences", "fps_vs_map", "map_vs_dim", "domain_gap")
+
+
+def publish_figures(src: Path, dest: Path) -> list[Path]:
+    """Copy the study's figures (PNG + CSV) to ``dest`` (beside a README, to be committed); returns the copies."""
+    from reidmot.data.atomic import atomic_write_bytes
+
+    copies = []
+    for name in FIGURE_NAMES:
+        for ext in (".png", ".csv"):
+            f = src / f"{name}{ext}"
+            if f.is_file():
+                target = dest / f.name
+                if not target.is_file() or target.read_bytes() != f.read_bytes():
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    atomic_write_bytes(target, f.read_bytes())
+                copies.append(target)
+    return copies
+

@@ -3,33 +3,17 @@ that one setting beats another: the mean per-sequence difference with its 95 % i
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
 from reidmot.online.appearance import AppearanceSettings, appearance_hook_factory, resolve_emb_threshold
 from reidmot.online.run import RunSettings, evaluate_run, track_run
+from reidmot.study.statistics import paired_difference
 from reidmot.tracking.config import TrackerConfig
 from reidmot.tracking.multiclass import uses_appearance
 
 PER_SEQUENCE_KEYS = ("HOTA", "AssA", "IDSW", "IDF1", "MOTA")
-
-
-def paired_difference(a, b, confidence: float = 0.95) -> dict:
-    """Mean of ``b − a`` over paired values with a Student-t interval; ``n`` pairs."""
-    from scipy import stats
-
-    a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
-    if a.shape != b.shape:  # NumPy would broadcast one value against all of the others: a wrong mean, silently
-        raise ValueError(f"paired_difference: {len(a)} baseline values but {len(b)} paired values")
-    d = b - a
-    n = len(d)
-    mean = float(d.mean()) if n else math.nan
-    if n < 2:
-        return {"n": n, "mean": mean, "lo": math.nan, "hi": math.nan}
-    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1) * d.std(ddof=1) / math.sqrt(n))
-    return {"n": n, "mean": mean, "lo": mean - half, "hi": mean + half}
 
 
 def per_sequence_metrics(datasets: dict[str, RunSettings], configs: dict[str, TrackerConfig], out_dir,

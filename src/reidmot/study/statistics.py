@@ -5,7 +5,10 @@ sequence) with a 95 % percentile-bootstrap interval (:func:`bootstrap_mean`); ev
 compared with the geometry-only row *on the same sequences* by the paired bootstrap of the per-sequence
 differences (:func:`paired_bootstrap`: the sequences are resampled, each keeping both of its values, so the
 sequence-to-sequence spread that both rows share cancels). The Student-t interval of the same paired
-differences (:func:`reidmot.study.paired.paired_difference`) is reported beside it as a cross-check.
+differences (:func:`paired_difference`) is reported beside it as a cross-check.
+
+The metrics a study cell records (:data:`CELL_METRICS`), those compared with the geometry row
+(:data:`DIFF_METRICS`) and each metric's direction (:data:`HIGHER_IS_BETTER`) are defined here, once.
 
 Everything is deterministic: the resampling indices come from ``numpy.random.default_rng(seed)``.
 
@@ -20,14 +23,32 @@ import math
 
 import numpy as np
 
-from reidmot.study.paired import paired_difference
-
+#: the per-sequence metrics a study cell records
+CELL_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
+#: the metrics whose paired difference to the geometry row is reported (issue 11)
+DIFF_METRICS = ("HOTA", "AssA", "IDSW", "IDF1")
 #: whether a larger value of the metric is better (IDSW: fewer identity switches are better)
 HIGHER_IS_BETTER = {"HOTA": True, "DetA": True, "AssA": True, "MOTA": True, "IDF1": True, "IDSW": False}
 
 HELPS, HURTS, NO_EFFECT, TOO_FEW = "helps", "hurts", "no detectable effect", "too few sequences"
 
 DEFAULT_RESAMPLES = 10000
+
+
+def paired_difference(a, b, confidence: float = 0.95) -> dict:
+    """Mean of ``b − a`` over paired values with a Student-t interval; ``n`` pairs."""
+    from scipy import stats
+
+    a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    if a.shape != b.shape:  # NumPy would broadcast one value against all of the others: a wrong mean, silently
+        raise ValueError(f"paired_difference: {len(a)} baseline values but {len(b)} paired values")
+    d = b - a
+    n = len(d)
+    mean = float(d.mean()) if n else math.nan
+    if n < 2:
+        return {"n": n, "mean": mean, "lo": math.nan, "hi": math.nan}
+    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1) * d.std(ddof=1) / math.sqrt(n))
+    return {"n": n, "mean": mean, "lo": mean - half, "hi": mean + half}
 
 
 def _resample_indices(n: int, resamples: int, seed: int) -> np.ndarray:

@@ -1,6 +1,6 @@
 """The study's tables: every cell a mean over sequences with its 95 % bootstrap interval, every appearance
 row its paired difference to the geometry row on the same sequences with the paired-bootstrap interval
-and a verdict (:mod:`reidmot.study.uncertainty`). Per scenario and ``all`` (every scenario's sequences
+and a verdict (:mod:`reidmot.study.statistics`). Per scenario and ``all`` (every scenario's sequences
 pooled). Written as CSV and Markdown (and JSON), atomically.
 """
 
@@ -10,12 +10,17 @@ import json
 from pathlib import Path
 
 from reidmot.data.atomic import atomic_write_csv, atomic_write_json, atomic_write_text
-from reidmot.study.uncertainty import DEFAULT_RESAMPLES, bootstrap_mean, paired_bootstrap, verdict
+from reidmot.study.config import study_rows
+from reidmot.study.engine import read_json
+from reidmot.study.statistics import (
+    CELL_METRICS,
+    DEFAULT_RESAMPLES,
+    DIFF_METRICS,
+    bootstrap_mean,
+    paired_bootstrap,
+    verdict,
+)
 
-#: the per-sequence metrics a cell records
-CELL_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
-#: the metrics whose paired difference to the geometry row is reported (issue 11)
-DIFF_METRICS = ("HOTA", "AssA", "IDSW", "IDF1")
 ALL = "all"
 
 
@@ -183,3 +188,39 @@ def update_readme(path, name: str, block: str) -> None:
     begin, end = readme_markers(name)
     i, j = text.index(begin) + len(begin), text.index(end)
     atomic_write_text(p, text[:i] + "\n" + block.rstrip("\n") + "\n" + text[j:])
+
+
+def study_header(cfg, out: Path, runs: list[dict], n_cells: int) -> str:
+    """What was run, with which models (thresholds, held-out mAP) and how long it took: the README block's head.
+
+    The time is the sum over the runs that computed something (a rerun from the cache leaves the text as it was).
+    """
+    worked = [r for r in runs if r["tasks_run"]]  # a rerun from the cache adds nothing: the text stays as it was
+    lines = [f"{len(cfg.scenarios)} scenarios ({', '.join(cfg.scenarios)}) × {len(cfg.seeds)} held-out seeds "
+             f"({cfg.frames} frames each) × {len(study_rows(cfg))} rows = {n_cells} cells; preset `{cfg.preset}`"
+             + (f" with {', '.join(f'{k}: {v}' for k, v in cfg.tracker.items())}" if cfg.tracker else "") + "."]
+    for m in cfg.models:
+        done = read_json(out / "models" / m.label / "done.json") or {}
+        desc = f"`{m.label}`: {m.model}" + (f" (d = {m.dim})" if m.dim else "")
+        if m.train:
+            t = m.train
+            tm = read_json(Path(done.get("weights", "")).parent / "test_metrics.json") if done.get("weights") else None
+            desc += (f", trained by the study ({t.get('recipe', 'paper')} recipe, {t.get('epochs', 6)} epochs, input "
+                     f"{'×'.join(map(str, t.get('input_size', (128, 64))))}) on seeds {t['seeds']} of "
+                     f"{', '.join(t.get('scenarios', ['long_occlusion']))}")
+            if tm:
+                desc += f"; mAP {100 * tm['mAP']:.1f} on {tm.get('num_queries', '?')} queries of held-out training identities"
+        ev = read_json(out / "models" / m.label / "test_reid.json")
+        if ev:
+            desc += (f"; on the {ev['identities']} test identities (never trained or calibrated on): mAP "
+                     f"{100 * ev['mAP']:.1f}, rank-1 {100 * ev['rank1']:.1f} ({ev['num_queries']} queries)")
+        if done.get("threshold") is not None:
+            desc += f"; similarity threshold {done['threshold']:.3f} (calibrated: 1 % false matches on other seeds)"
+        lines.append("- " + desc)
+    if worked:
+        lines.append(f"\nComputed in {sum(r['wall_s'] for r in worked) / 60:.0f} min of wall time over "
+                     f"{len(worked)} run(s) ({sum(r['tasks_run'] for r in worked)} tasks; "
+                     + "; ".join(f"{r['started_utc']}: {r['wall_s'] / 60:.0f} min, {r['tasks_run']} tasks, backend "
+                                 f"{r['backend']}, {r['workers']} workers" for r in worked)
+                     + f"; {worked[-1]['machine']}).")
+    return "\n".join(lines) + "\n\n"

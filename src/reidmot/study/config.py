@@ -1,0 +1,237 @@
+"""A multi-seed study's configuration: the built-in ``quick``/``full`` defaults, the YAML loader with its checks
+(every error one line naming the file and the field) and the rows every scenario × seed is run with.
+
+:func:`load_study_config` → :class:`StudyConfig` (its models :class:`StudyModel`); :func:`study_rows` →
+:class:`StudyRow` (a tracker configuration, and a model for an appearance row). Nothing here runs anything.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from reidmot.online.appearance import AppearanceSettings
+from reidmot.study.grid import strategy_memory_grid
+from reidmot.tracking.config import TrackerConfig, get_preset
+
+#: ``--quick``: 2 scenarios × 3 seeds, the colour-histogram descriptor (no training): minutes on a laptop.
+QUICK_CONFIG: dict = {
+    "name": "quick",
+    "frames": 30,
+    "scenarios": ["crossing", "long_occlusion"],
+    "seeds": [100, 101, 102],
+    "preset": "paper",
+    "tracker": {},
+    "associations": ["giou", "emb", "wsum", "two_step"],
+    "memories": ["cma"],
+    "windows": [10],
+    "models": [{"label": "hist", "model": "color_histogram"}],
+    "bootstrap": {"resamples": 10000, "seed": 0},
+    "figures": "quick",  # QUICK_FIGURES of reidmot.study.figure_config: the paper's three figures, tiny
+}
+
+#: the full study's defaults (issue 11 item 1); a config file overrides any key
+FULL_CONFIG: dict = {
+    "name": "full",
+    "frames": 150,
+    "scenarios": ["crossing", "crowd", "long_occlusion", "robot_moving"],
+    "seeds": list(range(100, 110)),
+    "preset": "paper",
+    "tracker": {},
+    "associations": ["giou", "emb", "wsum", "two_step"],
+    "memories": ["cma", "ema", "window"],
+    "windows": [1, 10, 50],
+    "models": [{"label": "hist", "model": "color_histogram"}],
+    "bootstrap": {"resamples": 10000, "seed": 0},
+    "figures": None,  # the paper's figures (reidmot.study.figure_config); docs/study_full.yaml has them
+}
+
+_MODEL_KEYS = {"label", "model", "weights", "dim", "train", "calibrate"}
+_TRAIN_KEYS = {"scenarios", "seeds", "frames", "epochs", "recipe", "model", "dim", "input_size", "warmup_epochs",
+               "batch_size", "false_match_rate", *("plateau_patience", "milestones")}
+TRAIN_OVERRIDES = ("plateau_patience", "milestones")  # TrainConfig fields passed through (a short schedule)
+_CALIBRATE_KEYS = {"scenarios", "seeds", "frames", "false_match_rate"}
+
+
+@dataclass(frozen=True)
+class StudyModel:
+    """A ReID model of the study: a zoo name / checkpoint / ``color_histogram``, or one trained first."""
+
+    label: str
+    model: str
+    weights: str | None = None
+    dim: int | None = None
+    train: dict | None = None  # train on crops of other seeds first (see train_reid_on_simulator), then calibrate
+    calibrate: dict | None = None  # an untrained model: calibrate on crops of these other seeds (emb_threshold auto)
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    name: str
+    frames: int
+    scenarios: tuple[str, ...]
+    seeds: tuple[int, ...]
+    preset: str
+    tracker: dict  # tracker fields every row overrides on top of the preset (e.g. issue 10's gates)
+    associations: tuple[str, ...]
+    memories: tuple[str, ...]
+    windows: tuple[int, ...]
+    models: tuple[StudyModel, ...]
+    bootstrap: dict
+    figures: dict | None = None  # the paper's figures (validated by reidmot.study.figure_config.load_figures_config)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["models"] = [{k: v for k, v in asdict(m).items() if v is not None} for m in self.models]
+        return d
+
+
+def load_study_config(path=None, quick: bool = False, overrides: dict | None = None,
+                      figures: bool = True) -> StudyConfig:
+    """The built-in ``quick`` or ``full`` defaults, updated by the YAML file ``path`` and ``overrides``.
+
+    Every error names the file and the field.
+    """
+    import yaml
+
+    from reidmot.sim import SCENARIOS
+
+    cfg = dict(QUICK_CONFIG if quick else FULL_CONFIG)
+    where = "--quick" if quick else "the full study's defaults"
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"--config {p}: no such file")
+        doc = yaml.safe_load(p.read_text()) or {}
+        if not isinstance(doc, dict):
+            raise ValueError(f"{p}: a study config is a mapping of fields ({', '.join(FULL_CONFIG)})")
+        unknown = sorted(set(doc) - set(FULL_CONFIG))
+        if unknown:
+            raise ValueError(f"{p}: unknown field(s) {', '.join(unknown)} (known: {', '.join(FULL_CONFIG)})")
+        cfg.update(doc)
+        where = str(p)
+    cfg.update({k: v for k, v in (overrides or {}).items() if v is not None})
+
+    def bad(field_name, msg):
+        return ValueError(f"{where}: field {field_name}: {msg}")
+
+    for key in ("scenarios", "seeds", "associations", "memories", "windows", "models"):
+        if not isinstance(cfg[key], list | tuple) or not cfg[key]:
+            raise bad(key, "must be a non-empty list")
+    unknown_sc = [s for s in cfg["scenarios"] if s not in SCENARIOS]
+    if unknown_sc:
+        raise bad("scenarios", f"unknown scenario(s) {', '.join(map(str, unknown_sc))} (one of {', '.join(SCENARIOS)})")
+    if not isinstance(cfg["frames"], int) or cfg["frames"] < 2:
+        raise bad("frames", f"must be an integer ≥ 2, got {cfg['frames']!r}")
+    if len(set(cfg["seeds"])) != len(cfg["seeds"]) or not all(isinstance(s, int) for s in cfg["seeds"]):
+        raise bad("seeds", "must be distinct integers")
+    if "giou" not in cfg["associations"]:
+        raise bad("associations", "must include giou: the geometry row every appearance row is compared with")
+    models = []
+    for i, m in enumerate(cfg["models"]):
+        if not isinstance(m, dict) or "model" not in m or "label" not in m:
+            raise bad(f"models[{i}]", "needs at least label and model")
+        extra = sorted(set(m) - _MODEL_KEYS)
+        if extra:
+            raise bad(f"models[{i}]", f"unknown key(s) {', '.join(extra)} (known: {', '.join(sorted(_MODEL_KEYS))})")
+        if m.get("train") is not None:
+            extra = sorted(set(m["train"]) - _TRAIN_KEYS)
+            if extra:
+                raise bad(f"models[{i}].train", f"unknown key(s) {', '.join(extra)}")
+            overlap = set(m["train"].get("seeds", ())) & set(cfg["seeds"])
+            if overlap:
+                raise bad(f"models[{i}].train.seeds", f"seeds {sorted(overlap)} are test seeds: train on other seeds")
+        if m.get("calibrate") is not None:
+            if m.get("train") is not None:
+                raise bad(f"models[{i}].calibrate", "a model the study trains is calibrated on its own held-out "
+                                                    "training identities: drop calibrate")
+            c = m["calibrate"]
+            if not isinstance(c, dict) or not c.get("seeds"):
+                raise bad(f"models[{i}].calibrate", "must be a mapping with seeds (and scenarios, frames)")
+            extra = sorted(set(c) - _CALIBRATE_KEYS)
+            if extra:
+                raise bad(f"models[{i}].calibrate", f"unknown key(s) {', '.join(extra)} "
+                                                    f"(known: {', '.join(sorted(_CALIBRATE_KEYS))})")
+            overlap = set(c["seeds"]) & set(cfg["seeds"])
+            if overlap:
+                raise bad(f"models[{i}].calibrate.seeds", f"seeds {sorted(overlap)} are test seeds: calibrate on "
+                                                          "other seeds")
+            unknown_sc = [x for x in c.get("scenarios", ()) if x not in SCENARIOS]
+            if unknown_sc:
+                raise bad(f"models[{i}].calibrate.scenarios", f"unknown scenario(s) {', '.join(map(str, unknown_sc))}")
+        if m.get("train") is not None:
+            unknown_sc = [x for x in m["train"].get("scenarios", ()) if x not in SCENARIOS]
+            if unknown_sc:
+                raise bad(f"models[{i}].train.scenarios", f"unknown scenario(s) {', '.join(map(str, unknown_sc))}")
+        if m.get("weights") and not Path(m["weights"]).is_file():
+            raise bad(f"models[{i}].weights", f"no such file {m['weights']}")
+        models.append(StudyModel(label=str(m["label"]), model=str(m["model"]), weights=m.get("weights"),
+                                 dim=m.get("dim"), train=m.get("train"), calibrate=m.get("calibrate")))
+    if len({m.label for m in models}) != len(models):
+        raise bad("models", "labels must be distinct")
+    if not isinstance(cfg["tracker"], dict):
+        raise bad("tracker", "must be a mapping of tracker parameters")
+    base = get_preset(cfg["preset"]).to_dict()
+    tracker = TrackerConfig.from_dict({**base, **cfg["tracker"]}, where=f"{where}: field tracker: ")
+    from reidmot.online.appearance import emb_threshold_is_auto
+
+    if emb_threshold_is_auto(tracker):  # every model row takes its model's calibrated threshold (study_rows)
+        from reidmot.reid.calibration import load_calibration
+
+        for i, m in enumerate(models):
+            if m.train is not None or m.calibrate is not None:
+                continue  # calibrated by the study itself (train_task / calibrate_task), before its cells run
+            try:
+                rec = load_calibration(m.model, m.weights)
+            except ValueError as err:
+                raise bad(f"models[{i}]", str(err)) from None
+            if rec is None:
+                raise bad(f"models[{i}]", f"{m.label}: emb_threshold auto (field tracker) needs a calibration, but "
+                                          f"{m.model!r} has none (no {m.weights or 'weights'}.calibration.json): run "
+                                          "'reidmot reid calibrate', give the model a calibrate: {seeds: …} "
+                                          "section, or give a number")
+    fig = None
+    if figures and cfg.get("figures") is not None:
+        from reidmot.study.figure_config import QUICK_FIGURES, load_figures_config
+
+        fig = load_figures_config(QUICK_FIGURES if cfg["figures"] == "quick" else cfg["figures"], where)
+        if fig is not None:
+            overlap = set(fig["train"]["seeds"]) & set(cfg["seeds"])
+            if overlap:
+                raise bad("figures.train.seeds", f"seeds {sorted(overlap)} are test seeds: train on other seeds")
+    return StudyConfig(name=str(cfg["name"]), frames=int(cfg["frames"]), scenarios=tuple(cfg["scenarios"]),
+                       seeds=tuple(int(s) for s in cfg["seeds"]), preset=str(cfg["preset"]),
+                       tracker=dict(cfg["tracker"]),
+                       associations=tuple(cfg["associations"]), memories=tuple(cfg["memories"]),
+                       windows=tuple(int(n) for n in cfg["windows"]), models=tuple(models),
+                       bootstrap=dict(cfg["bootstrap"]), figures=fig)
+
+
+@dataclass(frozen=True)
+class StudyRow:
+    """A row of the study's tables: a tracker configuration and (for appearance rows) a model."""
+
+    row_id: str
+    label: str
+    config: TrackerConfig
+    model: StudyModel | None
+
+
+def study_rows(cfg: StudyConfig) -> list[StudyRow]:
+    """The geometry row once, then every appearance association × memory × model."""
+    base = get_preset(cfg.preset)
+    if cfg.tracker:
+        base = TrackerConfig.from_dict({**base.to_dict(), **cfg.tracker}, where="study config: field tracker: ")
+    grid = strategy_memory_grid(base, associations=cfg.associations, memories=cfg.memories, windows=cfg.windows)
+    rows = [StudyRow("giou", grid[0].label, grid[0].config, None)]
+    from reidmot.online.appearance import resolve_emb_threshold
+
+    for m in cfg.models:
+        app = AppearanceSettings(model=m.model, weights=m.weights)
+        for g in grid[1:]:
+            # 'auto': this model's calibrated threshold; a model the study trains or calibrates has none yet and
+            # keeps 'auto' until its cell runs (cell_task resolves it from the study's calibration file)
+            config = g.config if (m.train or m.calibrate) else resolve_emb_threshold(g.config, app)
+            rows.append(StudyRow(f"{m.label}__{g.config.name}", f"{g.label} [{m.label}]", config, m))
+    return rows
+
