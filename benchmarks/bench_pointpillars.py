@@ -16,6 +16,10 @@ the worst case for post-processing.
 
     python benchmarks/bench_pointpillars.py [--data ../shared/data/kitti/object] [--repeats 3] [--threads 2]
         [--backends torch,onnxruntime,openvino] [--breakdown] [--device cpu] [--json out.json]
+
+``--model shipped`` times the shipped pedestrian detector (``sim-pedestrian``, its trained weights and its score
+threshold 0.1) on ``--sim-frames`` scans of the simulator's ``crowd`` scene (seed 0, 360° 64-beam scans, written
+under ``--sim-out``) instead of OpenPCDet's architecture on the KITTI scans.
 """
 
 from __future__ import annotations
@@ -81,6 +85,61 @@ def breakdown(det, scans, repeats: int) -> dict:
     return {k: float(np.median(v)) for k, v in times.items()}
 
 
+def sim_scans(out: Path, frames: int) -> list:
+    """``(points, calib, image size)`` of the first ``frames`` scans of the simulated ``crowd`` scene (seed 0)."""
+    from reidmot.data.kitti import KittiTracking
+    from reidmot.sim import simulate
+
+    if not (out / "training" / "velodyne" / "0000" / f"{frames - 1:06d}.bin").is_file():
+        simulate("crowd", frames, 0, out, seq_name="0000", images=False, lidar=True, progress=False)
+    seq = KittiTracking(out).sequence("0000")
+    return [(seq.read_velodyne(f), seq.calibration(), (1242, 375)) for f in range(frames)]
+
+
+#: --variants: architecture choices around the shipped model (timing only: random weights, AP not measured here)
+VARIANTS = {
+    "shipped (35.84 × 30.72 m, 0.16 m pillars, 32/32/64, up 32)": {},
+    "range 25.6 × 20.48 m": {"x_range": (0.0, 25.6), "y_half": 10.24},
+    "pillars 0.24 m": {"voxel_size": (0.24, 0.24, 4.0)},
+    "filters 16/16/32, up 16": {"num_filters": (16, 16, 32), "num_upsample_filters": (16, 16, 16), "pfn_filters": (16,)},
+    "filters 64/64/128, up 64": {"num_filters": (64, 64, 128), "num_upsample_filters": (64, 64, 64), "pfn_filters": (64,)},
+}
+
+
+def time_variants(scans, threads: int, backends, repeats: int) -> dict:
+    """Median detect_scan ms per variant of the shipped architecture and backend (random weights, same scans)."""
+    from dataclasses import asdict
+
+    from reidmot.detection.checkpoint import read_checkpoint
+    from reidmot.detection.config import PointPillarsConfig, small_config
+    from reidmot.detection.detector import PointPillarsDetector
+    from reidmot.detection.shipped import SHIPPED_CHECKPOINT
+
+    base = PointPillarsConfig.from_dict(dict(read_checkpoint(SHIPPED_CHECKPOINT)["reidmot"]["config"]))
+    out = {}
+    for name, change in VARIANTS.items():
+        kw = {k: v for k, v in asdict(base).items() if k in ("layer_nums", "num_filters", "num_upsample_filters",
+                                                               "pfn_filters", "voxel_size")}
+        x0, y0, _, x1, y1, _ = base.point_cloud_range
+        kw.update(x_range=(x0, x1), y_half=y1, **change)
+        cfg = small_config(**kw)
+        row = {"grid": list(cfg.grid_size[:2])}
+        for b in backends:
+            det = PointPillarsDetector(config=cfg, classes=None, backend=b, threads=threads, allow_untrained=True)
+            det.crop_to_range_first = True  # as for a trained reidmot checkpoint
+            det.detect_scan(*scans[0])
+            det.times = type(det.times)()
+            wall = []
+            for _ in range(repeats):
+                for sc in scans:
+                    t0 = time.perf_counter()
+                    det.detect_scan(*sc)
+                    wall.append(1000 * (time.perf_counter() - t0))
+            row[b] = {"wall_ms": float(np.median(wall)), "network_ms": det.times.ms_per_scan()["network_ms"]}
+        out[name] = row
+    return out
+
+
 def run(args) -> dict:
     import torch
 
@@ -89,10 +148,23 @@ def run(args) -> dict:
     from reidmot.detection.runtime import export_onnx
 
     torch.set_num_threads(args.threads)
-    ds = KittiObject(args.data)
-    scans = [(ds.velodyne(f), ds.calibration(f), ds.image_size(f)) for f in ds.frames()]
-    model = realistic_model()
-    state = {"model_state": model.state_dict()}
+    if args.model == "shipped":
+        scans = sim_scans(args.sim_out, args.sim_frames)
+        from reidmot.detection.checkpoint import config_from_checkpoint, load_weights, read_checkpoint
+        from reidmot.detection.pointpillars import PointPillars
+        from reidmot.detection.shipped import SHIPPED_CHECKPOINT
+
+        state = read_checkpoint(SHIPPED_CHECKPOINT)
+        model = PointPillars(config_from_checkpoint(state))
+        load_weights(model, state)
+        model.eval()
+    else:
+        ds = KittiObject(args.data)
+        scans = [(ds.velodyne(f), ds.calibration(f), ds.image_size(f)) for f in ds.frames()]
+        model = realistic_model()
+        state = {"model_state": model.state_dict()}
+        if args.score_thresh is None:
+            args.score_thresh = 0.0
     t0 = time.perf_counter()
     graph = export_onnx(model)
     export_s = time.perf_counter() - t0
@@ -173,6 +245,8 @@ def run(args) -> dict:
            "export_s": export_s, "load_before": load0, "load_after": load1, "backends": rows}
     if args.breakdown and "torch" in dets:
         out["torch_breakdown_ms"] = breakdown(dets["torch"], scans, 1)
+    if getattr(args, "variants", False):
+        out["variants"] = time_variants(scans, args.threads, backends, args.repeats)
     return out
 
 
@@ -185,12 +259,19 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2, help="CPU threads of every backend")
     ap.add_argument("--backends", default="torch,onnxruntime,openvino")
-    ap.add_argument("--score-thresh", type=float, default=0.0)
+    ap.add_argument("--score-thresh", type=float, default=None,
+                    help="default: 0 for the KITTI model (worst case for NMS), the checkpoint's for --model shipped")
+    ap.add_argument("--model", choices=("kitti", "shipped"), default="kitti",
+                    help="kitti: OpenPCDet's architecture on the KITTI scans; shipped: sim-pedestrian on simulated scans")
+    ap.add_argument("--sim-frames", type=int, default=20, help="--model shipped: simulated crowd scans")
+    ap.add_argument("--sim-out", type=Path, default=Path("results/bench_pointpillars_sim"))
+    ap.add_argument("--variants", action="store_true",
+                    help="--model shipped: also time range/pillar-size/channel variants (random weights)")
     ap.add_argument("--breakdown", action="store_true", help="also time the PyTorch network's parts")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    if args.data is None or not (args.data / "training" / "velodyne").is_dir():
+    if args.model == "kitti" and (args.data is None or not (args.data / "training" / "velodyne").is_dir()):
         print("bench_pointpillars: KITTI object scans not found (../shared/data/kitti/object); skipped")
         return 0
     print(f"{platform.node()} {platform.machine()} {os.cpu_count()} CPUs, "
@@ -211,6 +292,14 @@ def main(argv=None) -> int:
               f"{r['postprocess_ms']:.0f} | {ratio} | {nratio} | {raw} | {bx} | {sc} |")
     if "torch_breakdown_ms" in res:
         print("PyTorch network parts, ms (one pass):", json.dumps({k: round(v, 1) for k, v in res["torch_breakdown_ms"].items()}))
+    if "variants" in res:
+        names = [b for b in res["backends"]]
+        print("| variant (random weights, timing only) | grid | " + " | ".join(f"{b} ms/scan (network)" for b in names)
+              + " |")
+        print("|---|---|" + "---|" * len(names))
+        for v, r in res["variants"].items():
+            print(f"| {v} | {r['grid'][0]} × {r['grid'][1]} | "
+                  + " | ".join(f"{r[b]['wall_ms']:.0f} ({r[b]['network_ms']:.0f})" for b in names) + " |")
     if args.json:
         from reidmot.data.atomic import atomic_write_json
 

@@ -64,3 +64,13 @@ def test_commands_refuse_random_weights_in_one_line(tmp_path, capsys, command):
     rc = main([*argv, "--allow-untrained"])
     err = capsys.readouterr().err
     assert "untrained detector:" not in err
+
+
+def test_the_ros_node_refuses_a_lidar_topic_without_a_checkpoint(capsys):
+    """``reidmot ros2 -p lidar_topic:=…`` and no checkpoint: one line, exit 2, before the node spins."""
+    pytest.importorskip("rclpy")
+    import os
+
+    rc = main(["ros2", "--ros-args", "-p", f"lidar_topic:=/reidmot_untrained_{os.getpid()}/points"])
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if "is deprecated" not in line]
+    assert rc == 2 and len(err) == 1 and "untrained detector" in err[0], err  # (rclpy's first import warns)

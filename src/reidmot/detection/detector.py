@@ -93,6 +93,16 @@ def fov_mask(points: np.ndarray, calib: Calibration, image_size: tuple[int, int]
         return (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h) & (depth >= 0)
 
 
+def near_grid_mask(points: np.ndarray, cfg: PointPillarsConfig) -> np.ndarray:
+    """Points (LiDAR frame) within one pillar of the x–y range of ``cfg``: a superset of the points that
+    :func:`~reidmot.detection.pillars.pillarize` keeps, so cropping to it first changes no pillar (both tests
+    keep the scan order) and spares the FOV test the rest of a 360° scan."""
+    x0, y0, _, x1, y1, _ = cfg.point_cloud_range
+    mx, my = cfg.voxel_size[0], cfg.voxel_size[1]
+    x, y = points[:, 0], points[:, 1]
+    return (x >= x0 - mx) & (x <= x1 + mx) & (y >= y0 - my) & (y <= y1 + my)
+
+
 def postprocess(cls_logits: torch.Tensor, boxes: torch.Tensor, cfg: PointPillarsConfig):
     """OpenPCDet's class-agnostic post-processing for one scan.
 
@@ -260,6 +270,10 @@ class PointPillarsDetector:
 
             get_logger(__name__).warning(f"untrained detector allowed (allow_untrained, timing only): {reason}")
         self.trained = reason is None
+        # reidmot's own models (e.g. the shipped one, on 360° scans) drop the points far outside the pillar grid
+        # before the FOV test (it is most of the time of a scan); OpenPCDet checkpoints and random KITTI models
+        # keep OpenPCDet's exact order of operations (FOV test on the whole scan)
+        self.crop_to_range_first = isinstance(ckpt, dict) and isinstance(ckpt.get("reidmot"), dict)
         cfg = config or (config_from_checkpoint(ckpt) if ckpt is not None else PointPillarsConfig())
         from dataclasses import replace
 
@@ -302,6 +316,7 @@ class PointPillarsDetector:
         det.score_format = "probability"
         det.times = StageTimes()
         det.trained = True  # the caller's model (training, evaluation): its state is the caller's to judge
+        det.crop_to_range_first = False
         det.backend, det.threads, det._runner = "torch", None, None  # the weights may still change
         return det
 
@@ -329,6 +344,8 @@ class PointPillarsDetector:
         runner = self.network()  # (a one-off export for the ONNX-based backends, outside the stage times)
         t0 = time.perf_counter()
         if self.cfg.fov_points_only and calib is not None and image_size is not None:
+            if getattr(self, "crop_to_range_first", False):
+                pts = pts[near_grid_mask(pts, self.cfg)]
             pts = pts[fov_mask(pts, calib, image_size)]
         cfg = self.cfg
         pillars = pillarize(

@@ -59,3 +59,12 @@ def untrained_reason(checkpoint, ckpt: Mapping | None) -> str | None:
             where = checkpoint if isinstance(checkpoint, (str, Path)) else "the checkpoint"
             return f"{where} was saved before any training step (global_step 0): its weights are random"
     return None
+
+
+def shipped_detector(**kwargs):
+    """A :class:`~reidmot.detection.detector.PointPillarsDetector` with the shipped pedestrian weights
+    (keyword arguments are passed on: ``score_format``, ``backend``, ``threads``…; needs torch)."""
+    from reidmot.detection.detector import PointPillarsDetector
+
+    kwargs.setdefault("classes", ("Pedestrian",))
+    return PointPillarsDetector(checkpoint=SHIPPED_NAME, **kwargs)
