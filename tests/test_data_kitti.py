@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers_parity import wrapped_angle_difference
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -180,7 +181,10 @@ def test_ab3dmot_write_read_round_trip(tmp_path_factory, rows):
     write_ab3dmot_detections(d / "x.txt", dets)
     back = read_ab3dmot_detections(d / "x.txt")
     for f, det in dets.items():
-        np.testing.assert_allclose(back[f].boxes, det.boxes, atol=1e-3)
+        yaw = back[f].boxes[:, 3]
+        assert np.all((yaw >= -np.pi) & (yaw < np.pi))  # read back wrapped to [-pi, pi)
+        assert np.all(wrapped_angle_difference(yaw, det.boxes[:, 3]) <= 1e-3)  # the same yaw on the circle
+        np.testing.assert_allclose(np.delete(back[f].boxes, 3, axis=1), np.delete(det.boxes, 3, axis=1), atol=1e-3)
         np.testing.assert_allclose(back[f].scores, det.scores, atol=1e-5)
 
 

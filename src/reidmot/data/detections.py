@@ -166,7 +166,43 @@ class SequenceDetections:
         return sum(len(d) for d in self.frames.values())
 
 
+#: radians beyond ±π that a file may have from rounding π (3.1416) without a warning (it is still wrapped)
+YAW_ROUNDING = 1e-3
+_YAW_WARNED: set = set()  # (file, size, mtime): one warning per file, however often a run reads it
+
+
+def normalise_yaw(path, ry, linenos, field: str = "ry") -> np.ndarray:
+    """Yaw angles (radians) of one file's rows wrapped to [−π, π) (the range every KITTI file and the tracker use);
+    when any was outside, one warning names the file, how many and the first line. ``ry = 100`` is read as
+    ``100 − 32π``, never tracked and written as 100."""
+    from reidmot.geometry.boxes import wrap_angle
+
+    ry = np.asarray(ry, dtype=np.float64)
+    wrapped = wrap_angle(ry)
+    outside = np.flatnonzero(np.abs(ry) > np.pi + YAW_ROUNDING)  # π written as 3.1416 is not worth a warning
+    if len(outside):
+        p = Path(path)
+        try:
+            st = p.stat()
+            key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+        except OSError:
+            key = (str(p), None, None)
+        if key not in _YAW_WARNED:
+            _YAW_WARNED.add(key)
+            from reidmot.log import get_logger
+
+            i = int(outside[0])
+            get_logger(__name__).warning(
+                f"{path}: {len(outside)} row(s) with {field} outside [-pi, pi) (first at line {linenos[i]}: "
+                f"{ry[i]:g}): normalised to [-pi, pi)")
+    return wrapped
+
+
 def _group(path, rows: list[tuple[int, np.ndarray, float, str, np.ndarray, float, int]]):
+    if rows:  # yaw wrapped to [-pi, pi), one warning per file when any was outside
+        ry = normalise_yaw(path, [r[1][3] for r in rows], [r[6] for r in rows])
+        for r, v in zip(rows, ry, strict=True):
+            r[1][3] = v
     by_frame: dict[int, list] = {}
     for row in rows:
         by_frame.setdefault(row[0], []).append(row)

@@ -71,7 +71,9 @@ def read_labels(path) -> LabelTable:
     if not path.is_file():
         raise FileNotFoundError(f"label file not found: {path}")
     cols: dict[str, list] = {c: [] for c in LABEL_COLUMNS}
+    linenos: list[int] = []
     for lineno, tok in token_rows(path, (17, 18), "17 space-separated columns (an 18th, a score, is ignored)"):
+        linenos.append(lineno)
         for name, t in zip(LABEL_COLUMNS, tok, strict=False):
             if name == "type":
                 if t not in KITTI_CLASSES:
@@ -83,6 +85,11 @@ def read_labels(path) -> LabelTable:
             raise DataFormatError(path, lineno, "frame", f"expected a non-negative integer, got {tok[0]!r}")
     n = len(cols["frame"])
     raw = np.array([cols[k] for k in ("h", "w", "l", "x", "y", "z", "ry")], dtype=np.float64).T.reshape(n, 7)
+    objects = np.flatnonzero(np.array(cols["type"], dtype=object) != "DontCare")  # DontCare rows carry ry = -10
+    if len(objects):
+        from reidmot.data.detections import normalise_yaw
+
+        raw[objects, 6] = normalise_yaw(path, raw[objects, 6], [linenos[i] for i in objects])
     return LabelTable(
         frame=np.array(cols["frame"], dtype=np.int64),
         track_id=np.array(cols["track_id"], dtype=np.int64),
