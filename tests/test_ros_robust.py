@@ -280,7 +280,7 @@ def test_an_output_frame_without_its_transform_is_refused(make_node):
 
 def test_diagnostics_report_rates_latency_drops_and_warn_when_images_stop(make_node):
     node = make_node(image_topic=f"{NS}/image", camera_info_topic=f"{NS}/info", box2d_source="detection",
-                     image_timeout=0.2)
+                     image_timeout=0.2, reid_model="color_histogram", association="two_step")
     feed(node, "camera_info", camera_info(), M.CAMERA_INFO)
     for f in range(3):
         frame(node, f)
@@ -356,3 +356,9 @@ def test_latest_frame_worker_keeps_the_newest_and_returns_what_it_dropped():
     assert w.wait_idle(5) and done == [0, 3]
     ended, left = w.stop(1.0)
     assert ended and left == []
+
+
+def test_images_are_not_subscribed_without_an_embedder(make_node):
+    """Only the appearance branch reads images: without reid_model the node does not decode 1.4 MB per frame."""
+    assert "image" not in make_node(image_topic=f"{NS}/image")._subs
+    assert "image" in make_node(image_topic=f"{NS}/image", reid_model="color_histogram", association="two_step")._subs

@@ -264,6 +264,9 @@ class TrackerNode(Node):
         self.pub_status = self.create_publisher(String, p("status_topic").value, qlatch)
         self.pub_diag = self.create_publisher(DiagnosticArray, p("diagnostics_topic").value, qout)
         self.image_topic = p("image_topic").value or None
+        if self.image_topic and self.embedder is None:  # only the appearance branch reads images
+            self.log.info(f"image_topic {self.image_topic} is not subscribed: without reid_model no image is used")
+            self.image_topic = None
         self.camera_info_topic = p("camera_info_topic").value or None
         self.pose_topic = p("pose_topic").value or None
         self._inputs = {"driving": (PointCloud2, self.driving, self._on_driving)}
@@ -545,8 +548,8 @@ class TrackerNode(Node):
         needs_calib = self.config.box2d_source != "detection" or self.embedder is not None or self.detector is not None
         if needs_calib and self.calib is None:
             return False
+        # the kernels and the embedder were warmed up at start (process-wide); the camera does not change them
         self.pipeline = self._new_pipeline(self.calib, self.image_size)
-        self.pipeline.warm_up()
         self._applied_calib_version = self._calib_version
         return True
 
