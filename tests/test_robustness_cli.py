@@ -449,7 +449,10 @@ def test_real_ctrl_c_during_a_kitti_run_then_resume(shared_data, tmp_path):
             "--split", "val", "--preset", "ab3dmot", "--out", str(tmp_path / "res")]
     rc, _, err = _interrupt(args, 0.5, wait_for="tracker preset")  # printed once the inputs passed their checks
     assert rc == 130, err
-    assert err.strip().splitlines() == ["reidmot run: interrupted; rerun with --resume to continue"]
+    lines = err.strip().splitlines()
+    assert lines[-1:] == ["reidmot run: interrupted; rerun with --resume to continue"]
+    # besides it, only the one input note these files deserve (PointRCNN writes some yaws beyond ±π)
+    assert len(lines) <= 2 and all("ry outside [-pi, pi) in" in ln for ln in lines[:-1]), err
     assert not (tmp_path / "res").exists()  # nothing half-written where the results go
     assert main([*args, "--resume", "--no-progress"]) == 0
     assert _combined(tmp_path / "res")["IDSW"] == 194  # the pinned ab3dmot number, after the interruption

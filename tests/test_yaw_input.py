@@ -44,7 +44,7 @@ def test_a_detection_yaw_outside_the_range_is_wrapped_with_one_warning_per_file(
     assert main(["run", "--kitti-root", str(root), "--detections", str(det), "--split", "0000", "--preset", "paper",
                  "--out", str(out), "--no-progress"]) == 0
     err = capsys.readouterr().err
-    assert err.count("outside [-pi, pi)") == 1 and "21 row(s)" in err
+    assert err.count("outside [-pi, pi)") == 1 and "in 1 file(s)" in err and f"{det_file}: 21 row(s)" in err
     rows = read_tracking_results(out / "data" / "0000.txt")
     assert rows and all(-np.pi <= r.box[3] < np.pi for r in rows)
 

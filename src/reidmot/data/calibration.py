@@ -15,8 +15,19 @@ _KEY_ALIASES = {"R_rect": "R0_rect", "Tr_velo_cam": "Tr_velo_to_cam", "Tr_imu_ve
 _SIZES = {"R0_rect": 9, "Tr_velo_to_cam": 12, "Tr_imu_to_velo": 12}
 
 
-def parse_calibration(text: str, path="<string>") -> Calibration:
-    """Parse calibration text written as ``KEY: v1 v2 …`` or ``KEY v1 v2 …`` (both KITTI styles)."""
+#: what each calibration matrix is needed for (the message when a file lacks one that a run needs)
+CALIBRATION_USES = {
+    "P2": "projecting boxes into the left colour image",
+    "R0_rect": "moving LiDAR points into the rectified camera frame",
+    "Tr_velo_to_cam": "moving LiDAR points into the camera frame",
+}
+
+
+def parse_calibration(text: str, path="<string>", required: tuple[str, ...] = ("P2",)) -> Calibration:
+    """Parse calibration text written as ``KEY: v1 v2 …`` or ``KEY v1 v2 …`` (both KITTI styles).
+
+    ``required``: matrices that must be present (``P2`` always; ``R0_rect`` and ``Tr_velo_to_cam`` where LiDAR
+    points are used: without them they would silently read as identities)."""
     mats: dict[str, np.ndarray] = {}
     for lineno, line in enumerate(text.splitlines(), 1):
         line = line.strip()
@@ -39,6 +50,10 @@ def parse_calibration(text: str, path="<string>") -> Calibration:
         mats[key] = vals
     if "P2" not in mats:
         raise DataFormatError(path, None, "P2", "missing: the left colour camera's projection matrix is required")
+    for key in required:
+        if key not in mats:
+            use = CALIBRATION_USES.get(key, "this run")
+            raise DataFormatError(path, None, key, f"missing: needed for {use}")
     return Calibration(
         P2=mats["P2"].reshape(3, 4),
         R0_rect=mats["R0_rect"].reshape(3, 3) if "R0_rect" in mats else np.eye(3),
@@ -48,12 +63,13 @@ def parse_calibration(text: str, path="<string>") -> Calibration:
     )
 
 
-def read_calibration(path) -> Calibration:
-    """Read a KITTI calibration file (``calib/<seq>.txt`` or object-benchmark ``calib/<frame>.txt``)."""
+def read_calibration(path, required: tuple[str, ...] = ("P2",)) -> Calibration:
+    """Read a KITTI calibration file (``calib/<seq>.txt`` or object-benchmark ``calib/<frame>.txt``); the
+    matrices in ``required`` must be present (see :func:`parse_calibration`)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"calibration file not found: {path}")
-    return parse_calibration(path.read_text(), path)
+    return parse_calibration(path.read_text(), path, required=required)
 
 
 def format_calibration(calib: Calibration, style: str = "object") -> str:

@@ -14,6 +14,8 @@ Two file formats are read:
 
 from __future__ import annotations
 
+import contextlib
+import threading
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -189,13 +191,43 @@ def normalise_yaw(path, ry, linenos, field: str = "ry") -> np.ndarray:
             key = (str(p), None, None)
         if key not in _YAW_WARNED:
             _YAW_WARNED.add(key)
+            i = int(outside[0])
+            note = f"{path}: {len(outside)} row(s) (first at line {linenos[i]}: {ry[i]:g})"
+            collectors = _yaw_collectors()
+            if collectors:
+                collectors[-1].append(note)
+            else:
+                from reidmot.log import get_logger
+
+                get_logger(__name__).warning(f"{field} outside [-pi, pi) in {note}: normalised to [-pi, pi)")
+    return wrapped
+
+
+_YAW_LOCAL = threading.local()  # per thread: the open one_yaw_warning blocks
+
+
+def _yaw_collectors() -> list[list[str]]:
+    if not hasattr(_YAW_LOCAL, "stack"):
+        _YAW_LOCAL.stack = []
+    return _YAW_LOCAL.stack
+
+
+@contextlib.contextmanager
+def one_yaw_warning(field: str = "ry"):
+    """Within the block, the files read with a yaw outside [−π, π) are named in one warning at its end (a run
+    reads a folder of files: one line, not one per file). Only the first three files are spelled out."""
+    notes: list[str] = []
+    _yaw_collectors().append(notes)
+    try:
+        yield notes
+    finally:
+        _yaw_collectors().remove(notes)
+        if notes:
             from reidmot.log import get_logger
 
-            i = int(outside[0])
-            get_logger(__name__).warning(
-                f"{path}: {len(outside)} row(s) with {field} outside [-pi, pi) (first at line {linenos[i]}: "
-                f"{ry[i]:g}): normalised to [-pi, pi)")
-    return wrapped
+            shown = "; ".join(notes[:3]) + (f"; and {len(notes) - 3} more file(s)" if len(notes) > 3 else "")
+            get_logger(__name__).warning(f"{field} outside [-pi, pi) in {len(notes)} file(s), normalised to "
+                                         f"[-pi, pi): {shown}")
 
 
 def _group(path, rows: list[tuple[int, np.ndarray, float, str, np.ndarray, float, int]]):

@@ -35,6 +35,7 @@ from reidmot.data.detections import (
     detection_folders,
     logit,
     merge_sequence_detections,
+    one_yaw_warning,
     read_detections,
     read_score_scale_header,
 )
@@ -249,8 +250,9 @@ def check_inputs(settings: RunSettings, config: TrackerConfig, kitti: KittiTrack
                  detector=None, appearance: bool = False) -> CheckedInputs:
     """Check (and read) every input of a run before any sequence is tracked.
 
-    Detection files of every sequence (read and validated line by line, frames within the sequence), the
-    calibration when a 2D box is projected or appearance is on, the pose files (one pose per frame) with
+    Detection files of every sequence (read and validated line by line, frames within the sequence), every
+    sequence's calibration (parsed: ``P2`` when a 2D box is projected or appearance is on, also ``R0_rect`` and
+    ``Tr_velo_to_cam`` with a LiDAR detector), the pose files (one pose per frame) with
     ``ego_motion``, the image folders with appearance (a missing folder is a warning: geometry decides there),
     the scans with a detector. Every missing file is listed in one error.
     """
@@ -269,7 +271,12 @@ def check_inputs(settings: RunSettings, config: TrackerConfig, kitti: KittiTrack
             d = seq.root / "velodyne" / n
             if not d.is_dir():
                 missing.append(f"{d}/ (LiDAR scans for the detector)")
+    calib_keys: tuple[str, ...] = ()
     if needs_projection(config, classes) or appearance:
+        calib_keys = ("P2",)
+    if detector is not None:  # LiDAR scans: points into the camera frame, boxes into the image
+        calib_keys = ("P2", "R0_rect", "Tr_velo_to_cam")
+    if calib_keys:
         missing += [str(s.calib_path) for s in seqs.values() if not s.calib_path.is_file()]
     use_poses = uses_ego_motion(config, classes) and settings.poses is not None
     if use_poses:
@@ -278,6 +285,11 @@ def check_inputs(settings: RunSettings, config: TrackerConfig, kitti: KittiTrack
     if missing:
         shown = missing[:12] + ([f"… and {len(missing) - 12} more"] if len(missing) > 12 else [])
         raise FileNotFoundError(f"{len(missing)} input file(s) missing: " + ", ".join(shown))
+    if calib_keys:  # every sequence's calibration parsed now, not when its sequence is reached
+        from reidmot.data.calibration import read_calibration
+
+        for s in seqs.values():
+            read_calibration(s.calib_path, required=calib_keys)
     if appearance:
         no_images = [n for n, s in seqs.items() if not (s.root / "image_02" / n).is_dir()]
         if no_images:
@@ -285,10 +297,11 @@ def check_inputs(settings: RunSettings, config: TrackerConfig, kitti: KittiTrack
                          f"under {kitti.split_root / 'image_02'} ({', '.join(no_images)}): geometry decides there")
     detections = {}
     if detector is None:
-        for n, num in lengths.items():
-            detections[n] = merge_sequence_detections(
-                [read_detections(d / f"{n}.txt", classes=keep, min_score=None, max_frame=num - 1)
-                 for d, keep in folders.items()])
+        with one_yaw_warning():  # the files with a yaw outside [-pi, pi) named in one warning
+            for n, num in lengths.items():
+                detections[n] = merge_sequence_detections(
+                    [read_detections(d / f"{n}.txt", classes=keep, min_score=None, max_frame=num - 1)
+                     for d, keep in folders.items()])
     declared = {}
     if detector is None:
         for d in folders:
