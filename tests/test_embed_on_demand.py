@@ -333,3 +333,18 @@ def test_pipeline_milliseconds_budget_becomes_a_crop_budget():
     pipe._seconds_per_crop = 0.001  # 1 ms per crop, as if measured by warm_up(): 2 crops fit
     res = pipe.step(_pipeline_frames(1)[0])
     assert emb.batches == [2] and res.crops == 2
+
+
+def test_periodic_refreshes_over_budget_go_oldest_first():
+    fe = FrameEmbeddings(3, np.eye(3, dtype=np.float32), scores=np.array([9.0, 1.0, 5.0]), max_crops=1)
+    fe.request([0, 1, 2], PRIORITY_PERIODIC, rank=[2, 7, 3])  # frames since each track's last embedding
+    fe.resolve()
+    assert fe.embedded.tolist() == [False, True, False]
+    # the tracker spreads the refreshes of tracks born together over the frames the budget allows
+    cfg = get_preset("paper_2_step").replace(embed_policy="on_demand", embed_refresh_every=3, embed_refresh_near=None,
+                                             embed_max_crops=2)
+    seq = [people([[-4 + 0.05 * f, 10], [0 + 0.05 * f, 10], [4 + 0.05 * f, 10]], scores=[3.0, 2.0, 1.0])
+           for f in range(8)]
+    log = []
+    run(cfg, seq, "callable", log=log)
+    assert log == [(0, [0, 1]), (1, [2]), (3, [0, 1]), (4, [2]), (6, [0, 1]), (7, [2])]

@@ -104,3 +104,26 @@ def test_build_embedder_errors(tmp_path, osnet_onnx):
     assert build_embedder(path).backend == "onnx" and build_embedder(path, backend="torch").backend == "onnx"
     assert build_embedder(path, backend="onnx").embedding_dim == 128
     assert build_embedder("osnet_x0_25", weights=path).backend == "onnx"
+
+
+def test_onnx_graph_optimisation_levels_agree_and_a_bad_level_is_refused(osnet_onnx):
+    from reidmot.reid.embedder import OnnxEmbedder
+
+    _, path = osnet_onnx
+    rng = np.random.default_rng(3)
+    crops = [rng.integers(0, 256, (int(h), 40, 3), dtype=np.uint8) for h in (60, 120, 90)]
+    ref = OnnxEmbedder(path, num_threads=1).embed(crops)
+    for level in ("none", "basic", "extended"):
+        np.testing.assert_allclose(OnnxEmbedder(path, num_threads=1, graph_optimization=level).embed(crops), ref,
+                                   atol=1e-5)
+    with pytest.raises(ValueError, match="graph_optimization"):
+        OnnxEmbedder(path, graph_optimization="fastest")
+
+
+def test_embedder_factory_runs_the_network_at_the_settings_input_size():
+    from reidmot.online.appearance import AppearanceSettings, EmbedderFactory
+
+    st = AppearanceSettings(model="osnet_x0_25", backend="torch", allow_untrained=True, input_size=(128, 64))
+    emb = EmbedderFactory(st).get()
+    assert tuple(emb.input_size) == (128, 64)
+    assert "input_size" not in AppearanceSettings(model="osnet_x0_25").describe()  # old runs' records unchanged

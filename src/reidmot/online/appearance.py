@@ -47,6 +47,8 @@ class AppearanceSettings:
         device: torch device.
         num_threads: CPU threads of the embedder (torch and onnxruntime), default 1.
         batch_size: crops per chunk (``None``: 8 on CPU, 64 on a GPU).
+        input_size: ``(H, W)`` pixels the crops are resized to for the network (``None``: the model's own, e.g.
+            256×128 for OSNet; a zoo model's weights run at any size, ``benchmarks/bench_embedder_cpu.py``).
         allow_untrained: accept a model without trained weights (timing runs only); by default such a model
             is refused before any work starts (:func:`reidmot.reid.weights.check_trained`).
         calibration: calibration JSON for ``emb_threshold: auto`` (``None``: the sidecar next to the
@@ -71,9 +73,13 @@ class AppearanceSettings:
     batch_size: int | None = None
     allow_untrained: bool = False
     calibration: str | None = None
+    input_size: tuple[int, int] | None = None  # (H, W) the network is run at; None: the model's (issue 20)
 
     def describe(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d["input_size"] is None:  # added by issue 20: a run that does not set it records what it did before
+            del d["input_size"]
+        return d
 
 
 def cut_detection_crops(image: np.ndarray, boxes2d: np.ndarray, valid: np.ndarray, min_h: int, min_w: int):
@@ -220,6 +226,7 @@ def cache_key(settings: AppearanceSettings, seq: Sequence, detections: SequenceD
         "model_file": _file_digest(settings.model) if str(settings.model).endswith((".pt", ".pth", ".onnx")) else "",
         "backend": settings.backend, "min_h": settings.min_crop_height, "min_w": settings.min_crop_width,
         "aspect": settings.crop_aspect,
+        **({} if settings.input_size is None else {"input_size": list(settings.input_size)}),
         "seq": seq.name, "frames": num_frames,
     }, sort_keys=True).encode())
     for f in range(num_frames):
@@ -334,7 +341,8 @@ class EmbedderFactory:
             st = self.settings
             self._embedder = build_embedder(st.model, weights=st.weights, backend=st.backend, device=st.device,
                                             embedding_dim=st.embedding_dim, num_threads=st.num_threads,
-                                            batch_size=st.batch_size, calibration=st.calibration)
+                                            batch_size=st.batch_size, calibration=st.calibration,
+                                            input_size=None if st.input_size is None else tuple(st.input_size))
             self.builds += 1
         return self._embedder
 

@@ -127,15 +127,22 @@ class OnnxEmbedder(Embedder):
 
     ``model`` is a path to a ``.onnx`` file or its bytes. Input size and embedding size are read from the
     model's metadata (``reidmot.model_config``) or, failing that, from its input/output shapes.
+    ``graph_optimization``: onnxruntime's level (``none``, ``basic``, ``extended``, ``all``: the default; on this CPU
+    ``all`` and ``basic`` embed at the same speed, ``benchmarks/bench_embedder_cpu.py``).
     """
 
     backend = "onnx"
 
     def __init__(self, model, batch_size: int | None = None, num_threads: int | None = 1, providers=None,
-                 name: str | None = None):
+                 name: str | None = None, graph_optimization: str = "all"):
         import onnxruntime as ort
 
+        levels = {"none": ort.GraphOptimizationLevel.ORT_DISABLE_ALL, "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+                  "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED, "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL}
+        if graph_optimization not in levels:
+            raise ValueError(f"graph_optimization must be one of {', '.join(levels)}, got {graph_optimization!r}")
         so = ort.SessionOptions()
+        so.graph_optimization_level = levels[graph_optimization]  # "all" is onnxruntime's default
         if num_threads:
             so.intra_op_num_threads = int(num_threads)
         so.inter_op_num_threads = 1

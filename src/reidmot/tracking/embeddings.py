@@ -12,7 +12,8 @@ e.g. a crop too small: the streaming pipeline cuts and embeds exactly those crop
 precomputed ``(n, d)`` array (the KITTI runner and the study, with cached embeddings: the rows not requested
 stay hidden, so the tracker behaves as if only those had been embedded).
 
-Priorities (smaller first; ties by detection score, highest first, then by index). A consumer outside the tracker
+Priorities (smaller first; within one, by rank, highest first: the detection score, or for periodic refreshes
+the frames since the track's last embedding; then by index). A consumer outside the tracker
 (for example a gallery of lost tracks) requests with its own priority the same way.
 """
 
@@ -61,6 +62,7 @@ class FrameEmbeddings:
         self.scores = np.zeros(self.n) if scores is None else np.asarray(scores, dtype=np.float64)
         self.max_crops = None if max_crops is None else max(int(max_crops), 0)
         self._priority = np.full(self.n, np.iinfo(np.int64).max, dtype=np.int64)  # best priority asked per det
+        self._rank = self.scores.copy()  # order within a priority, higher first (the score unless told otherwise)
         self.requested = np.zeros(self.n, dtype=bool)
         self.computed = np.zeros(self.n, dtype=bool)  # handed to the source (embedded or found without a crop)
         self.rows: np.ndarray | None = None
@@ -79,10 +81,15 @@ class FrameEmbeddings:
         """Detections handed to the source this frame (the crops cut and embedded)."""
         return int(self.computed.sum())
 
-    def request(self, indices, priority: int) -> None:
+    def request(self, indices, priority: int, rank=None) -> None:
+        """Ask for ``indices`` at ``priority``; ``rank`` (one number per index, higher first) orders them within
+        the priority when the budget cannot serve all (default: the detection score)."""
         idx = np.asarray(indices, dtype=np.int64).ravel()
         if len(idx):
             self.requested[idx] = True
+            better = priority < self._priority[idx]
+            if rank is not None and better.any():
+                self._rank[idx[better]] = np.asarray(rank, dtype=np.float64).ravel()[better]
             np.minimum.at(self._priority, idx, int(priority))
 
     def request_all(self, priority: int = PRIORITY_ASSOCIATION) -> None:
@@ -96,7 +103,7 @@ class FrameEmbeddings:
         if self.max_crops is not None:
             room = max(self.max_crops - self.crops, 0)
             if len(todo) > room:
-                order = np.lexsort((todo, -self.scores[todo], self._priority[todo]))
+                order = np.lexsort((todo, -self._rank[todo], self._priority[todo]))
                 self.over_budget += len(todo) - room
                 todo = np.sort(todo[order[:room]])
                 if len(todo) == 0:

@@ -157,9 +157,11 @@ class Tracker:
         #: ``consumer(tracker, frame_embeddings, matches)`` called before the frame's embeddings are resolved
         #: (``matches``: the geometric round's for ``two_step`` on demand, else ``None``): it may add requests
         self.embedding_consumers: list = []
-        #: cumulative: frames with embeddings asked for, detections embedded (``crops``), requests over the budget,
-        #: detections embedded per priority name, batches (source calls)
-        self.embed_stats = {"frames": 0, "detections": 0, "crops": 0, "over_budget": 0, "batches": 0, "by_priority": {}}
+        #: cumulative: frames with embeddings asked for, their detections, detections handed to the source
+        #: (``crops``) and those that came back with an embedding (``embedded``), requests over the budget,
+        #: batches (source calls), detections handed over per priority name
+        self.embed_stats = {"frames": 0, "detections": 0, "crops": 0, "embedded": 0, "over_budget": 0, "batches": 0,
+                            "by_priority": {}}
         #: [highest score, frames with detections, lowest score] until SCORE_WATCH_FRAMES frames were seen (then None)
         self._score_watch = [-np.inf, 0, np.inf] if config.output_min_score is not None else None
 
@@ -482,7 +484,7 @@ class Tracker:
             fe.request(d_idx[no_template], PRIORITY_NO_TEMPLATE)
             fe.request(d_idx[returning], PRIORITY_RETURNING)
             fe.request(d_idx[near], PRIORITY_NEAR)
-            fe.request(d_idx[periodic], PRIORITY_PERIODIC)
+            fe.request(d_idx[periodic], PRIORITY_PERIODIC, rank=(self.frame_count - last)[periodic])  # oldest first
         self._consumer_requests(fe, geo)
         fe.resolve()
 
@@ -513,6 +515,7 @@ class Tracker:
         st["frames"] += 1
         st["detections"] += fe.n
         st["crops"] += fe.crops
+        st["embedded"] += int(fe.embedded.sum())
         st["over_budget"] += fe.over_budget
         st["batches"] += fe.batches
         for p, k in fe.by_priority.items():
