@@ -15,19 +15,17 @@ near a small threshold are suppressed there and kept by the exact measure.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from reidmot.geometry.iou import polygon_intersection_area
 
 
 def _np(x) -> np.ndarray:
-    try:
-        import torch
-
-        if isinstance(x, torch.Tensor):
-            return x.detach().cpu().double().numpy()
-    except ImportError:  # pragma: no cover
-        pass
+    torch = sys.modules.get("torch")  # a tensor means torch is loaded; never import it here (the ONNX path)
+    if torch is not None and isinstance(x, torch.Tensor):
+        return x.detach().cpu().double().numpy()
     return np.asarray(x, dtype=np.float64)
 
 

@@ -2,9 +2,11 @@
 
 ``SHIPPED_NAME`` (``"sim-pedestrian"``) may be given wherever a detector checkpoint path is expected
 (``--checkpoint sim-pedestrian``, the ROS node's ``checkpoint`` parameter, ``PointPillarsDetector``); it
-names ``weights/pedestrian_sim_small.pth``, trained by ``scripts/train_shipped_detector.sh`` with
-``reidmot detect train`` on simulated LiDAR (seeds 500–539, disjoint from every study and test seed). Its
-provenance (command, seeds, commit, held-out AP) is ``weights/pedestrian_sim_small.json``.
+names ``weights/pedestrian_sim_small.pth`` (``.onnx`` beside it: the same network with its box decoding,
+for :class:`~reidmot.detection.onnx_detector.OnnxPointPillarsDetector`, which needs no torch), trained by
+``scripts/train_shipped_detector.sh`` with ``reidmot detect train`` on simulated LiDAR (seeds 500–539, disjoint
+from every study and test seed). Its provenance (command, seeds, commit, held-out AP) is
+``weights/pedestrian_sim_small.json``.
 
 This module needs only the standard library (the command line resolves names before importing torch).
 """
@@ -19,6 +21,7 @@ SHIPPED_NAME = "sim-pedestrian"
 WEIGHTS_DIR = Path(__file__).with_name("weights")
 SHIPPED_CHECKPOINT = WEIGHTS_DIR / "pedestrian_sim_small.pth"
 SHIPPED_PROVENANCE = WEIGHTS_DIR / "pedestrian_sim_small.json"
+SHIPPED_ONNX = WEIGHTS_DIR / "pedestrian_sim_small.onnx"  # the same network + box decoding, for the torch-free path
 
 UNTRAINED_HINT = (f"pass a trained checkpoint (the shipped pedestrian detector: --checkpoint {SHIPPED_NAME}; "
                   "OpenPCDet's pointpillar_7728.pth), or --allow-untrained for timing only")
@@ -61,10 +64,27 @@ def untrained_reason(checkpoint, ckpt: Mapping | None) -> str | None:
     return None
 
 
-def shipped_detector(**kwargs):
-    """A :class:`~reidmot.detection.detector.PointPillarsDetector` with the shipped pedestrian weights
-    (keyword arguments are passed on: ``score_format``, ``backend``, ``threads``…; needs torch)."""
+def shipped_detector(runtime: str = "auto", classes=("Pedestrian",), score_format: str = "probability",
+                     threads: int | None = 1):
+    """The shipped pedestrian detector.
+
+    ``runtime``: ``"onnx"`` — :class:`~reidmot.detection.onnx_detector.OnnxPointPillarsDetector` (NumPy +
+    onnxruntime, no torch); ``"torch"`` — :class:`~reidmot.detection.detector.PointPillarsDetector` (its
+    ``auto`` network backend); ``"auto"`` — the ONNX one when onnxruntime is installed, else the torch one.
+    """
+    import importlib.util
+
+    if runtime not in ("auto", "onnx", "torch"):
+        raise ValueError(f"runtime must be auto, onnx or torch, got {runtime!r}")
+    if runtime == "auto":
+        runtime = "onnx" if importlib.util.find_spec("onnxruntime") is not None else "torch"
+    if runtime == "onnx":
+        from reidmot.detection.onnx_detector import OnnxPointPillarsDetector
+
+        return OnnxPointPillarsDetector(SHIPPED_ONNX, classes=classes, score_format=score_format, threads=threads)
+    if importlib.util.find_spec("torch") is None:
+        raise ImportError("the shipped detector needs onnxruntime (pip install onnxruntime) or torch "
+                          "(pip install 'reidmot[reid]')")
     from reidmot.detection.detector import PointPillarsDetector
 
-    kwargs.setdefault("classes", ("Pedestrian",))
-    return PointPillarsDetector(checkpoint=SHIPPED_NAME, **kwargs)
+    return PointPillarsDetector(checkpoint=SHIPPED_NAME, classes=classes, score_format=score_format, threads=threads)
