@@ -348,3 +348,14 @@ def test_periodic_refreshes_over_budget_go_oldest_first():
     log = []
     run(cfg, seq, "callable", log=log)
     assert log == [(0, [0, 1]), (1, [2]), (3, [0, 1]), (4, [2]), (6, [0, 1]), (7, [2])]
+
+
+def test_consumers_are_asked_once_per_frame_even_when_nothing_is_embedded():
+    cfg = get_preset("paper_2_step").replace(embed_policy="on_demand", embed_refresh_every=50, embed_refresh_near=None)
+    tracker = Tracker(cfg)
+    calls = []
+    tracker.embedding_consumers.append(lambda trk, fe, matches: calls.append(trk.frame_count))
+    for f in range(4):
+        d, rows = strip(people([[0.05 * f, 10]]))
+        tracker.update(d, embed=lambda idx, _r=rows: _r[np.asarray(idx)])
+    assert calls == [1, 2, 3, 4] and tracker.embed_stats["crops"] == 1  # frames 2–4 embed nothing

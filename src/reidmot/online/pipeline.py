@@ -3,11 +3,16 @@
 ``Pipeline.step(frame)`` runs, for one :class:`SensorFrame`:
 
 1. **detect**: the LiDAR detector on ``frame.points`` (unless the frame already carries 3D detections);
-2. **project_crop**: every detection projected through the camera matrix, clipped, cut at the pedestrian
-   aspect (:class:`~reidmot.online.appearance.AppearanceSettings`) — only when an embedder is set, the frame
-   has an image *and* that image is recent enough (``max_image_delay``);
-3. **embed**: one batched ``Embedder.embed`` call over the frame's crops;
+2. **project_crop**: the detections the tracker asks for (``TrackerConfig.embed_policy``: every detection, or on
+   demand) projected through the camera matrix, clipped, cut at the pedestrian aspect
+   (:class:`~reidmot.online.appearance.AppearanceSettings`) — only when an embedder is set, the frame has an image
+   *and* that image is recent enough (``max_image_delay``);
+3. **embed**: one batched ``Embedder.embed`` call over those crops (made from inside the tracker's update, through
+   the ``embed`` callable it is handed; timed as its own stages);
 4. **track**: ``Tracker.update`` (geometry alone for detections without an embedding).
+
+:meth:`Pipeline.warm_up` (idempotent) loads/compiles everything the first frame needs before it comes: the ROS
+node, the demo and the benchmark call it.
 
 Each stage's wall time of the last frame is in :attr:`FrameResult.latency` (milliseconds) and summed over
 all frames in :attr:`Pipeline.stage_seconds`. A frame without an image, or whose image is older/newer than

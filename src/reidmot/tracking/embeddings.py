@@ -67,6 +67,7 @@ class FrameEmbeddings:
         self.computed = np.zeros(self.n, dtype=bool)  # handed to the source (embedded or found without a crop)
         self.rows: np.ndarray | None = None
         self.batches = 0
+        self.resolved = False  # resolve() was called (even if nothing was asked for)
         self.over_budget = 0  # requests left out by the budget
         self.by_priority: dict[int, int] = {}  # detections computed per (best) priority
 
@@ -97,6 +98,7 @@ class FrameEmbeddings:
 
     def resolve(self) -> np.ndarray | None:
         """Embed the requested detections not computed yet (one call of the source), within the budget."""
+        self.resolved = True
         todo = np.flatnonzero(self.requested & ~self.computed)
         if len(todo) == 0:
             return self.rows

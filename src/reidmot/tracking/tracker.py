@@ -372,7 +372,7 @@ class Tracker:
                                    on_geometric=on_geometric)
         else:
             matches = Matches.none(n_det, n)
-        if on_demand and fe.batches == 0:  # no appearance round ran (no tracks, or no leftovers): births only
+        if on_demand and not fe.resolved:  # the geometric round did not run (no tracks): births only
             self._request_births(fe, matches.unmatched_dets, detections.scores)
             self._consumer_requests(fe, matches)
             fe.resolve()
