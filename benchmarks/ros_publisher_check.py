@@ -163,7 +163,7 @@ class Player:
     def wait_matched(self, timeout: float) -> bool:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if min(p.get_subscription_count() for p in (self.pub_info, self.pub_img, self.pub_det)) > 0 and \
+            if min(p.get_subscription_count() for p in (self.pub_info, self.pub_det)) > 0 and \
                     self.node.count_publishers(self.tracks_topic) > 0:
                 return True
             self.spin_for(0.1)

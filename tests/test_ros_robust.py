@@ -224,8 +224,11 @@ def test_runtime_parameters_apply_from_the_next_frame_or_are_refused_with_the_re
     frame(node, 0, image=None)
     (res,) = node.set_parameters([Parameter("max_age", value=3)])
     assert res.successful
+    (res,) = node.set_parameters([Parameter("min_hits", value=2)])  # before the next frame: both apply
+    assert res.successful
     frame(node, 1, image=None)
     assert node.pipeline.tracker.config.max_age == 3 and node.config.max_age == 3
+    assert node.pipeline.tracker.config.min_hits == 2
     (res,) = node.set_parameters([Parameter("sync_timeout", value=0.5)])
     assert res.successful and node.runtime["sync_timeout"] == 0.5
     refused = {"memory": "ema", "ego_motion": True, "detections_topic": "/other",

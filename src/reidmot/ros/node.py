@@ -116,6 +116,15 @@ _PLACEHOLDER_P2 = np.array([[721.5377, 0.0, 609.5593, 44.85728], [0.0, 721.5377,
 _DROP_CAUSES = ("busy", "no_calibration", "out_of_order", "invalid", "shutdown")
 
 
+def make_marker_sample():
+    """A MarkerArray with one track's markers (box, label, arrow), for warming up the codec."""
+    from types import SimpleNamespace
+
+    track = SimpleNamespace(track_id=1, box=np.array([0.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.7]), velocity=np.zeros(3),
+                            time_since_update=0)
+    return MarkerBuilder(lifetime=0.5).build([track], 0)
+
+
 def config_from_parameters(get) -> TrackerConfig:
     """TrackerConfig from ``get(name) -> value or None`` (None: keep the preset's value)."""
     cfg = get_preset(get("preset") or "default")
@@ -342,6 +351,21 @@ class TrackerNode(Node):
                                           Tr_velo_to_cam=self.tr_velo_to_cam if self.tr_velo_to_cam is not None
                                           else np.array([[0.0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0]]))
         self._new_pipeline(calib, (1242, 375)).warm_up()
+        # rosbags generates each message type's (de)serializer on first use: make them now, not on the first frames
+        from reidmot.data.detections import Detections3D
+        from reidmot.geometry.frames import Calibration as _C
+
+        dets = Detections3D(np.array([[0.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.7]]), scores=np.ones(1))
+        samples = [(M.POINTCLOUD2, M.detections_to_cloud(dets, 0)), (M.POINTCLOUD2, M.points_to_cloud(np.zeros((1, 4)), 0)),
+                   (M.IMAGE, M.image_to_msg(np.zeros((2, 2, 3), np.uint8), 0)),
+                   (M.CAMERA_INFO, M.camera_info_msg(_C(P2=_PLACEHOLDER_P2), (1242, 375), 0)),
+                   (M.MARKER_ARRAY, MarkerBuilder(lifetime=0.5).build([], 0)), (M.ODOMETRY, M.odometry_msg(np.eye(4), 0)),
+                   ("std_msgs/msg/String", M.make("std_msgs/msg/String", data="ready")),
+                   ("diagnostic_msgs/msg/DiagnosticArray", diagnostic_array(0, "x", "x", OK, "ok", {"a": "1"}))]
+        for typename, msg in samples:
+            M.deserialize(M.serialize(msg, typename), typename)
+        box = make_marker_sample()
+        M.deserialize(M.serialize(box, M.MARKER_ARRAY), M.MARKER_ARRAY)
 
     @staticmethod
     def _check_runtime_values(values: dict) -> None:
@@ -653,7 +677,8 @@ class TrackerNode(Node):
 
                 new_cfg = resolve_emb_threshold(new_cfg, self.appearance, self.embedder)
                 P2 = self.calib.P2 if self.calib is not None else _PLACEHOLDER_P2
-                why = refusal(self.config, new_cfg, self.classes, P2=P2, image_size=self.image_size or (1242, 375))
+                why = refusal(self._pending_config or self.config, new_cfg, self.classes, P2=P2,
+                              image_size=self.image_size or (1242, 375))
                 if why is not None:
                     return SetParametersResult(successful=False, reason=why)
         except (TypeError, ValueError) as err:
