@@ -200,6 +200,33 @@ class BagFrames:
     close: object = None  # closes the bag (iterating the frames to the end does it too)
 
 
+class BagReadError(ValueError):
+    """A bag that cannot be read: truncated, corrupt, or not a rosbag2 storage file (one line, exit 2)."""
+
+
+def _is_storage_error(err: BaseException) -> bool:
+    """An error of the bag's storage or of decoding its bytes (rosbags' reader and deserialiser, sqlite, the
+    chunk decompressors), as opposed to an error of the code that consumes the messages."""
+    import sqlite3
+    import struct
+
+    # the last four: what decoding garbage bytes raises (a length of 2**32, a slice past the buffer)
+    return (isinstance(err, (sqlite3.Error, struct.error, EOFError, OverflowError, IndexError, UnicodeDecodeError,
+                             MemoryError))
+            or type(err).__module__.split(".")[0] in ("rosbags", "zstandard", "lz4", "mcap"))
+
+
+def _storage_files(bag_path: Path) -> str:
+    files = sorted(p.name for p in bag_path.iterdir() if p.suffix in (".mcap", ".db3")) if bag_path.is_dir() else []
+    return ", ".join(str(bag_path / f) for f in files) or str(bag_path)
+
+
+def _bag_error(bag_path: Path, err: BaseException, where: str = "") -> BagReadError:
+    reason = " ".join(str(err).split()) or type(err).__name__
+    return BagReadError(f"{_storage_files(bag_path)}: {where}cannot be read ({reason}): the bag is truncated or "
+                        "corrupt (was it copied or recorded completely?)")
+
+
 def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, tr_velo_to_cam=None,
                     calib=None):
     """``(BagFrames, generator of SensorFrame)`` for a bag. The calibration comes from ``calib`` if given, else
@@ -215,8 +242,13 @@ def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, 
         if not (bag_path.parent / "metadata.yaml").is_file():
             raise ValueError(f"{bag_path}: give the rosbag2 folder (with metadata.yaml), not a lone storage file")
         bag_path = bag_path.parent
-    reader = Reader(bag_path)
-    reader.open()
+    try:
+        reader = Reader(bag_path)
+        reader.open()
+    except Exception as err:
+        if _is_storage_error(err):
+            raise _bag_error(bag_path, err) from None
+        raise
     available = {c.topic: c.msgtype for c in reader.connections}
     counts: dict[str, int] = {}
     for c in reader.connections:
@@ -235,6 +267,10 @@ def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, 
             for conn, _, raw in gen:
                 return M.deserialize(raw, conn.msgtype)
             return None
+        except Exception as err:
+            if _is_storage_error(err):
+                raise _bag_error(bag_path, err, f"{topic}: the first message ") from None
+            raise
         finally:
             gen.close()
 
@@ -270,17 +306,32 @@ def read_bag_frames(bag_path, topics: BagTopics, max_image_delay: float = 0.05, 
         elif calib is not None:
             info.calib = calib
             info.extrinsic = "calibration file"
-    except Exception:
+    except Exception as err:
         reader.close()
+        if _is_storage_error(err):  # e.g. a corrupt /tf_static message
+            raise _bag_error(bag_path, err) from None
         raise
     wanted = [conns[t] for t in (topics.driving, topics.image, topics.pose) if t is not None]
     slop = int(round(max_image_delay * 1e9))
 
+    def messages():  # (conn, message): a storage or decoding error is one line naming the bag and the message
+        count = 0
+        topic = None
+        try:
+            for conn, _, raw in reader.messages(connections=wanted):
+                count += 1
+                topic = conn.topic
+                yield conn, M.deserialize(raw, conn.msgtype)
+        except Exception as err:
+            if _is_storage_error(err):
+                at = f"the message after {count} ({topic}) " if topic is not None else "the messages "
+                raise _bag_error(bag_path, err, at) from None
+            raise
+
     def frames():
         sync = FrameSync(slop_ns=slop)
         try:
-            for conn, _, raw in reader.messages(connections=wanted):
-                msg = M.deserialize(raw, conn.msgtype)
+            for conn, msg in messages():
                 st = M.stamp_ns(msg)
                 if conn.topic == topics.image:
                     sync.add_image(st, M.msg_to_image(msg))
