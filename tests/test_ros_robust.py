@@ -199,7 +199,7 @@ def test_a_slow_tracker_drops_old_frames_counted_and_predicts_through(make_node,
     step = Pipeline.step
 
     def slow(self, fr):
-        time.sleep(0.15)
+        time.sleep(0.4)  # much slower than feeding 12 small messages, even under load
         return step(self, fr)
 
     monkeypatch.setattr(Pipeline, "step", slow)

@@ -10,6 +10,7 @@ runs and viewers.
 from __future__ import annotations
 
 import colorsys
+import dataclasses
 
 import numpy as np
 
@@ -26,17 +27,30 @@ def track_colour(track_id: int) -> tuple[float, float, float]:
     return colorsys.hsv_to_rgb(hue, 0.75, 0.95)
 
 
+_TEMPLATES: dict = {}
+
+
+def _fast(typename: str, **fields):
+    """``make(typename, **fields)`` from a cached all-default message (a frame has ~75 markers: building every
+    default sub-message each time cost 10–20 ms per frame under load). Unset fields share the template's
+    defaults, which are never modified."""
+    tpl = _TEMPLATES.get(typename)
+    if tpl is None:
+        tpl = _TEMPLATES[typename] = make(typename)
+    return dataclasses.replace(tpl, **fields)
+
+
 def _colour(rgb, a=0.6):
-    return make("std_msgs/msg/ColorRGBA", r=float(rgb[0]), g=float(rgb[1]), b=float(rgb[2]), a=float(a))
+    return _fast("std_msgs/msg/ColorRGBA", r=float(rgb[0]), g=float(rgb[1]), b=float(rgb[2]), a=float(a))
 
 
 def _point(p):
-    return make("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2]))
+    return _fast("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
 def _pose(centre, q):
-    q = make("geometry_msgs/msg/Quaternion", x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
-    return make("geometry_msgs/msg/Pose", position=_point(centre), orientation=q)
+    q = _fast("geometry_msgs/msg/Quaternion", x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+    return _fast("geometry_msgs/msg/Pose", position=_point(centre), orientation=q)
 
 
 _IDENTITY_Q = (0.0, 0.0, 0.0, 1.0)
@@ -85,20 +99,20 @@ class MarkerBuilder:
             _, centre, q = box_pose(t.box, self.transform)
             rgb = track_colour(tid)
             alpha = 0.7 if t.time_since_update == 0 else 0.3
-            markers.append(make("visualization_msgs/msg/Marker", header=hdr, ns="box", id=tid, type=_CUBE,
+            markers.append(_fast("visualization_msgs/msg/Marker", header=hdr, ns="box", id=tid, type=_CUBE,
                                 action=_ADD, pose=_pose(centre, q), color=_colour(rgb, alpha), lifetime=life,
-                                scale=make("geometry_msgs/msg/Vector3", x=l, y=h, z=w)))
+                                scale=_fast("geometry_msgs/msg/Vector3", x=l, y=h, z=w)))
             top = centre + up * (h / 2 + 0.3)
-            markers.append(make("visualization_msgs/msg/Marker", header=hdr, ns="label", id=tid, type=_TEXT,
+            markers.append(_fast("visualization_msgs/msg/Marker", header=hdr, ns="label", id=tid, type=_TEXT,
                                 action=_ADD, pose=_pose(top, _IDENTITY_Q), color=_colour(rgb, 1.0), text=f"{tid}",
-                                lifetime=life, scale=make("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.5)))
+                                lifetime=life, scale=_fast("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.5)))
             v = rot @ (np.asarray(t.velocity, dtype=np.float64) * self.frame_rate)
-            markers.append(make("visualization_msgs/msg/Marker", header=hdr, ns="velocity", id=tid, type=_ARROW,
+            markers.append(_fast("visualization_msgs/msg/Marker", header=hdr, ns="velocity", id=tid, type=_ARROW,
                                 action=_ADD, pose=_pose((0, 0, 0), _IDENTITY_Q), color=_colour(rgb, 1.0),
                                 points=[_point(centre), _point(centre + v)], lifetime=life,
-                                scale=make("geometry_msgs/msg/Vector3", x=0.08, y=0.16, z=0.2)))
+                                scale=_fast("geometry_msgs/msg/Vector3", x=0.08, y=0.16, z=0.2)))
         for tid in sorted(self.shown - now):
             for ns in NAMESPACES:
-                markers.append(make("visualization_msgs/msg/Marker", header=hdr, ns=ns, id=tid, action=_DELETE))
+                markers.append(_fast("visualization_msgs/msg/Marker", header=hdr, ns=ns, id=tid, action=_DELETE))
         self.shown = now
         return make(MARKER_ARRAY, markers=markers)
