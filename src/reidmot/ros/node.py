@@ -768,7 +768,8 @@ def main(args=None, **overrides) -> int:
     The node owns both signals (rclpy's handlers are off): a handler records the signal, the spin runs in
     0.1 s slices and ends on the record, so the exit code never depends on which way rclpy noticed a signal,
     and a frame in progress (e.g. a PointPillars inference) delays the exit by at most 0.5 s: if the worker has
-    not finished by then the process ends without waiting for it."""
+    not finished by then the process ends without waiting for it. After a signal the process ends here
+    (``os._exit`` once the node is closed and the summary flushed), without the interpreter's teardown."""
     import os
     import signal
     import sys
@@ -825,7 +826,10 @@ def main(args=None, **overrides) -> int:
                 rclpy.shutdown()
             for s, h in previous.items():
                 signal.signal(s, h)
-    if not ended:  # the worker is inside a long computation: do not wait for it (nor let it run on at exit)
+    if received or not ended:
+        # a signal: the node is closed and the summary printed; ending the process here keeps the exit within the
+        # time budget (interpreter teardown with torch/onnxruntime loaded took seconds under load) and never waits
+        # for a worker still inside a long computation
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(rc)
