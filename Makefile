@@ -10,7 +10,7 @@ PIN := -c $(LOCK)
 # torch/torchvision: the wheels this project is developed against (also in the lock).
 TORCH_PINS ?= torch==2.14.1 torchvision==0.29.1
 
-.PHONY: demo test lint lock venv-core venv-full clean
+.PHONY: demo test lint lock mutants venv-core venv-full clean
 
 $(VENV)/bin/activate: $(LOCK)
 	$(PYTHON) -m venv $(VENV)
@@ -46,6 +46,11 @@ lock:
 
 lint: $(VENV)/.full-stamp
 	$(VENV)/bin/ruff check src tests benchmarks scripts
+
+# every mutation of benchmarks/check_mutants_appearance.py, each on a private copy of src/: fails when a mutant
+# survives, a mutation no longer applies (its source text changed) or its tests select nothing (docs/mutants.md)
+mutants: $(VENV)/.full-stamp
+	$(PY) benchmarks/check_mutants_appearance.py
 
 clean:
 	rm -rf $(VENV) .venv-lock results build *.egg-info
