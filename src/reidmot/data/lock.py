@@ -143,16 +143,16 @@ def results_folder_lock(out, command: str | None = None):
                 _release(path, fd)
 
 
-#: the command-line options that name a folder (or file) a command writes
-OUTPUT_OPTIONS = ("out", "results")
+#: the command-line options that name a folder (or file) a command writes: ``--out``; ``--results`` of ``reidmot
+#: eval`` (metrics go into it); ``--output`` and ``--onnx`` of the ``reid`` commands (a JSON, an exported model)
+OUTPUT_OPTIONS = ("out", "results", "output", "onnx")
 
 
 @contextlib.contextmanager
 def command_output_lock(args, command: str | None = None):
-    """Lock every output a parsed command line names (``--out``, and ``--results`` of ``reidmot eval``, which
-    writes metrics into it) for the whole command: the command line's one place for
-    :func:`results_folder_lock`, so every command that writes a folder (run, track, eval, demo, tune, study,
-    detect, reid train/bench, bag, sim) has one writer at a time, refused before any model is loaded."""
+    """Lock every output a parsed command line names (:data:`OUTPUT_OPTIONS`) for the whole command: the command
+    line's one place for :func:`results_folder_lock`, so every command that writes a folder or file (run, track,
+    eval, demo, tune, study, detect, reid, bag, sim) has one writer at a time, refused before any model is loaded."""
     paths = []
     for name in OUTPUT_OPTIONS:
         value = getattr(args, name, None)
