@@ -154,3 +154,32 @@ def test_a_run_stopped_between_the_two_renames_of_its_swap_loses_nothing(synth, 
     assert main(["eval", "--results", str(out), "--kitti-root", str(root)]) == 0
     assert "restored the previous results" in capsys.readouterr().err
     assert (out / "metrics.json").read_bytes() == metrics and not (tmp_path / ".res.old").exists()
+
+
+def test_every_command_that_writes_an_out_folder_is_refused_while_it_is_in_use(tmp_path, capsys):
+    """The lock is taken in one place for every command (cli.main): demo, study, detect, sim and reid write
+    their --out through it as run does (each refused before it does any work)."""
+    import argparse
+
+    from reidmot.data.lock import command_output_lock
+
+    out = tmp_path / "busy"
+    holder = _holder(out)
+    try:
+        for argv in (["demo", "--out", str(out), "--frames", "5", "--no-video"],
+                     ["study", "simulated", "--quick", "--out", str(out)],
+                     ["sim", "--frames", "2", "--out", str(out)],
+                     ["reid", "calibrate", "--model", "color_histogram", "--data", str(tmp_path), "--format", "folder",
+                      "--output", str(out)]):
+            capsys.readouterr()
+            assert main(argv) == 2, argv
+            err = capsys.readouterr().err
+            assert f"is in use by pid {holder.pid}" in err and len(err.strip().splitlines()) == 1, err
+        assert sorted(p.name for p in tmp_path.iterdir()) == [".busy.lock"]  # nothing was written
+    finally:
+        holder.stdin.close()
+        holder.wait(timeout=30)
+    a, b = tmp_path / "a", tmp_path / "b.json"
+    with command_output_lock(argparse.Namespace(out=str(a), results=None, output=b, onnx="")) as paths:
+        assert paths == [a, b] and lock_path(a).is_file() and lock_path(b).is_file()
+    assert not lock_path(a).exists() and not lock_path(b).exists()
