@@ -443,14 +443,18 @@ def run_sigint_loop(args, work: Path, domain: int) -> dict:
             rc, took = node.stop(sig)
             text = node.text()
             want = 130 if sig == signal.SIGINT else 143
-            runs.append({"signal": int(sig), "moment": moment, "rc": rc, "ok": rc == want, "seconds": round(took, 2),
+            # killed by the signal itself (before Python installed any handler): a shell reports that as 128 + n too
+            runs.append({"signal": int(sig), "moment": moment, "rc": rc, "ok": rc in (want, -int(sig)),
+                         "killed_by_signal": rc == -int(sig), "seconds": round(took, 2),
                          "traceback": "Traceback" in text, "was_tracking": "'shutdown': 1" in text})
             print(f"signal run {i}: {runs[-1]}", flush=True)
     finally:
         pub_node.destroy_node()
         rclpy.shutdown()
     secs = [r["seconds"] for r in runs]
-    return {"runs": len(runs), "exit_code_right": sum(r["ok"] for r in runs), "tracebacks": sum(r["traceback"] for r in runs),
+    return {"runs": len(runs), "exit_code_right": sum(r["ok"] for r in runs),
+            "killed_by_signal_before_handlers": sum(r["killed_by_signal"] for r in runs),
+            "tracebacks": sum(r["traceback"] for r in runs),
             "max_s": max(secs), "p95_s": round(float(np.percentile(secs, 95)), 2),
             "within_2s": sum(s <= 2.0 for s in secs),
             "mid_inference": sum(r["moment"] == "inference" and r["was_tracking"] for r in runs),

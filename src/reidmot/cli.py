@@ -84,10 +84,14 @@ def _one_line(err: BaseException) -> str:
 
 
 def main(argv=None) -> int:
-    from reidmot.log import setup_cli_logging
+    try:  # logging and the parser import every command module (rclpy among them): a Ctrl-C there is one line too
+        from reidmot.log import setup_cli_logging
 
-    setup_cli_logging()
-    parser = build_parser()
+        setup_cli_logging()
+        parser = build_parser()
+    except KeyboardInterrupt:
+        print("reidmot: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     try:
         from reidmot.data.lock import command_output_lock
