@@ -216,6 +216,8 @@ def associate(
         matches = _geometric_stage(config, aff)  # every kept pair passed the geometry threshold
         matches.appearance_only = np.zeros(len(matches.pairs), dtype=bool)
         return matches, aff
+    if config.appearance_when_ambiguous and config.association in ("giou", "two_step"):  # issue 19
+        return _ambiguity_stage(config, aff, similarity, det_boxes, trk_boxes, recoverable), aff
     if callable(similarity):
         if config.association == "two_step":
             matches = _geometric_stage(config, aff)
@@ -267,6 +269,28 @@ def associate(
     if config.wsum_emb_gate is not None:
         feasible &= ~has_sim | (sim >= config.wsum_emb_gate)
     return _flag_appearance_only(solve_gated(cost, feasible, config.matcher), aff, thr), aff
+
+
+def _ambiguity_stage(config, aff, similarity, det_boxes, trk_boxes, recoverable) -> Matches:
+    """``appearance_when_ambiguous``: the geometric stage with appearance consulted only where a detection or a
+    track has two or more feasible partners (:func:`reidmot.tracking.gallery.ambiguity_assignment`), then, for
+    ``two_step``, the appearance round on the leftovers."""
+    from reidmot.tracking.gallery import ambiguity_assignment
+
+    n_det, n_trk = aff.shape
+    sim = similarity(np.arange(n_det), np.arange(n_trk)) if callable(similarity) else similarity
+    sim = None if sim is None else np.asarray(sim, dtype=np.float64)
+    pairs, _ = ambiguity_assignment(aff, aff >= config.geometry_threshold, sim)
+    free_d = np.ones(n_det, dtype=bool)
+    free_t = np.ones(n_trk, dtype=bool)
+    free_d[pairs[:, 0]] = False
+    free_t[pairs[:, 1]] = False
+    matches = Matches(pairs, np.flatnonzero(free_d), np.flatnonzero(free_t), np.zeros(len(pairs), dtype=np.int64))
+    if config.association == "two_step" and sim is not None and np.isfinite(sim).any():
+        has = np.isfinite(sim)
+        matches = _appearance_recovery(config, matches, det_boxes, trk_boxes, np.where(has, sim, 0.0), has,
+                                       recoverable)
+    return _flag_appearance_only(matches, aff, config.geometry_threshold)
 
 
 def _appearance_recovery(config, matches, det_boxes, trk_boxes, sim, has_sim, recoverable=None) -> Matches:

@@ -41,7 +41,10 @@ EMBED_POLICIES = ("all", "on_demand")
 #: fields added after results and study keys were first written: omitted from to_dict() while they hold their
 #: defaults, so a configuration that does not use them keeps its config.yaml, its resume digest and its study key
 LATE_FIELDS_DEFAULTS = {"embed_policy": "all", "embed_refresh_every": 5, "embed_refresh_near": 1.0,
-                        "embed_max_crops": None}
+                        "embed_max_crops": None,
+                        # issue 19 (reidmot.tracking.gallery)
+                        "lost_gallery_frames": 0, "lost_gallery_threshold": 0.9, "lost_gallery_max_speed": 2.5,
+                        "lost_gallery_slack": 1.0, "appearance_when_ambiguous": False}
 
 
 @dataclass(frozen=True)
@@ -126,6 +129,14 @@ class TrackerConfig:
         embed_refresh_near: ``on_demand``: refresh a geometrically matched track when another detection or another
             track's prediction lies within this bird's-eye distance (metres, x–z) of its detection; ``None``: never
             for that reason.
+    Where appearance can win (issue 19, :mod:`reidmot.tracking.gallery`)
+        lost_gallery_frames: a deleted confirmed track keeps its appearance this many frames after it was last
+            matched (0: off); a new detection re-takes its identity when the cosine similarity is ≥
+            ``lost_gallery_threshold`` and it lies within ``lost_gallery_max_speed`` (m/s) × elapsed seconds
+            (0.1 s per frame) + ``lost_gallery_slack`` (metres, bird's-eye) of where the track was lost.
+        appearance_when_ambiguous: the geometric stage consults appearance only for the feasible pairs
+            (affinity ≥ ``geometry_threshold``) of a detection or a track with two or more feasible partners;
+            every other pair is decided by geometry alone (``giou`` with this on uses appearance).
         embed_max_crops: the most detections embedded in one frame (``None``: no budget). Over budget, requests
             are served in this order: the appearance round's detections, births, tracks without a template, tracks
             back from coasting, tracks near another, other consumers, periodic refreshes (ties: higher detection
@@ -167,6 +178,12 @@ class TrackerConfig:
     embed_refresh_every: int = 5
     embed_refresh_near: float | None = 1.0
     embed_max_crops: int | None = None
+    # --- issue 19: where appearance can win (see above; LATE_FIELDS_DEFAULTS)
+    lost_gallery_frames: int = 0
+    lost_gallery_threshold: float = 0.9
+    lost_gallery_max_speed: float = 2.5
+    lost_gallery_slack: float = 1.0
+    appearance_when_ambiguous: bool = False
     name: str = field(default="custom", compare=False)
     # --- per-class settings (issue 15, perclass) ---
     # appearance: whether this class's detections feed their ReID embeddings into association; None = on
@@ -197,6 +214,11 @@ class TrackerConfig:
             raise ValueError(f"TrackerConfig.embed_refresh_every must be >= 1 (frames), got {self.embed_refresh_every}")
         if self.embed_refresh_near is not None and not self.embed_refresh_near > 0:
             raise ValueError(f"TrackerConfig.embed_refresh_near must be > 0 (metres) or null, got {self.embed_refresh_near}")
+        if self.lost_gallery_frames < 0 or not -1.0 <= self.lost_gallery_threshold <= 1.0 \
+                or not self.lost_gallery_max_speed > 0 or self.lost_gallery_slack < 0:
+            raise ValueError("TrackerConfig.lost_gallery_*: frames ≥ 0, threshold in [-1, 1], max_speed > 0 (m/s), "
+                             f"slack ≥ 0 (m), got {self.lost_gallery_frames}, {self.lost_gallery_threshold}, "
+                             f"{self.lost_gallery_max_speed}, {self.lost_gallery_slack}")
         if self.embed_max_crops is not None and self.embed_max_crops < 0:
             raise ValueError(f"TrackerConfig.embed_max_crops must be >= 0 or null, got {self.embed_max_crops}")
         if self.min_hits < 0:
@@ -220,7 +242,8 @@ class TrackerConfig:
 
     @property
     def uses_appearance(self) -> bool:
-        return self.association != "giou" and self.appearance is not False
+        wants = self.association != "giou" or self.lost_gallery_frames > 0 or self.appearance_when_ambiguous
+        return wants and self.appearance is not False
 
     def replace(self, **changes) -> TrackerConfig:
         """A copy with some fields changed (validated). Unknown names raise ``ValueError``."""

@@ -45,6 +45,7 @@ from reidmot.tracking.embeddings import (
     PRIORITY_RETURNING,
     FrameEmbeddings,
 )
+from reidmot.tracking.gallery import LostTrackGallery, track_descriptor
 from reidmot.tracking.kalman import CompactKalman, KalmanModel, compact_to_full, wrap_pi_once
 from reidmot.tracking.memory import build_memory
 
@@ -139,6 +140,12 @@ class Tracker:
         self._world_from_cam: np.ndarray | None = None
         self._uses_poses: bool | None = None  # with ego_motion: decided by the first frame, then fixed
         self.memory = build_memory(config.memory, config.window_size, config.ema_alpha, config.ema_convention)
+        #: dead tracks' appearance, re-takeable by a new detection (issue 19; None: off)
+        self.lost_gallery = (LostTrackGallery(config.lost_gallery_frames, config.lost_gallery_threshold,
+                                              config.lost_gallery_max_speed, 0.1, config.lost_gallery_slack)
+                             if config.lost_gallery_frames > 0 and config.uses_appearance else None)
+        #: identities re-taken from the lost-track gallery so far
+        self.retaken = 0
         self.last_matches: Matches | None = None
         #: cumulative wall time of each stage over all update() calls, seconds
         self.stage_seconds = {"predict": 0.0, "associate": 0.0, "update": 0.0, "birth_output": 0.0}
@@ -416,7 +423,10 @@ class Tracker:
         if cfg.birth_min_score is not None and len(new):
             new = new[detections.scores[new] >= cfg.birth_min_score]
         if len(new):
+            born_at = self._n
             self._birth(det_table, detections, new, emb_rows)
+            if self.lost_gallery is not None and emb_rows is not None:
+                self._retake_lost(new, det_boxes, emb_rows, born_at)
 
         # 5. output, then delete
         if self._n:
@@ -424,6 +434,8 @@ class Tracker:
         out = self._output()
         n = self._n
         if n and self._table[:n, _TSU].max() >= cfg.max_age:
+            if self.lost_gallery is not None:
+                self._to_gallery(self._table[:n, _TSU] >= cfg.max_age)
             self._keep(self._table[:n, _TSU] < cfg.max_age)
         t4 = clock()
         st = self.stage_seconds
@@ -432,6 +444,28 @@ class Tracker:
         st["update"] += t3 - t2
         st["birth_output"] += t4 - t3
         return out
+
+    # ------------------------------------------------------------------ lost-track gallery (issue 19)
+    def _to_gallery(self, dying: np.ndarray) -> None:
+        """Confirmed tracks about to be deleted leave their appearance and last position in the gallery."""
+        t = self._table[: self._n]
+        for i in np.flatnonzero(dying & (t[:, _CONFIRMED] > 0)):
+            desc = track_descriptor(self.memory, int(i))
+            if desc is not None and np.isfinite(desc).all() and np.linalg.norm(desc) > 0:
+                self.lost_gallery.add(int(t[i, _ID]), desc, t[i, [0, 2]], self.frame_count - int(t[i, _TSU]))
+
+    def _retake_lost(self, new: np.ndarray, det_boxes: np.ndarray, emb_rows: np.ndarray, born_at: int) -> None:
+        """Tracks just born from detections ``new`` (rows ``born_at…``) whose detection re-takes a lost identity
+        take that track's ID and are confirmed at once (the person was confirmed before)."""
+        emb = emb_rows[new]
+        ok = np.flatnonzero(np.all(np.isfinite(emb), axis=1))
+        if len(ok) == 0:
+            return
+        for m in self.lost_gallery.match(emb[ok], det_boxes[new[ok]][:, [0, 2]], self.frame_count):
+            row = born_at + int(ok[m.det])
+            self._table[row, _ID] = m.track_id
+            self._table[row, _CONFIRMED] = 1.0
+            self.retaken += 1
 
     # ------------------------------------------------------------------ embeddings on demand
     def _request_births(self, fe: FrameEmbeddings, dets_idx: np.ndarray, scores: np.ndarray) -> None:
