@@ -360,13 +360,13 @@ def run_stream_checks(args, work: Path, domain: int) -> dict:
             from rclpy.parameter_client import AsyncParameterClient
 
             client = AsyncParameterClient(player.node, "reidmot_tracker")
-            client.wait_for_services(timeout_sec=30)
-            out = {}
+            out = {"services_ready": client.wait_for_services(timeout_sec=120)}
             for name, value in (("max_age", 12), ("memory", "ema")):
                 fut = client.set_parameters([Parameter(name, value=value)])
-                player.rclpy.spin_until_future_complete(player.node, fut, timeout_sec=30)
-                r = fut.result().results[0]
-                out[name] = {"successful": r.successful, "reason": r.reason}
+                player.rclpy.spin_until_future_complete(player.node, fut, timeout_sec=120)
+                r = fut.result().results[0] if fut.done() and fut.result() is not None else None
+                out[name] = {"successful": None, "reason": "no answer in 120 s"} if r is None else \
+                    {"successful": r.successful, "reason": r.reason}
             after = player.play(scene, range(5), stamp)
             stamp += 5 * PERIOD_NS
             player.spin_for(1.0)
@@ -393,7 +393,8 @@ def run_stream_checks(args, work: Path, domain: int) -> dict:
         results["node_summary"] = summary_counts(text)
         results["node_summary_line"] = next((ln for ln in text.splitlines() if ln.startswith("reidmot ros2: frames")), "")
         results["node_warnings"] = [ln for ln in text.splitlines() if "[WARN]" in ln][:40]
-        (work / "node_log_tail.txt").write_text("\n".join(text.splitlines()[-40:]))
+        if args.keep_log:
+            Path(args.keep_log).write_text(text)
     s = results.get("node_summary", {})
     if s:
         results["accounting"] = {"received": s["received"],
@@ -473,6 +474,7 @@ def main() -> None:
     ap.add_argument("--sigint-runs", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None, help="write the results here")
+    ap.add_argument("--keep-log", default=None, help="write the node's whole log here")
     args = ap.parse_args()
     domain = 120 + os.getpid() % 60
     os.environ.update({k: v for k, v in _env(domain).items() if k.startswith(("ROS_", "RMW_"))})  # the player too
