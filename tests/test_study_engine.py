@@ -91,15 +91,13 @@ def test_quick_study_tables(quick_study):
     diffs = data["differences"]
     assert len(diffs) == 3 * 3 * len(DIFF_METRICS)
     for d in diffs:
-        assert d["lo"] <= d["diff"] <= d["hi"]
-        assert d["verdict"] == verdict(d["metric"], d)
-        assert d["t_verdict"] == verdict(d["metric"], {"lo": d["t_lo"], "hi": d["t_hi"]})
-    flagged = sum(d["t_verdict"] != d["verdict"] for d in diffs)
+        assert d["lo"] <= d["diff"] <= d["hi"] and d["interval"] == "t" and d["block"] == "test"
+        assert d["verdict_raw"] == verdict(d["metric"], d)  # the raw verdict: the t interval
+        assert d["p_holm"] >= d["p"] and d["family_size"] == 3  # three appearance rows per family
     md = (out / "study_differences.md").read_text()
-    assert "| all | two_step / cma [hist] | 6 |" in md and "fewer is better" in md
-    assert md.count("* |") == flagged and (f"{flagged} verdict(s) differ" in md) == (flagged > 0)
+    assert "| test | paper | all | two_step / cma [hist] − giou | 6 |" in md and "fewer is better" in md
     verdicts = (out / "study_verdicts.md").read_text().splitlines()
-    assert verdicts[2] == "| Row | crossing | long_occlusion | all |" and len(verdicts) == 4 + 3
+    assert verdicts[2] == "| Family | Row | crossing | long_occlusion | all |" and len(verdicts) == 4 + 3
     # the figure: a PNG and the CSV of exactly the plotted differences
     png = out / "figures" / "paired_differences.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -157,18 +155,27 @@ def test_study_tables_pair_sequences_and_flip_idsw():
                 "HOTA": base_hota[i] + (2.0 + 0.1 * i if better else 0.0), "DetA": 50.0, "AssA": 50.0, "MOTA": 50.0,
                 "IDSW": 10.0 - (3.0 if better else 0.0) + i, "IDF1": 60.0 - (1.0 + 0.1 * i if better else 0.0),
                 "time_ms": 1.0}
-    cell_rows, diffs = study_tables(cells, rows, cfg.scenarios, cfg.seeds, resamples=2000)
+            cells[("crossing", seed, r.row_id)]["IDSW_per100"] = 10 * cells[("crossing", seed, r.row_id)]["IDSW"]
+    cell_rows, diffs, _ = study_tables(cells, rows, cfg.scenarios, cfg.seeds, resamples=2000)
     by = {(d["row"], d["metric"]): d for d in diffs}
     assert by[(emb, "HOTA")]["diff"] == pytest.approx(2.15) and by[(emb, "HOTA")]["verdict"] == HELPS
     assert by[(emb, "IDSW")]["diff"] == pytest.approx(-3.0) and by[(emb, "IDSW")]["verdict"] == HELPS
     assert by[(emb, "IDF1")]["verdict"] == HURTS
     assert by[(emb, "AssA")]["diff"] == 0.0 and by[(emb, "AssA")]["verdict"] == "no detectable effect"
     md = verdicts_markdown(diffs)
-    assert md.splitlines()[2] == ("| emb / cma [hist] | helps: HOTA, IDSW; no detectable effect: AssA; hurts: IDF1 |")
+    assert md.splitlines()[2] == ("| paper | emb / cma [hist] | helps: HOTA, IDSW, IDSW / 100 ids; no detectable effect: "
+                                  "AssA; hurts: IDF1 |")
+    # Holm within the family (the three appearance rows on HOTA): the p-value of the one real difference × 3
+    from scipy import stats
+
+    d = [cells[("crossing", s, emb)]["HOTA"] - cells[("crossing", s, geo)]["HOTA"] for s in cfg.seeds]
+    assert by[(emb, "HOTA")]["p"] == pytest.approx(stats.ttest_1samp(d, 0.0).pvalue, rel=1e-9)
+    assert by[(emb, "HOTA")]["p_holm"] == pytest.approx(min(1.0, 3 * by[(emb, "HOTA")]["p"]), rel=1e-9)
+    assert by[(rows[2].row_id, "HOTA")]["p_holm"] == 1.0  # no difference at all
     geo_row = next(c for c in cell_rows if c["row"] == geo)
     assert geo_row["HOTA"] == pytest.approx(sum(base_hota) / 4) and geo_row["n"] == 4
     assert geo_row["HOTA_lo"] < geo_row["HOTA"] < geo_row["HOTA_hi"]
-    assert not math.isnan(by[(emb, "HOTA")]["t_lo"]) and by[(emb, "HOTA")]["t_verdict"] == HELPS
+    assert not math.isnan(by[(emb, "HOTA")]["t_lo"]) and by[(emb, "HOTA")]["verdict_raw"] == HELPS
 
 
 def test_ray_backend_without_ray_is_one_line_before_any_work(tmp_path, capsys, monkeypatch):
@@ -409,9 +416,12 @@ def test_study_readme_block_written_between_markers_and_stable_on_rerun(quick_st
     diffs = list(csv.DictReader((out / "study_differences.csv").open()))
     overall = [r for r in diffs if r["scenario"] == "all" and r["metric"] == "HOTA"]
     assert len(overall) == 3
-    for r in overall:  # each overall HOTA difference, with its interval and verdict, is in the block
-        assert f"{float(r['diff']):+.2f} [{float(r['lo']):+.2f}, {float(r['hi']):+.2f}] {r['verdict']}" in text
-    assert "| Row | crossing | long_occlusion | all |" in text and "2 scenarios (crossing, long_occlusion)" in text
+    from reidmot.study.tables import _p
+
+    for r in overall:  # each overall HOTA difference, with its raw interval, Holm p and verdict, is in the block
+        assert (f"{float(r['diff']):+.2f} [{float(r['lo']):+.2f}, {float(r['hi']):+.2f}] p<sub>Holm</sub> "
+                f"{_p(float(r['p_holm']))} **{r['verdict']}**") in text
+    assert "| Family | Row | crossing | long_occlusion | all |" in text and "2 scenarios (crossing, long_occlusion)" in text
     runs = json.loads((out / "runs.json").read_text())["runs"]
     assert f"Computed in {runs[0]['wall_s'] / 60:.0f} min of wall time over 1 run(s) ({runs[0]['tasks_run']} tasks" in text
     # the figure is copied beside the README (docs/figures/study-quick/) and linked from the block

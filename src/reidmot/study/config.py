@@ -7,7 +7,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from reidmot.online.appearance import AppearanceSettings
@@ -27,6 +27,10 @@ QUICK_CONFIG: dict = {
     "windows": [10],
     "models": [{"label": "hist", "model": "color_histogram"}],
     "bootstrap": {"resamples": 10000, "seed": 0},
+    "statistics": {"interval": "t", "alpha": 0.05},
+    "replication_seeds": [],
+    "validation_seeds": [],
+    "tuning": None,
     "figures": "quick",  # QUICK_FIGURES of reidmot.study.figure_config: the paper's three figures, tiny
 }
 
@@ -43,6 +47,10 @@ FULL_CONFIG: dict = {
     "windows": [1, 10, 50],
     "models": [{"label": "hist", "model": "color_histogram"}],
     "bootstrap": {"resamples": 10000, "seed": 0},
+    "statistics": {"interval": "t", "alpha": 0.05},
+    "replication_seeds": [],
+    "validation_seeds": [],
+    "tuning": None,
     "figures": None,  # the paper's figures (reidmot.study.figure_config); docs/study_full.yaml has them
 }
 
@@ -51,6 +59,8 @@ _TRAIN_KEYS = {"scenarios", "seeds", "frames", "epochs", "recipe", "model", "dim
                "batch_size", "false_match_rate", *("plateau_patience", "milestones")}
 TRAIN_OVERRIDES = ("plateau_patience", "milestones")  # TrainConfig fields passed through (a short schedule)
 _CALIBRATE_KEYS = {"scenarios", "seeds", "frames", "false_match_rate"}
+_TUNING_KEYS = {"trials", "seed", "designs", "emb_range"}
+_STATISTICS_KEYS = {"interval", "alpha"}
 
 
 @dataclass(frozen=True)
@@ -79,6 +89,14 @@ class StudyConfig:
     models: tuple[StudyModel, ...]
     bootstrap: dict
     figures: dict | None = None  # the paper's figures (validated by reidmot.study.figure_config.load_figures_config)
+    #: interval method (reidmot.study.statistics.INTERVAL_METHODS) and the family-wise error rate of Holm's correction
+    statistics: dict = field(default_factory=lambda: {"interval": "t", "alpha": 0.05})
+    #: a second, disjoint block of test seeds: a verdict is "replicated" only when both blocks agree
+    replication_seeds: tuple[int, ...] = ()
+    #: the seeds tuning (and calibration) may look at: never a test or replication seed
+    validation_seeds: tuple[int, ...] = ()
+    #: the tuned family (reidmot.study.tuning): {trials, seed, designs, emb_range}; None: only the preset family
+    tuning: dict | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -199,26 +217,46 @@ def load_study_config(path=None, quick: bool = False, overrides: dict | None = N
             overlap = set(fig["train"]["seeds"]) & set(cfg["seeds"])
             if overlap:
                 raise bad("figures.train.seeds", f"seeds {sorted(overlap)} are test seeds: train on other seeds")
+    stats = _check_statistics(cfg["statistics"], bad)
+    replication = _seed_list(cfg["replication_seeds"], "replication_seeds", bad)
+    validation = _seed_list(cfg["validation_seeds"], "validation_seeds", bad)
+    tuning = _check_tuning(cfg["tuning"], validation, bad)
+    _check_disjoint_seeds(cfg, models, fig, replication, validation, bad)
     return StudyConfig(name=str(cfg["name"]), frames=int(cfg["frames"]), scenarios=tuple(cfg["scenarios"]),
                        seeds=tuple(int(s) for s in cfg["seeds"]), preset=str(cfg["preset"]),
                        tracker=dict(cfg["tracker"]),
                        associations=tuple(cfg["associations"]), memories=tuple(cfg["memories"]),
                        windows=tuple(int(n) for n in cfg["windows"]), models=tuple(models),
-                       bootstrap=dict(cfg["bootstrap"]), figures=fig)
+                       bootstrap=dict(cfg["bootstrap"]), figures=fig, statistics=stats,
+                       replication_seeds=replication, validation_seeds=validation, tuning=tuning)
 
 
 @dataclass(frozen=True)
 class StudyRow:
-    """A row of the study's tables: a tracker configuration and (for appearance rows) a model."""
+    """A row of the study's tables: a tracker configuration and (for appearance rows) a model.
+
+    ``family``: ``paper`` (the rows built on the config's preset, as the paper sets them) or ``tuned`` (built on
+    the geometry tuned on the validation seeds, each row's own fields tuned with the same budget); ``baseline``:
+    the row of its family every comparison is made with. ``tune``: for a tuned row, what the tuning searches
+    (``kind`` geometry or design, ``space``, the ``fixed`` fields); its ``config`` is then the starting point.
+    """
 
     row_id: str
     label: str
     config: TrackerConfig
     model: StudyModel | None
+    family: str = "paper"
+    baseline: str = "giou"
+    tune: dict | None = None
+
+
+#: the id of the tuned family's geometry row
+TUNED_GEOMETRY = "tuned__giou"
 
 
 def study_rows(cfg: StudyConfig) -> list[StudyRow]:
-    """The geometry row once, then every appearance association × memory × model."""
+    """The ``paper`` family (its geometry row once, then every appearance association × memory × model), then the
+    ``tuned`` family when the config has ``tuning``: the tuned geometry row, then every design × model."""
     base = get_preset(cfg.preset)
     if cfg.tracker:
         base = TrackerConfig.from_dict({**base.to_dict(), **cfg.tracker}, where="study config: field tracker: ")
@@ -233,5 +271,108 @@ def study_rows(cfg: StudyConfig) -> list[StudyRow]:
             # keeps 'auto' until its cell runs (cell_task resolves it from the study's calibration file)
             config = g.config if (m.train or m.calibrate) else resolve_emb_threshold(g.config, app)
             rows.append(StudyRow(f"{m.label}__{g.config.name}", f"{g.label} [{m.label}]", config, m))
+    if cfg.tuning is not None:
+        rows += _tuned_rows(cfg, grid[0].config)
     return rows
 
+
+def _tuned_rows(cfg: StudyConfig, geometry_start: TrackerConfig) -> list[StudyRow]:
+    from reidmot.study.tuning import DESIGN_FIXED, GEOMETRY_SPACE, design_space, parse_design
+
+    t = cfg.tuning
+    rows = [StudyRow(TUNED_GEOMETRY, "geometry (tuned)", geometry_start.replace(name="tuned_giou"), None, "tuned",
+                     TUNED_GEOMETRY, {"kind": "geometry", "space": GEOMETRY_SPACE, "fixed": {"association": "giou"}})]
+    start_threshold = round(sum(t["emb_range"]) / 2, 3)  # the middle of the declared range: no calibration needed
+    for m in cfg.models:
+        for design in t["designs"]:
+            assoc, memory = parse_design(design)
+            name = f"tuned_{assoc}_{memory}"
+            fixed = {**DESIGN_FIXED[assoc], "memory": memory}
+            if "lost_gallery_frames" in fixed:
+                fixed["lost_gallery_threshold"] = start_threshold
+            start = geometry_start.replace(**fixed, emb_threshold=start_threshold, name=name)
+            rows.append(StudyRow(f"tuned__{m.label}__{assoc}_{memory}", f"{assoc} / {memory} [{m.label}] (tuned)",
+                                 start, m, "tuned", TUNED_GEOMETRY,
+                                 {"kind": "design", "design": design, "fixed": fixed,
+                                  "space": design_space(design, t["emb_range"])}))
+    return rows
+
+
+def _seed_list(value, name: str, bad) -> tuple[int, ...]:
+    if not isinstance(value, list | tuple) or len(set(value)) != len(value) or not all(
+            isinstance(s, int) and not isinstance(s, bool) for s in value):
+        raise bad(name, "must be a list of distinct integers")
+    return tuple(int(s) for s in value)
+
+
+def _check_statistics(doc, bad) -> dict:
+    from reidmot.study.statistics import INTERVAL_METHODS
+
+    if not isinstance(doc, dict) or sorted(set(doc) - _STATISTICS_KEYS):
+        raise bad("statistics", f"must be a mapping with {', '.join(sorted(_STATISTICS_KEYS))}")
+    out = {"interval": doc.get("interval", "t"), "alpha": doc.get("alpha", 0.05)}
+    if out["interval"] not in INTERVAL_METHODS:
+        raise bad("statistics.interval", f"one of {', '.join(INTERVAL_METHODS)}, got {out['interval']!r}")
+    if isinstance(out["alpha"], bool) or not isinstance(out["alpha"], int | float) or not 0 < out["alpha"] < 1:
+        raise bad("statistics.alpha", f"must be a number in (0, 1), got {out['alpha']!r}")
+    return out
+
+
+def _check_tuning(doc, validation: tuple[int, ...], bad) -> dict | None:
+    """The tuned family's budget (reidmot.study.tuning): trials per row, seed, designs, similarity range."""
+    from reidmot.study.tuning import DEFAULT_EMB_RANGE, parse_design
+
+    if doc is None:
+        return None
+    if not isinstance(doc, dict) or sorted(set(doc) - _TUNING_KEYS):
+        raise bad("tuning", f"must be a mapping with {', '.join(sorted(_TUNING_KEYS))} (or null: no tuned family)")
+    if not validation:
+        raise bad("tuning", "needs validation_seeds: rows are tuned on validation seeds only")
+    trials, seed = doc.get("trials", 24), doc.get("seed", 0)
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise bad("tuning.trials", f"must be an integer ≥ 1, got {trials!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise bad("tuning.seed", f"must be an integer, got {seed!r}")
+    designs = doc.get("designs", ["two_step/cma"])
+    if not isinstance(designs, list) or len(set(designs)) != len(designs):
+        raise bad("tuning.designs", "must be a list of distinct ASSOCIATION/MEMORY designs")
+    for d in designs:
+        try:
+            parse_design(d)
+        except ValueError as err:
+            raise bad("tuning.designs", str(err)) from None
+    rng = doc.get("emb_range", list(DEFAULT_EMB_RANGE))
+    if (not isinstance(rng, list | tuple) or len(rng) != 2 or not all(isinstance(v, int | float) for v in rng)
+            or not -1 <= rng[0] < rng[1] <= 1):
+        raise bad("tuning.emb_range", f"must be [low, high] cosine similarities, -1 ≤ low < high ≤ 1, got {rng!r}")
+    return {"trials": trials, "seed": seed, "designs": list(designs), "emb_range": [float(v) for v in rng]}
+
+
+def _check_disjoint_seeds(cfg: dict, models, fig, replication, validation, bad) -> None:
+    """Tuning/validation, training, test and replication seeds never overlap (calibration counts as tuning: it may
+    use validation seeds, never test or replication seeds)."""
+    test = set(cfg["seeds"])
+    blocks = {"seeds": test, "replication_seeds": set(replication), "validation_seeds": set(validation)}
+    names = list(blocks)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            shared = sorted(blocks[a] & blocks[b])
+            if shared:
+                raise bad(b, f"seeds {shared} are also in {a}: test (seeds), replication and validation seeds must "
+                             "be disjoint")
+    held_out = {"test": test, "replication": set(replication)}
+    training = {f"models[{i}].train.seeds": set(m.train.get("seeds", ())) for i, m in enumerate(models) if m.train}
+    if fig is not None:
+        training["figures.train.seeds"] = set(fig["train"]["seeds"])
+    for name, seeds in training.items():
+        for other, block in {**held_out, "validation": set(validation)}.items():
+            shared = sorted(seeds & block)
+            if shared:
+                raise bad(name, f"seeds {shared} are {other} seeds: train on other seeds")
+    for i, m in enumerate(models):
+        if m.calibrate:
+            for other, block in held_out.items():
+                shared = sorted(set(m.calibrate["seeds"]) & block)
+                if shared:
+                    raise bad(f"models[{i}].calibrate.seeds", f"seeds {shared} are {other} seeds: calibrate on "
+                                                              "other seeds")

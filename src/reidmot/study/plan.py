@@ -24,6 +24,7 @@ from reidmot.study.tasks import (
     simulate_task,
     train_point_task,
     train_task,
+    tune_task,
 )
 
 
@@ -41,6 +42,10 @@ def _file_digest(path) -> str:
 
 #: bump when what a training/calibration task produces changes (its done.json is then redone)
 PREP_VERSION = 2
+#: bump when what a cell records changes (2: IDSW per 100 ground-truth identities, tuned rows)
+CELL_VERSION = 2
+#: bump when what a tune task does changes
+TUNE_VERSION = 1
 
 
 def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, backend: str = "local",
@@ -133,8 +138,10 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
                           {"result": str(result), "key": key, "crops": str(crops_dir), "model": m.model,
                            "weights": m.weights, "dim": m.dim, "weights_from": weights_from, "trained": trained},
                           ("crops/test", *((prep_name,) if prep_name else ()))))
+    tune_names = _tune_tasks(cfg, rows, out, sim, model_keys, embed_cache, allow_untrained, tasks)
+    finished += sum(1 for v in tune_names.values() if v[0] is None)
     for sc in cfg.scenarios:
-        for seed in cfg.seeds:
+        for seed in (*cfg.seeds, *cfg.replication_seeds):
             sim_name, root = sim(sc, seed, cfg.frames)
             want = {"scenario": sc, "seed": seed, "frames": cfg.frames}
             first_of_model: dict[str, str] = {}
@@ -153,8 +160,14 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
                     if row.model.label in first_of_model:
                         deps.append(first_of_model[row.model.label])
                 tracker = row.config.to_dict()
+                tuned_from = None
+                if row.tune is not None:  # a tuned row: its configuration is read from its tuning result
+                    tune_name, tuned_from, tune_key = tune_names[row.row_id]
+                    tracker = {"tuned": tune_key}
+                    if tune_name:
+                        deps.append(tune_name)
                 key = digest({"tracker": tracker, "sim": want, "model": asdict(row.model) if row.model else None,
-                               "weights": model_key})
+                              "weights": model_key, "version": CELL_VERSION})
                 name = f"cell/{sc}/{seed}/{row.row_id}"
                 result = out / "cells" / sc / f"seed{seed}" / f"{row.row_id}.json"
                 cell_paths[(sc, seed, row.row_id)] = result
@@ -165,11 +178,53 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
                 if row.model is not None:
                     first_of_model.setdefault(row.model.label, name)
                 spec = {"sim_root": str(root), "tracker": tracker, "appearance": app, "weights_from": weights_from,
-                        "trained": trained,
+                        "trained": trained, "tuned_from": tuned_from,
                         "run_dir": str(out / "runs" / sc / f"seed{seed}" / row.row_id), "result": str(result),
                         "key": key, "scenario": sc, "seed": seed, "row": row.row_id, "backend": backend}
                 tasks.append(Task(name, cell_task, spec, tuple(deps)))
     return tasks, finished, cell_paths
+
+
+def _tune_tasks(cfg: StudyConfig, rows, out: Path, sim, model_keys: dict, embed_cache: str, allow_untrained: bool,
+                tasks: list) -> dict[str, tuple[str | None, str, str]]:
+    """Append the tuned family's tune tasks to ``tasks``; returns ``{row_id: (task name or None when finished,
+    done.json, key)}``. The geometry row is tuned first; every appearance row starts from its result."""
+    from reidmot.study.tuning import sample_trials
+
+    tuned = [r for r in rows if r.tune is not None]
+    if not tuned:
+        return {}
+    sims = [sim(sc, seed, cfg.frames, priority=1) for sc in cfg.scenarios for seed in cfg.validation_seeds]
+    result: dict[str, tuple[str | None, str, str]] = {}
+    geometry = next(r for r in tuned if r.tune["kind"] == "geometry")
+    for row in [geometry, *[r for r in tuned if r is not geometry]]:
+        trials = sample_trials(row.tune["space"], cfg.tuning["trials"], cfg.tuning["seed"], row.row_id)
+        deps = [n for n, _ in sims]
+        spec = {"row": row.row_id, "tracker": row.config.to_dict(), "fixed": row.tune["fixed"], "trials": trials,
+                "sim_roots": [str(r) for _, r in sims], "out": str(out / "tuning" / row.row_id)}
+        key_obj = {"row": row.row_id, "tracker": spec["tracker"], "fixed": spec["fixed"], "trials": trials,
+                   "sims": [n for n, _ in sims], "version": TUNE_VERSION}
+        if row is not geometry:
+            g_name, g_done, g_key = result[geometry.row_id]
+            if g_name:
+                deps.append(g_name)
+            prep_name, weights_from, model_key, trained = model_keys[row.model.label]
+            if prep_name:
+                deps.append(prep_name)
+            spec.update(geometry_from=g_done, weights_from=weights_from, trained=trained,
+                        appearance={"model": row.model.model, "weights": row.model.weights,
+                                    "embedding_dim": row.model.dim, "cache_dir": embed_cache,
+                                    "allow_untrained": allow_untrained})
+            key_obj.update(geometry=g_key, model=asdict(row.model), weights=model_key)
+        spec["key"] = digest(key_obj)
+        done = out / "tuning" / row.row_id / "done.json"
+        name = f"tune/{row.row_id}"
+        if (read_json(done) or {}).get("key") == spec["key"]:
+            result[row.row_id] = (None, str(done), spec["key"])
+        else:
+            tasks.append(Task(name, tune_task, spec, tuple(deps), priority=1))
+            result[row.row_id] = (name, str(done), spec["key"])
+    return result
 
 
 def build_figure_tasks(fig_cfg: dict, out: Path, sim_cache: Path,

@@ -93,6 +93,8 @@ def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, a
     rows = study_rows(cfg)
     log(f"study {cfg.name}: {len(cfg.scenarios)} scenario(s) × {len(cfg.seeds)} seed(s) × {len(rows)} row(s) = "
         f"{len(cell_paths)} cells; {len(tasks)} task(s) to run, {finished} already finished; backend {backend}")
+    if cfg.tuning is not None:
+        log(tuning_budget(cfg, rows))
     t0 = time.time()
     run_tasks(tasks, backend=backend, workers=workers, address=address, already_done=finished, progress=progress)
     runs = (read_json(out / "runs.json") or {}).get("runs", [])
@@ -123,3 +125,22 @@ def run_study(cfg: StudyConfig, out, backend: str = "local", workers: int = 1, a
         log(f"updated the study {cfg.name} block of {readme}")
     return data
 
+
+
+def tuning_budget(cfg: StudyConfig, rows) -> str:
+    """The tuned family's search budget, printed before any work: trials, validation sequences, each row's space."""
+    from reidmot.study.tuning import describe_space, sample_trials
+
+    t = cfg.tuning
+    lines = [f"tuning budget: random search, {t['trials']} trials per row (the first its starting point; seed "
+             f"{t['seed']}), each on the {len(cfg.validation_seeds) * len(cfg.scenarios)} validation sequences "
+             f"(seeds {list(cfg.validation_seeds)} of {', '.join(cfg.scenarios)}), objective mean HOTA"]
+    for row in rows:
+        if row.tune is None:
+            continue
+        n = len(sample_trials(row.tune["space"], t["trials"], t["seed"], row.row_id))
+        fixed = ", ".join(f"{k}={v}" for k, v in row.tune["fixed"].items())
+        start = "preset " + cfg.preset if row.tune["kind"] == "geometry" else "the tuned geometry"
+        lines.append(f"  {row.label}: {n} trial(s) from {start} ({fixed}); searches:\n"
+                     + describe_space(row.tune["space"]).replace("\n", "\n  ").replace("  ", "    ", 1))
+    return "\n".join(lines)

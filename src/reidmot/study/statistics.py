@@ -23,12 +23,18 @@ import math
 
 import numpy as np
 
-#: the per-sequence metrics a study cell records
+#: the per-sequence metrics a study cell takes from TrackEval
 CELL_METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
-#: the metrics whose paired difference to the geometry row is reported (issue 11)
-DIFF_METRICS = ("HOTA", "AssA", "IDSW", "IDF1")
+#: identity switches per 100 ground-truth identities of the sequence: a rate, so that scenarios with many
+#: people (crowd) do not dominate a pooled mean of counts (issue 19)
+IDSW_RATE = "IDSW_per100"
+#: every per-sequence metric of a cell: TrackEval's and the rate
+SEQUENCE_METRICS = (*CELL_METRICS, IDSW_RATE)
+#: the metrics whose paired difference to the geometry row is reported
+DIFF_METRICS = ("HOTA", "AssA", "IDSW", IDSW_RATE, "IDF1")
 #: whether a larger value of the metric is better (IDSW: fewer identity switches are better)
-HIGHER_IS_BETTER = {"HOTA": True, "DetA": True, "AssA": True, "MOTA": True, "IDF1": True, "IDSW": False}
+HIGHER_IS_BETTER = {"HOTA": True, "DetA": True, "AssA": True, "MOTA": True, "IDF1": True, "IDSW": False,
+                    IDSW_RATE: False}
 
 HELPS, HURTS, NO_EFFECT, TOO_FEW = "helps", "hurts", "no detectable effect", "too few sequences"
 
@@ -114,3 +120,124 @@ def verdict(metric: str, diff: dict) -> str:
     if hi < 0:
         return HURTS if HIGHER_IS_BETTER[metric] else HELPS
     return NO_EFFECT
+
+
+# ------------------------------------------------------------------ interval methods, p-values, Holm (issue 19)
+
+#: the interval methods :func:`mean_interval` knows: Student-t, bias-corrected and accelerated bootstrap, percentile
+INTERVAL_METHODS = ("t", "bca", "percentile")
+#: the study's interval for a mean over sequences: chosen by the coverage simulation of
+#: ``benchmarks/study_interval_coverage.py`` at the study's n (docs/study.md, "Statistics"): at n = 6–12 the
+#: Student-t interval keeps its 95 % best on normal, skewed and heavy-tailed differences; the percentile
+#: bootstrap and BCa under-cover (BCa the most on skewed data at n = 6)
+DEFAULT_INTERVAL = "t"
+
+
+def t_interval(values, confidence: float = 0.95) -> dict:
+    """Mean of ``values`` with its Student-t interval ``mean ± t_{n−1} s/√n``: ``{"n", "mean", "lo", "hi"}``."""
+    x = _finite(values, "t_interval")
+    n = len(x)
+    mean = float(x.mean()) if n else math.nan
+    if n < 2:
+        return {"n": n, "mean": mean, "lo": math.nan, "hi": math.nan}
+    from scipy import stats
+
+    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1) * x.std(ddof=1) / math.sqrt(n))
+    return {"n": n, "mean": mean, "lo": mean - half, "hi": mean + half}
+
+
+def bca_interval(values, confidence: float = 0.95, resamples: int = DEFAULT_RESAMPLES, seed: int = 0) -> dict:
+    """Mean of ``values`` with its bias-corrected and accelerated bootstrap interval (Efron 1987).
+
+    ``z0 = Φ⁻¹(share of bootstrap means below the mean)``, acceleration ``a`` from the jackknife means; the
+    interval is the bootstrap means' quantiles at ``Φ(z0 + (z0 + z)/(1 − a (z0 + z)))`` for ``z = ±z_{α/2}``.
+    Values all equal: the interval is that value (no spread to resample).
+    """
+    from scipy.special import ndtr, ndtri
+
+    x = _finite(values, "bca_interval")
+    n = len(x)
+    mean = float(x.mean()) if n else math.nan
+    if n < 2:
+        return {"n": n, "mean": mean, "lo": math.nan, "hi": math.nan}
+    if np.ptp(x) == 0.0:
+        return {"n": n, "mean": mean, "lo": mean, "hi": mean}
+    means = x[_resample_indices(n, resamples, seed)].mean(axis=1)
+    # scipy.stats.bootstrap counts ties as half below: the same convention
+    z0 = float(ndtri((np.sum(means < mean) + 0.5 * np.sum(means == mean)) / resamples))
+    jack = (x.sum() - x) / (n - 1)
+    d = jack.mean() - jack
+    denom = 6.0 * float(np.sum(d ** 2)) ** 1.5
+    a = float(np.sum(d ** 3)) / denom if denom > 0 else 0.0
+    z = ndtri(np.array([(1 - confidence) / 2, (1 + confidence) / 2]))
+    q = ndtr(z0 + (z0 + z) / (1 - a * (z0 + z)))
+    lo, hi = np.quantile(means, q)
+    return {"n": n, "mean": mean, "lo": float(lo), "hi": float(hi)}
+
+
+def mean_interval(values, method: str = DEFAULT_INTERVAL, confidence: float = 0.95,
+                  resamples: int = DEFAULT_RESAMPLES, seed: int = 0) -> dict:
+    """The mean of ``values`` with its interval by ``method`` (one of :data:`INTERVAL_METHODS`)."""
+    if method == "t":
+        return t_interval(values, confidence)
+    if method == "bca":
+        return bca_interval(values, confidence, resamples, seed)
+    if method == "percentile":
+        return bootstrap_mean(values, confidence, resamples, seed)
+    raise ValueError(f"unknown interval method {method!r}: one of {', '.join(INTERVAL_METHODS)}")
+
+
+def t_test_p(values) -> float:
+    """Two-sided p-value of the one-sample t-test of mean 0 (the test behind :func:`t_interval`): ``nan`` for
+    fewer than two values; 1 when every value is 0, 0 when they are all the same non-zero value."""
+    x = _finite(values, "t_test_p")
+    if len(x) < 2:
+        return math.nan
+    if np.ptp(x) == 0.0:
+        return 1.0 if x[0] == 0.0 else 0.0
+    from scipy import stats
+
+    return float(stats.ttest_1samp(x, 0.0).pvalue)
+
+
+def holm(pvalues) -> list[float]:
+    """Holm's step-down adjusted p-values (family-wise error control), in the order given; ``nan`` stays ``nan``
+    and is not counted in the family. ``p_adj(i) = max_{j ≤ i} min(1, (m − j + 1) p_(j))`` over sorted p."""
+    p = np.asarray(pvalues, dtype=float).ravel()
+    out = np.full(p.shape, np.nan)
+    ok = np.flatnonzero(~np.isnan(p))
+    m = len(ok)
+    if m:
+        order = ok[np.argsort(p[ok], kind="stable")]
+        adj = np.minimum(1.0, (m - np.arange(m)) * p[order])
+        out[order] = np.maximum.accumulate(adj)
+    return [float(v) for v in out]
+
+
+def verdict_from_p(metric: str, mean: float, p: float, alpha: float = 0.05) -> str:
+    """``helps`` / ``hurts`` / ``no detectable effect`` from a (corrected) p-value and the sign of the mean
+    difference (IDSW: fewer is better, so a negative difference helps)."""
+    if metric not in HIGHER_IS_BETTER:
+        raise ValueError(f"no direction known for metric {metric!r}: one of {', '.join(HIGHER_IS_BETTER)}")
+    if p is None or math.isnan(p):
+        return TOO_FEW
+    if p >= alpha or mean == 0:
+        return NO_EFFECT
+    return HELPS if (mean > 0) == HIGHER_IS_BETTER[metric] else HURTS
+
+
+def replication(verdict_a: str, verdict_b: str) -> str:
+    """Whether two disjoint blocks of test seeds agree: ``replicated`` (the same effect in both),
+    ``replicated: no effect`` (neither detects one), else ``not replicated``."""
+    if TOO_FEW in (verdict_a, verdict_b):
+        return TOO_FEW
+    if verdict_a == verdict_b:
+        return "replicated" if verdict_a != NO_EFFECT else "replicated: no effect"
+    return "not replicated"
+
+
+def _finite(values, who: str) -> np.ndarray:
+    x = np.asarray(values, dtype=float).ravel()
+    if np.isnan(x).any():
+        raise ValueError(f"{who}: the values contain NaN (a sequence without a metric)")
+    return x

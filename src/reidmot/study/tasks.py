@@ -15,7 +15,7 @@ from reidmot.online.appearance import AppearanceSettings
 from reidmot.online.run import RunSettings, track_run
 from reidmot.study.config import TRAIN_OVERRIDES
 from reidmot.study.engine import finished_result, machine_label, read_json
-from reidmot.study.statistics import CELL_METRICS
+from reidmot.study.statistics import CELL_METRICS, IDSW_RATE
 from reidmot.tracking.config import TrackerConfig
 
 
@@ -205,9 +205,74 @@ def reid_eval_task(spec: dict) -> dict:
     return rec
 
 
-def cell_task(spec: dict) -> dict:
-    """Track one sequence with one row's configuration and score it; writes the cell's JSON atomically."""
+def ground_truth_identities(sim_root) -> int:
+    """Distinct ``Pedestrian`` track ids in a simulated sequence's labels (the denominator of IDSW per 100 ids)."""
+    labels = sorted((Path(sim_root) / "training" / "label_02").glob("*.txt"))
+    if len(labels) != 1:
+        raise RuntimeError(f"{sim_root}: expected one label file, found {len(labels)}")
+    ids = set()
+    for line in labels[0].read_text().splitlines():
+        parts = line.split()
+        if len(parts) > 2 and parts[2] == "Pedestrian" and int(parts[1]) >= 0:
+            ids.add(int(parts[1]))
+    return len(ids)
+
+
+def _appearance(spec: dict, config: TrackerConfig) -> tuple[TrackerConfig, AppearanceSettings | None]:
+    """A cell's appearance settings (the study's trained weights and calibration filled in) and its config with
+    ``emb_threshold: auto`` resolved; ``(config, None)`` for a geometry-only cell."""
+    if not spec.get("appearance"):
+        return config, None
+    from reidmot.online.appearance import resolve_emb_threshold
+
+    app = dict(spec["appearance"])
+    done = read_json(spec["weights_from"]) if spec.get("weights_from") else None
+    if app.get("weights") is None and done and spec.get("trained"):
+        app["weights"] = done["weights"]
+    if done and done.get("calibration"):
+        app["calibration"] = done["calibration"]
+    settings = AppearanceSettings(**app)
+    return resolve_emb_threshold(config, settings), settings  # 'auto' → the calibrated threshold
+
+
+def score_sequence(sim_root, config: TrackerConfig, appearance: AppearanceSettings | None, run_dir) -> dict:
+    """Track one simulated sequence with ``config`` (embeddings by ``appearance``, or none) into ``run_dir``
+    (replaced) and score it with TrackEval: :data:`~reidmot.study.statistics.SEQUENCE_METRICS` plus ``time_ms``
+    (per frame) and ``embeddings_cached`` (``None``: geometry only)."""
     import shutil
+
+    from reidmot.online.run import evaluate_run
+
+    sim_root = Path(sim_root)
+    settings = RunSettings(kitti_root=str(sim_root), detections=str(sim_root / "detections"),
+                           split=str(sim_root / "evaluate_tracking.seqmap.sim"))
+    hook = None
+    if appearance is not None:
+        from reidmot.online.appearance import appearance_hook_factory
+
+        hook = appearance_hook_factory(appearance, settings, log=lambda s: None)
+    run_dir = Path(run_dir)
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    timing = track_run(settings, config, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
+    metrics = evaluate_run(run_dir, settings.kitti_root, settings.split)["pedestrian"]
+    seqs = [s for s in metrics if s != "COMBINED"]
+    if len(seqs) != 1:
+        raise RuntimeError(f"{sim_root}: expected one sequence, found {len(seqs)}")
+    m = metrics[seqs[0]]
+    state = read_json(run_dir / "state.json") or {}
+    app_info = state.get("sequences", {}).get(seqs[0], {}).get("appearance")
+    gt_ids = ground_truth_identities(sim_root)
+    return {**{k: float(m[k]) for k in CELL_METRICS}, "gt_identities": gt_ids,
+            IDSW_RATE: 100.0 * float(m["IDSW"]) / max(gt_ids, 1), "time_ms": float(timing["total_ms_per_frame"]),
+            "embeddings_cached": None if app_info is None else bool(app_info.get("cached"))}
+
+
+def cell_task(spec: dict) -> dict:
+    """Track one sequence with one row's configuration and score it; writes the cell's JSON atomically.
+
+    ``spec["tuned_from"]``: the row's tuning result (``done.json`` of :func:`tune_task`), whose best
+    configuration replaces ``spec["tracker"]``."""
     import time
 
     from reidmot.data.atomic import atomic_write_json
@@ -216,44 +281,73 @@ def cell_task(spec: dict) -> dict:
     done = finished_result(result_path, spec["key"])
     if done:
         return done
-    sim_root = Path(spec["sim_root"])
-    settings = RunSettings(kitti_root=str(sim_root), detections=str(sim_root / "detections"),
-                           split=str(sim_root / "evaluate_tracking.seqmap.sim"))
-    config = TrackerConfig.from_dict(spec["tracker"])
-    hook = None
-    if spec.get("appearance"):
-        from reidmot.online.appearance import appearance_hook_factory, resolve_emb_threshold
-
-        app = dict(spec["appearance"])
-        done = read_json(spec["weights_from"]) if spec.get("weights_from") else None
-        if app.get("weights") is None and done and spec.get("trained"):
-            app["weights"] = done["weights"]
-        if done and done.get("calibration"):
-            app["calibration"] = done["calibration"]
-        config = resolve_emb_threshold(config, AppearanceSettings(**app))  # 'auto' → the calibrated threshold
-        hook = appearance_hook_factory(AppearanceSettings(**app), settings, log=lambda s: None)
-    run_dir = Path(spec["run_dir"])
-    if run_dir.exists():
-        shutil.rmtree(run_dir)
+    tracker = spec["tracker"]
+    if spec.get("tuned_from"):
+        tracker = _tuned(spec["tuned_from"])["best"]
+    config, app = _appearance(spec, TrackerConfig.from_dict(tracker))
     t0 = time.perf_counter()
-    timing = track_run(settings, config, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None)
-    from reidmot.online.run import evaluate_run
-
-    metrics = evaluate_run(run_dir, settings.kitti_root, settings.split)["pedestrian"]
-    seqs = [s for s in metrics if s != "COMBINED"]
-    if len(seqs) != 1:
-        raise RuntimeError(f"{sim_root}: expected one sequence, found {len(seqs)}")
-    m = metrics[seqs[0]]
-    state = read_json(run_dir / "state.json") or {}
-    app_info = state.get("sequences", {}).get(seqs[0], {}).get("appearance")
-
+    scores = score_sequence(spec["sim_root"], config, app, spec["run_dir"])
     rec = {"key": spec["key"], "scenario": spec["scenario"], "seed": spec["seed"], "row": spec["row"],
-           **{k: float(m[k]) for k in CELL_METRICS}, "time_ms": float(timing["total_ms_per_frame"]),
-           "emb_threshold": config.emb_threshold if spec.get("appearance") else None,
+           **{k: v for k, v in scores.items() if k != "embeddings_cached"},
+           "emb_threshold": config.emb_threshold if app is not None else None,
            "wall_s": time.perf_counter() - t0, "backend": spec.get("backend"), "machine": machine_label(),
            # whether this cell read its embeddings from the cache (None: geometry only)
-           "embeddings_cached": None if app_info is None else bool(app_info.get("cached"))}
+           "embeddings_cached": scores["embeddings_cached"]}
     atomic_write_json(result_path, rec)
+    return rec
+
+
+def _tuned(path) -> dict:
+    rec = read_json(path)
+    if not rec or "best" not in rec:
+        raise RuntimeError(f"{path}: no tuning result (run its tune task first)")
+    return rec
+
+
+def tune_task(spec: dict) -> dict:
+    """Tune one row on the validation sequences: every trial (field overrides on the starting point, the first
+    empty) tracked and scored on every sequence; the best mean HOTA wins (ties: the earlier trial). Writes
+    ``trials.csv`` (every trial's overrides and mean metrics) and ``done.json`` (key, best configuration, its
+    validation scores, the budget) in ``spec["out"]``.
+
+    ``spec["geometry_from"]``: the tuned geometry's ``done.json``; its best configuration (with the row's
+    ``fixed`` fields) is the starting point of an appearance row."""
+    import json
+    import time
+
+    from reidmot.data.atomic import atomic_write_csv, atomic_write_json
+
+    out = Path(spec["out"])
+    done = finished_result(out / "done.json", spec["key"])
+    if done:
+        return done
+    t0 = time.perf_counter()
+    start = dict(spec["tracker"])
+    if spec.get("geometry_from"):
+        start = {**_tuned(spec["geometry_from"])["best"], "name": start.get("name", "custom")}
+    start.update(spec.get("fixed", {}))
+    base = TrackerConfig.from_dict(start)
+    base, app = _appearance(spec, base)
+    rows, best, best_score = [], None, -float("inf")
+    for i, overrides in enumerate(spec["trials"]):
+        config = base.replace(**overrides)
+        per_seq = [score_sequence(root, config, app, out / "runs" / f"trial{i:03d}" / Path(root).name)
+                   for root in spec["sim_roots"]]
+        mean = {k: sum(s[k] for s in per_seq) / len(per_seq) for k in ("HOTA", "AssA", "IDSW", IDSW_RATE, "IDF1")}
+        rows.append({"trial": i, "overrides": json.dumps(overrides, sort_keys=True), **{k: round(v, 4) for k, v in
+                                                                                       mean.items()}})
+        if mean["HOTA"] > best_score:
+            best, best_score = (i, config, mean), mean["HOTA"]
+    import shutil
+
+    shutil.rmtree(out / "runs", ignore_errors=True)  # the trials' tracks: only their scores are kept
+    atomic_write_csv(out / "trials.csv", rows, ["trial", "overrides", "HOTA", "AssA", "IDSW", IDSW_RATE, "IDF1"])
+    i, config, mean = best
+    rec = {"key": spec["key"], "row": spec["row"], "best": config.to_dict(), "best_trial": i,
+           "best_overrides": spec["trials"][i], "validation": {k: round(v, 4) for k, v in mean.items()},
+           "start_validation": rows[0], "trials": len(spec["trials"]), "sequences": len(spec["sim_roots"]),
+           "wall_s": round(time.perf_counter() - t0, 1)}
+    atomic_write_json(out / "done.json", rec)
     return rec
 
 
