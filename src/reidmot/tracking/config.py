@@ -38,6 +38,11 @@ RECOVERY_UPDATES = ("kalman", "reinit")
 RECOVERY_TRACKS = ("all", "confirmed")
 # issue 20: which detections are embedded (reidmot.tracking.embeddings)
 EMBED_POLICIES = ("all", "on_demand")
+#: the on-demand policy chosen on the simulator's validation seeds (300–303, crowd + long_occlusion; OSNet x0.25,
+#: two_step + CMA): the cheapest in crops of the 95th-percentile frame with no detectable loss on HOTA, AssA, IDSW
+#: or IDF1 against every detection (benchmarks/study_on_demand.py, docs/benchmarks.md#embeddings-on-demand)
+ON_DEMAND_DEFAULT = {"embed_policy": "on_demand", "embed_refresh_every": 5, "embed_refresh_near": 1.0,
+                     "embed_max_crops": 8}
 #: fields added after results and study keys were first written: omitted from to_dict() while they hold their
 #: defaults, so a configuration that does not use them keeps its config.yaml, its resume digest and its study key
 LATE_FIELDS_DEFAULTS = {"embed_policy": "all", "embed_refresh_every": 5, "embed_refresh_near": 1.0,
