@@ -1,7 +1,7 @@
 """Write the shipped pedestrian detector (src/reidmot/detection/weights/) from a finished training run.
 
     .venv/bin/python scripts/ship_detector.py --train WORKDIR/train --commit COMMIT \
-        [--heldout-eval WORKDIR/heldout_eval_minpts0.json --heldout-eval-min5 WORKDIR/heldout_eval_minpts5.json]
+        [--heldout-eval WORKDIR/heldout_eval.json] [--tune WORKDIR/tune/preset.yaml]
 
 The checkpoint keeps the model weights, the architecture and the training history (no optimiser or scheduler
 state: ``optimizer_state`` is ``None``); the provenance JSON beside it records the commands, the seeds, the commit
@@ -21,6 +21,11 @@ import torch
 from reidmot.data.atomic import atomic_write_bytes, atomic_write_json
 from reidmot.detection.shipped import SHIPPED_CHECKPOINT, SHIPPED_NAME, SHIPPED_ONNX, SHIPPED_PROVENANCE
 
+TUNE_COMMAND = (
+    "reidmot detect run --data WORKDIR/sim --checkpoint sim-pedestrian --out WORKDIR/valdets --split "
+    "0100,0101,0102,0103 --score-format logit --detector-backend torch && reidmot tune --kitti-root WORKDIR/sim "
+    "--detections WORKDIR/valdets --split 0100,0101,0102,0103 --poses WORKDIR/sim/poses --preset default "
+    "--field output_min_score --values=-1,0,0.5,1,1.5,2 --not-split 0000 --out WORKDIR/tune")
 TRAIN_SEEDS = list(range(500, 540))
 VALIDATION_SEEDS = list(range(600, 604))
 HELDOUT_SEEDS = list(range(610, 626))
@@ -31,7 +36,8 @@ def main() -> None:
     ap.add_argument("--train", required=True, type=Path, help="the training folder (latest.pth, train_log.json)")
     ap.add_argument("--commit", required=True, help="commit of the simulator and training code the run used")
     ap.add_argument("--heldout-eval", type=Path, default=None, help="detect eval --json of the held-out scans")
-    ap.add_argument("--heldout-eval-min5", type=Path, default=None, help="the same with --min-points 5")
+    ap.add_argument("--tune", type=Path, default=None,
+                    help="reidmot tune's preset.yaml (output_min_score) on the validation seeds' detections")
     a = ap.parse_args()
     ckpt = torch.load(a.train / "latest.pth", map_location="cpu", weights_only=True)
     log = json.loads((a.train / "train_log.json").read_text())
@@ -71,9 +77,16 @@ def main() -> None:
         "validation": json.loads((a.train / "metrics.json").read_text()) if (a.train / "metrics.json").is_file()
         else None,
         "heldout": {"command": "scripts/eval_shipped_detector.sh WORKDIR",
-                    "all_in_range": json.loads(a.heldout_eval.read_text()) if a.heldout_eval else None,
-                    "min_points_5": json.loads(a.heldout_eval_min5.read_text()) if a.heldout_eval_min5 else None},
+                    "evaluation": json.loads(a.heldout_eval.read_text()) if a.heldout_eval else None},
     }
+    if a.tune is not None:  # the tracker's output threshold for this detector (logits), tuned on validation seeds
+        import yaml
+
+        tune = yaml.safe_load(a.tune.read_text())["tuned"]
+        prov["tracker"] = {"output_min_score": tune["value"], "metric": tune["metric"], "base": tune["base"],
+                           "scores": tune["scores"],
+                           "tuned_on": "validation seeds 600-603 (sequences 0100-0103 of the training root)",
+                           "command": TUNE_COMMAND}
     atomic_write_json(SHIPPED_PROVENANCE, prov)
     print(f"wrote {SHIPPED_CHECKPOINT} ({len(data)} bytes) and {SHIPPED_PROVENANCE}")
 

@@ -20,9 +20,9 @@ for i in $(seq 0 3); do    # validation during training: seeds 600-603
       --seq $(printf %04d $((100 + i))) --no-images --workers 1 --quiet > /dev/null
 done
 echo "simulated $(date -u +%H:%M:%S)"
-# every 4th frame (0.4 s apart): 400 training scans, 40 validation scans; 20 epochs x 100 iterations (batch 4)
+# every 4th frame (0.4 s apart): 400 training scans, 40 validation scans; 12 epochs x 100 iterations (batch 4)
 $PY -m reidmot.cli detect train --data "$WORK/sim" --out "$WORK/train" --model small --x-max 35.84 --y-half 15.36 \
     --layers 1,1,1 --filters 32,32,64 --upsample-filters 32,32,32 --sequences 0000-0039 \
     --frames 0,4,8,12,16,20,24,28,32,36 --val-sequences 0100-0103 --val-frames 0,4,8,12,16,20,24,28,32,36 \
-    --epochs 20 --batch-size 4 --threads 1 --seed 0 --no-resume --quiet
+    --epochs 12 --batch-size 4 --threads 1 --seed 0 --no-resume --quiet
 echo "trained $(date -u +%H:%M:%S)"

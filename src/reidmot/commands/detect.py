@@ -198,9 +198,12 @@ def _cmd_eval(args) -> int:
     if not samples:
         raise FileNotFoundError(f"no labelled scans under {args.data}")
     bands = [float(v) for v in _parse_list(args.bands)] if args.bands else None
+    rules = [int(v) for v in _parse_list(str(args.min_points))]
     ev = evaluate(det, samples, class_name=args.eval_class, iou_thresh=args.iou, progress=not args.quiet,
-                  min_points=args.min_points, distance_bands=bands)
+                  min_points=rules[0], distance_bands=bands, also_min_points=rules[1:])
     _print_eval(ev)
+    for other in ev.get("by_min_points", {}).values():
+        _print_eval(other)
     if args.json:
         atomic_write_json(args.json, ev)
     else:
@@ -288,8 +291,9 @@ def register(subparsers) -> None:
     e.add_argument("--iou", type=float, default=0.5, help="BEV IoU for a true positive (default: 0.5)")
     e.add_argument("--score-thresh", type=float, default=None,
         help="score threshold of the detections (default: the checkpoint's)")
-    e.add_argument("--min-points", type=int, default=0,
-                   help="ground truth with fewer LiDAR points inside is 'don't care'")
+    e.add_argument("--min-points", default="0",
+                   help="ground truth with fewer LiDAR points inside is 'don't care'; a list (0,5) scores each rule "
+                        "from one detection pass")
     e.add_argument("--bands", default=None,
                    help="also score per distance band: increasing edges in metres (BEV, from the camera), e.g. 0,10,20,36")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")

@@ -388,7 +388,7 @@ def cmd_demo(args) -> int:
     from reidmot.online.demo import run_demo
 
     run_demo(Path(args.out), frames=args.frames, seed=args.seed, scenario=args.scenario,
-             preset=args.preset, video=not args.no_video, rerun=args.rerun)
+             preset=args.preset, video=not args.no_video, rerun=args.rerun, from_sensors=args.from_sensors)
     return 0
 
 
@@ -448,6 +448,9 @@ def register(sub) -> None:
     p.add_argument("--no-video", action="store_true", help="skip the annotated GIFs")
     p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
                    help="write a rerun recording of the ReID run (needs reidmot[viz])")
+    p.add_argument("--from-sensors", action="store_true",
+                   help="detect with the shipped pedestrian PointPillars on the simulated LiDAR instead of the "
+                        "simulator's detection model (needs onnxruntime: pip install 'reidmot[lidar]'; no torch)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("tune", help="choose score thresholds on a split with ground truth → a preset YAML")

@@ -1,7 +1,7 @@
 """LiDAR detectors: the detector interface, precomputed detections, PointPillars (see docs/detection.md).
 
 ``Detector`` and ``PrecomputedDetections`` need only NumPy; the PointPillars names are imported
-lazily because they need PyTorch.
+lazily because they need PyTorch (``OnnxPointPillarsDetector`` and ``shipped_detector`` need only onnxruntime).
 """
 
 from reidmot.detection.base import Detector, PrecomputedDetections
@@ -17,6 +17,8 @@ _LAZY = {
     "UntrainedDetectorError": "reidmot.detection.shipped",
     "SHIPPED_NAME": "reidmot.detection.shipped",
     "SHIPPED_CHECKPOINT": "reidmot.detection.shipped",
+    "shipped_detector": "reidmot.detection.shipped",
+    "OnnxPointPillarsDetector": "reidmot.detection.onnx_detector",
 }
 
 

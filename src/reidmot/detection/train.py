@@ -453,7 +453,7 @@ def _band_results(preds, scores, gts, ignored, edges, iou_thresh) -> dict:
 
 def evaluate(detector: PointPillarsDetector, samples: list[Sample], class_name: str = "Pedestrian",
              iou_thresh: float = 0.5, progress: bool = True, min_points: int = 0,
-             distance_bands: Sequence[float] | None = None) -> dict:
+             distance_bands: Sequence[float] | None = None, also_min_points: Sequence[int] = ()) -> dict:
     """Detect in ``samples`` and score ``class_name`` against the labels at BEV IoU ``iou_thresh``.
 
     Ground truth outside the model's x–y range is not counted; ground truth with fewer than
@@ -462,9 +462,18 @@ def evaluate(detector: PointPillarsDetector, samples: list[Sample], class_name: 
     positive). Boxes are compared in the camera frame (so this also checks the
     LiDAR → camera conversion of the outputs). ``distance_bands`` (increasing edges in metres, BEV
     distance from the camera) adds ``"bands"``: the same scores per band (see :func:`_band_results`).
+    ``also_min_points``: the same scores for each of these ``min_points`` values too, from the same
+    detections (one detection pass), under ``"by_min_points"``.
     """
+    if distance_bands is not None:
+        edges = [float(e) for e in distance_bands]
+        if len(edges) < 2 or any(b <= a for a, b in zip(edges[:-1], edges[1:], strict=True)):
+            raise ValueError(f"distance bands must be at least two increasing edges, got {distance_bands}")
+    rules = [int(min_points), *(int(m) for m in also_min_points)]
     cfg = detector.cfg
-    preds, scores, gts, ignored = [], [], [], []
+    preds, scores = [], []
+    gts: dict[int, list] = {m: [] for m in rules}
+    ignored: dict[int, list] = {m: [] for m in rules}
     for s in tqdm(samples, desc="evaluate", disable=None if progress else True, unit="scan"):
         pts = s.points()
         d = detector.detect_scan(pts, s.calib, s.image_size)
@@ -474,19 +483,23 @@ def evaluate(detector: PointPillarsDetector, samples: list[Sample], class_name: 
         g = s.gt_boxes_camera[s.gt_names == class_name]
         if len(g):
             g = g[boxes_in_range(s.calib.boxes_camera_to_lidar(g), cfg.point_cloud_range)]
-        few = np.zeros(len(g), dtype=bool)
-        if min_points > 0 and len(g):
-            few = count_points_in_boxes(pts, s.calib.boxes_camera_to_lidar(g)) < min_points
-        gts.append(g[~few])
+        inside = count_points_in_boxes(pts, s.calib.boxes_camera_to_lidar(g)) if any(rules) and len(g) else None
         # KITTI's neighbouring classes: a detection of a seated Person (or of a Van as a Car) is not an error
         similar = s.gt_boxes_camera[np.isin(s.gt_names, SIMILAR_CLASSES.get(class_name, ()))]
-        ignored.append(np.concatenate([g[few], similar]))
-    res = precision_recall(preds, scores, gts, iou_thresh, ignore_boxes=ignored)
-    if distance_bands is not None:
-        edges = [float(e) for e in distance_bands]
-        if len(edges) < 2 or any(b <= a for a, b in zip(edges[:-1], edges[1:], strict=True)):
-            raise ValueError(f"distance bands must be at least two increasing edges, got {distance_bands}")
-        res["bands"] = _band_results(preds, scores, gts, ignored, edges, iou_thresh)
-    res.update({"class": class_name, "frames": len(samples), "min_points": int(min_points),
-                "ignored_gt": int(sum(len(i) for i in ignored)), "latency_ms": detector.times.ms_per_scan()})
+        for m in rules:
+            few = inside < m if (m > 0 and inside is not None) else np.zeros(len(g), dtype=bool)
+            gts[m].append(g[~few])
+            ignored[m].append(np.concatenate([g[few], similar]))
+
+    def score(m: int) -> dict:
+        res = precision_recall(preds, scores, gts[m], iou_thresh, ignore_boxes=ignored[m])
+        if distance_bands is not None:
+            res["bands"] = _band_results(preds, scores, gts[m], ignored[m], edges, iou_thresh)
+        res.update({"class": class_name, "frames": len(samples), "min_points": m,
+                    "ignored_gt": int(sum(len(i) for i in ignored[m])), "latency_ms": detector.times.ms_per_scan()})
+        return res
+
+    res = score(rules[0])
+    if also_min_points:
+        res["by_min_points"] = {str(m): score(m) for m in rules[1:]}
     return res

@@ -20,10 +20,13 @@ DEMO_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDSW", "IDF1")
 
 def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_occlusion",
              preset: str = "default", video: bool = True, images: bool = True, lidar: bool = True,
-             rerun=None) -> dict:
+             rerun=None, from_sensors: bool = False) -> dict:
     """Run the whole demo under ``out``; returns ``{run name: combined metrics}``. Every frame goes through the
     streaming :class:`~reidmot.online.pipeline.Pipeline` (via :func:`track_run`); ``rerun`` (a ``.rrd`` path)
-    records the ReID run's frames."""
+    records the ReID run's frames. ``from_sensors``: the detections come from the shipped pedestrian
+    PointPillars on the simulated LiDAR scans (:mod:`reidmot.detection.shipped`; needs onnxruntime, the ``lidar``
+    extra, and no torch)
+    instead of the simulator's detection noise model."""
     from reidmot.sim import simulate
 
     out = Path(out)
@@ -42,6 +45,22 @@ def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_
     settings = RunSettings(kitti_root=str(sim.root), detections=str(sim.root / "detections"),
                            split=str(sim.root / "evaluate_tracking.seqmap.sim"), poses=str(sim.root / "poses"))
     base = get_preset(preset)
+    detector = None
+    if from_sensors:  # raw LiDAR → the shipped PointPillars (ONNX Runtime when installed) → logit scores
+        from dataclasses import replace
+
+        from reidmot.detection.shipped import shipped_detector, shipped_provenance
+
+        detector = shipped_detector(score_format="logit", threads=1)
+        settings = replace(settings, detections=None, score_scale="logit")
+        print(f"      detector: {detector!r} (the shipped pedestrian PointPillars on the simulated LiDAR scans)")
+        # the preset's score threshold is on PointRCNN's logit scale; the detector's own, tuned on its validation
+        # seeds, is in its provenance record
+        tuned = shipped_provenance().get("tracker", {}).get("output_min_score", "preset")
+        if tuned != "preset":
+            base = base.replace(output_min_score=tuned)
+            print(f"      output_min_score {tuned} (tuned for this detector on its validation seeds, see "
+                  f"docs/detection.md)")
     runs = {
         f"{preset}, geometry only (no appearance)": (base.replace(association="giou"), None),
         f"{preset} + appearance (2-step ReID, colour histogram)": (
@@ -60,13 +79,18 @@ def run_demo(out: Path, frames: int = 120, seed: int = 0, scenario: str = "long_
     for i, (name, (cfg, hook)) in enumerate(runs.items()):
         run_dir = out / "runs" / f"run{i}"
         observe = rec.kitti_observer if (rec is not None and i == len(runs) - 1) else None
-        timing = track_run(settings, cfg, run_dir, frame_hook_factory=hook, progress=False, log=lambda s: None,
-                           frame_observer_factory=observe)
+        timing = track_run(settings, cfg, run_dir, detector=detector, frame_hook_factory=hook, progress=False,
+                           log=lambda s: None, frame_observer_factory=observe)
         ms = timing["ms_per_frame"]
         crops = ms.get("project_crop", 0.0) + ms.get("embed", 0.0)
         print(f"      {name}: tracker alone (association, Kalman, life cycle) {timing['tracker_fps']:.0f} frames/s; "
               f"per frame {timing['total_ms_per_frame']:.2f} ms with crops + embedding ({crops:.2f} ms of it)")
         results[name] = run_dir
+    if detector is not None:
+        t = detector.times.ms_per_scan()
+        print(f"      detector per scan ({detector.times.scans} scans, 1 thread): {t['total_ms']:.0f} ms "
+              f"(FOV crop + pillars {t['pillarize_ms']:.0f}, network {t['network_ms']:.0f}, "
+              f"post-processing {t['postprocess_ms']:.0f})")
     if rec is not None:
         print(f"      rerun recording: {rec.close()}")
     print("[3/4] evaluating (TrackEval, KITTI 2D box, pedestrian)")
