@@ -17,8 +17,8 @@ Budget (issue 20): p95 ≤ 50 ms per frame with two_step + OSNet on ``crowd`` on
 the first frame within 2× the median.
 
 A LiDAR configuration (its own code path, :func:`bench_pointpillars`; ``--skip-pointpillars`` leaves it out) runs the
-detector on the scans of ``crowd`` (random weights unless ``--checkpoint``: the timing of the real network) before the same
-embedder and tracker.
+detector on the scans of ``crowd`` (the shipped pedestrian detector ``sim-pedestrian`` unless ``--checkpoint``) before the
+same embedder and tracker.
 
     .venv/bin/python benchmarks/bench_online.py --frames 100 --out results/bench_online --skip-pointpillars
 """
@@ -194,7 +194,7 @@ def bench_first_frame(out: Path, frames: int, weights, input_size, policy: dict)
 
 def bench_pointpillars(out: Path, frames: int, seed: int, weights, input_size, checkpoint) -> dict:
     """The LiDAR configuration: PointPillars on the ``crowd`` scans, then the same embedder (every detection) and
-    tracker. Random weights unless ``checkpoint`` (the timing is the real network's; the detections are not)."""
+    tracker. ``checkpoint``: ``sim-pedestrian`` (the shipped detector, the default) or a checkpoint file."""
     from reidmot.detection.detector import PointPillarsDetector
     from reidmot.online.appearance import AppearanceSettings
     from reidmot.online.pipeline import Pipeline, SensorFrame
@@ -203,7 +203,7 @@ def bench_pointpillars(out: Path, frames: int, seed: int, weights, input_size, c
     seq, _, images, calib = scene(out, "crowd", frames, seed, lidar=True)
     embedder = make_embedder(weights, input_size)
     app = AppearanceSettings(model="osnet_x0_25", weights=weights, backend="onnx", allow_untrained=weights is None)
-    det = PointPillarsDetector(checkpoint=checkpoint, score_format="logit")
+    det = PointPillarsDetector(checkpoint=checkpoint, score_format="logit", threads=1)
     size = (images[0].shape[1], images[0].shape[0])
     fr = [SensorFrame(stamp=0.1 * f, points=seq.read_velodyne(f), image=images[f]) for f in range(frames)]
     pipe = Pipeline(get_preset("paper_2_step"), calib=calib, image_size=size, detector=det, embedder=embedder,
@@ -232,7 +232,8 @@ def main() -> None:
     ap.add_argument("--skip-pointpillars", action="store_true", help="leave out the LiDAR configuration (slow)")
     ap.add_argument("--only-first-frame", action="store_true",
                     help="redo only the fresh-process part, into the existing bench_online.json of --out")
-    ap.add_argument("--checkpoint", default=None, help="PointPillars checkpoint (default: random weights)")
+    ap.add_argument("--checkpoint", default="sim-pedestrian",
+                    help="PointPillars checkpoint (default: sim-pedestrian, the shipped pedestrian detector)")
     a = ap.parse_args()
 
     import torch
