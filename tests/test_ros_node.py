@@ -327,9 +327,10 @@ def test_the_shipped_launch_description_starts_the_node_with_the_shipped_paramet
             time.sleep(0.1)
         text = (tmp_path / "node.log").read_text()
         # the file's values (the preset's would be ego_motion True and no topics)
-        assert "driving topic /reidmot/detections, image /camera/image_raw, camera info /camera/camera_info; " \
-               "inputs auto" in text, text
-        assert "'ego_motion': False" in text and "'max_age': 10" in text, text
+        # (the file names an image topic; without a reid_model the node does not subscribe it)
+        assert "image_topic /camera/image_raw is not subscribed" in text, text
+        assert "driving topic /reidmot/detections, image None, camera info /camera/camera_info; inputs auto" in text, text
+        assert "'ego_motion': False" in text and "'min_hits': 5" in text, text  # the preset has True and 3
         client = AsyncParameterClient(node, "reidmot_tracker")
         assert client.wait_for_services(timeout_sec=60), text
 
