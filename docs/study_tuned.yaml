@@ -1,7 +1,7 @@
 # Issue 19: does appearance help against the strongest geometry? (docs/study.md, "The tuned study")
 #   reidmot study simulated --config docs/study_tuned.yaml --out results/study-tuned --workers 2 --readme README.md
 # Reduced to what a shared 2-core machine computes in under an hour: 2 scenarios (crowd, long_occlusion: where the
-# issue's checks were made) × 6 test seeds + 6 replication seeds, 150 frames, the colour histogram (no training).
+# issue's checks were made) × 6 test seeds + 3 replication seeds, 150 frames, the colour histogram (no training).
 # Fresh seeds throughout: none of them was used while the tracker or the study was developed (100–109 were the
 # old test seeds, 100/101 were looked at while the association rules were written, 200–202 trained the ReID
 # networks, 300–305 were validation seeds of docs/association.md and issue 20's benchmarks).
@@ -16,7 +16,7 @@ name: tuned
 frames: 150
 scenarios: [crowd, long_occlusion]
 seeds: [1000, 1001, 1002, 1003, 1004, 1005]
-replication_seeds: [2000, 2001, 2002, 2003, 2004, 2005]
+replication_seeds: [2000, 2001, 2002]   # 3 per scenario: what the machine's share allowed
 validation_seeds: [3000, 3001]   # tuning: 2 × 2 = 4 sequences
 preset: paper
 # the paper family's similarity threshold: the colour histogram's calibrated 1 %-false-match threshold of the
@@ -37,3 +37,4 @@ tuning:
   emb_range: [0.80, 0.99]   # the histogram's similarities: its 1 %-false-match threshold is ≈ 0.93
 bootstrap: {resamples: 10000, seed: 0}
 figures: null
+reid_eval: false   # the histogram's mAP on the test crops: exporting ≈ 20 000 crowd crops is too slow here

@@ -88,7 +88,8 @@ def tuned_study(tmp_path_factory):
     cfg.write_text("name: t\nframes: 12\nscenarios: [crossing]\nseeds: [41, 42, 43]\nreplication_seeds: [44, 45, 46]\n"
                    "validation_seeds: [47]\nassociations: [giou, two_step]\nmemories: [cma]\n"
                    "models: [{label: hist, model: color_histogram}]\nbootstrap: {resamples: 500, seed: 0}\n"
-                   "tuning: {trials: 3, designs: [two_step/cma, gallery/cma], emb_range: [0.8, 0.99]}\n")
+                   "tuning: {trials: 3, designs: [two_step/cma, gallery/cma], emb_range: [0.8, 0.99]}\n"
+                   "reid_eval: false\n")
     out = tmp / "o"
     assert main(["study", "simulated", "--config", str(cfg), "--out", str(out), "--no-progress"]) == 0
     return cfg, out
@@ -103,6 +104,7 @@ def test_tuned_rows_are_tuned_on_validation_seeds_and_their_cells_use_the_best_t
     assert geo["best_trial"] == best and geo["validation"]["HOTA"] == pytest.approx(float(trials[best]["HOTA"]))
     # only the validation sequence was simulated for tuning: no test or replication seed ran in a trial
     assert not (out / "tuning" / TUNED_GEOMETRY / "runs").exists()
+    assert not (out / "test_crops").exists() and not (out / "models" / "hist" / "test_reid.json").exists()
     ts = json.loads((out / "tuning" / "tuned__hist__two_step_cma" / "done.json").read_text())
     for k, v in geo["best"].items():  # built on the tuned geometry
         if k in ("geometry_metric", "geometry_threshold", "matcher", "min_hits", "max_age", "box2d_source"):

@@ -31,6 +31,7 @@ QUICK_CONFIG: dict = {
     "replication_seeds": [],
     "validation_seeds": [],
     "tuning": None,
+    "reid_eval": True,
     "figures": "quick",  # QUICK_FIGURES of reidmot.study.figure_config: the paper's three figures, tiny
 }
 
@@ -51,6 +52,7 @@ FULL_CONFIG: dict = {
     "replication_seeds": [],
     "validation_seeds": [],
     "tuning": None,
+    "reid_eval": True,
     "figures": None,  # the paper's figures (reidmot.study.figure_config); docs/study_full.yaml has them
 }
 
@@ -97,6 +99,8 @@ class StudyConfig:
     validation_seeds: tuple[int, ...] = ()
     #: the tuned family (reidmot.study.tuning): {trials, seed, designs, emb_range}; None: only the preset family
     tuning: dict | None = None
+    #: every model's mAP on the test sequences' crops (context for the header; exporting them is slow in a crowd)
+    reid_eval: bool = True
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -228,7 +232,8 @@ def load_study_config(path=None, quick: bool = False, overrides: dict | None = N
                        associations=tuple(cfg["associations"]), memories=tuple(cfg["memories"]),
                        windows=tuple(int(n) for n in cfg["windows"]), models=tuple(models),
                        bootstrap=dict(cfg["bootstrap"]), figures=fig, statistics=stats,
-                       replication_seeds=replication, validation_seeds=validation, tuning=tuning)
+                       replication_seeds=replication, validation_seeds=validation, tuning=tuning,
+                       reid_eval=_check_bool(cfg["reid_eval"], "reid_eval", bad))
 
 
 @dataclass(frozen=True)
@@ -296,6 +301,12 @@ def _tuned_rows(cfg: StudyConfig, geometry_start: TrackerConfig) -> list[StudyRo
                                  {"kind": "design", "design": design, "fixed": fixed,
                                   "space": design_space(design, t["emb_range"])}))
     return rows
+
+
+def _check_bool(value, name: str, bad) -> bool:
+    if not isinstance(value, bool):
+        raise bad(name, f"must be true or false, got {value!r}")
+    return value
 
 
 def _seed_list(value, name: str, bad) -> tuple[int, ...]:

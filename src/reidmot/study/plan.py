@@ -121,13 +121,15 @@ def build_study_tasks(cfg: StudyConfig, out, sim_cache=None, embed_cache=None, b
     test_sims = [sim(sc, seed, cfg.frames) for sc in cfg.scenarios for seed in cfg.seeds]
     crops_dir = out / "test_crops"
     crops_key = digest({"sims": [str(r) for _, r in test_sims], "frames": cfg.frames})
-    if (read_json(crops_dir / "done.json") or {}).get("key") != crops_key:
+    if not cfg.reid_eval:
+        pass
+    elif (read_json(crops_dir / "done.json") or {}).get("key") != crops_key:
         tasks.append(Task("crops/test", export_crops_task, {"out": str(crops_dir), "key": crops_key, "test_fraction": 0.99,
                                                             "roots": [str(r) for _, r in test_sims]},
                           tuple(n for n, _ in test_sims)))
     else:
         finished += 1
-    for m in cfg.models:
+    for m in cfg.models if cfg.reid_eval else ():
         prep_name, weights_from, model_key, trained = model_keys[m.label]
         key = digest({"crops": crops_key, "model": m.model, "weights": model_key, "dim": m.dim})
         result = out / "models" / m.label / "test_reid.json"
