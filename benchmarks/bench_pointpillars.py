@@ -121,7 +121,8 @@ def time_variants(scans, threads: int, backends, repeats: int) -> dict:
         kw = {k: v for k, v in asdict(base).items() if k in ("layer_nums", "num_filters", "num_upsample_filters",
                                                                "pfn_filters", "voxel_size")}
         x0, y0, _, x1, y1, _ = base.point_cloud_range
-        kw.update(x_range=(x0, x1), y_half=y1, **change)
+        kw.update({"x_range": (x0, x1), "y_half": y1})
+        kw.update(change)
         cfg = small_config(**kw)
         row = {"grid": list(cfg.grid_size[:2])}
         for b in backends:
