@@ -13,10 +13,12 @@ _EXPORTS = {
     "get_preset": "reidmot.tracking.config", "register_preset": "reidmot.tracking.config",
     "Tracker": "reidmot.tracking.tracker", "TrackOutput": "reidmot.tracking.tracker",
     "MultiClassTracker": "reidmot.tracking.multiclass", "build_tracker": "reidmot.tracking.multiclass",
+    "ON_DEMAND_DEFAULT": "reidmot.tracking.config", "FrameEmbeddings": "reidmot.tracking.embeddings",
+    "warm_up_tracker": "reidmot.tracking.warmup",
 }
 
-__all__ = ["PRESETS", "MultiClassTracker", "TrackOutput", "Tracker", "TrackerConfig", "build_tracker", "get_preset",
-           "register_preset"]
+__all__ = ["ON_DEMAND_DEFAULT", "PRESETS", "FrameEmbeddings", "MultiClassTracker", "TrackOutput", "Tracker",
+           "TrackerConfig", "build_tracker", "get_preset", "register_preset", "warm_up_tracker"]
 
 
 def __getattr__(name: str):
