@@ -100,7 +100,7 @@ def sim_scans(out: Path, frames: int) -> list:
 VARIANTS = {
     "shipped (35.84 × 30.72 m, 0.16 m pillars, 32/32/64, up 32)": {},
     "range 25.6 × 20.48 m": {"x_range": (0.0, 25.6), "y_half": 10.24},
-    "pillars 0.24 m": {"voxel_size": (0.24, 0.24, 4.0)},
+    "pillars 0.32 m (112 × 96)": {"voxel_size": (0.32, 0.32, 4.0)},
     "filters 16/16/32, up 16": {"num_filters": (16, 16, 32), "num_upsample_filters": (16, 16, 16), "pfn_filters": (16,)},
     "filters 64/64/128, up 64": {"num_filters": (64, 64, 128), "num_upsample_filters": (64, 64, 64), "pfn_filters": (64,)},
 }
