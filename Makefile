@@ -28,6 +28,7 @@ $(VENV)/.full-stamp: $(VENV)/bin/activate pyproject.toml $(LOCK)
 	-$(PIP) install -q -e ".[reid,dev,bag,viz]" $(TORCH_PINS) $(PIN) || echo "note: reidmot[bag,viz] not installable here: bag/rerun tests will be skipped"
 	-$(PIP) install -q -e ".[reid,dev,bag,viz,ros]" $(TORCH_PINS) $(PIN) || echo "note: reidmot[ros] not installable here: the ROS 2 node test will be skipped"
 	-$(PIP) install -q -e ".[reid,dev,study]" $(TORCH_PINS) $(PIN) || echo "note: reidmot[study] (Ray) not installable here: the Ray study test will be skipped"
+	-$(PIP) install -q -e ".[reid,dev,openvino,lidar]" $(TORCH_PINS) $(PIN) || echo "note: reidmot[openvino] not installable here: the OpenVINO backend's tests will be skipped"
 	touch $(VENV)/.core-stamp $@
 
 venv-core: $(VENV)/.core-stamp

@@ -10,7 +10,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON=${PYTHON:-python3}
 TORCH_PINS=${TORCH_PINS:-torch==2.14.1 torchvision==0.29.1}
-EXTRAS=${EXTRAS:-reid,dev,bag,viz,ros,study}
+EXTRAS=${EXTRAS:-reid,dev,bag,viz,ros,study,openvino,lidar}
 VENV=.venv-lock
 rm -rf "$VENV"
 "$PYTHON" -m venv "$VENV"

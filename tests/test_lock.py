@@ -15,7 +15,7 @@ from packaging.version import Version
 
 ROOT = Path(__file__).resolve().parents[1]
 LOCK = ROOT / "requirements.lock"
-EXTRAS = ("reid", "dev", "bag", "viz", "ros", "study")  # what `make test` installs (Makefile, .full-stamp)
+EXTRAS = ("reid", "dev", "bag", "viz", "ros", "study", "openvino", "lidar")  # what `make test` installs (Makefile, .full-stamp)
 BOOTSTRAP = {"pip", "setuptools", "wheel"}  # put there by `python -m venv` / pip itself; pip freeze leaves them out
 
 
