@@ -176,3 +176,12 @@ def test_ambiguity_only_association_swaps_a_crossing_pair_that_geometry_would_ta
     amb, _ = associate(base.replace(appearance_when_ambiguous=True), det, trk, sim)
     # the two ambiguous pairs follow appearance; the clear pair is kept although its similarity is 0.05
     assert sorted(map(tuple, amb.pairs.tolist())) == [(0, 1), (1, 0), (2, 2)]
+
+
+def test_keep_frames_count_from_the_loss_and_the_walk_from_the_last_sighting():
+    g = _gallery(keep_frames=10, max_speed_mps=1.0, slack_m=0.0)
+    # last seen at frame 0, lost (deleted) at frame 29: re-takeable until frame 39, walking bound from frame 0
+    g.add(1, _unit(1, 0, 0), (0.0, 10.0), last_seen_frame=0, lost_frame=29)
+    assert g.match(_unit(1, 0, 0)[None], np.array([[3.5, 10.0]]), frame=35) != []  # 3.5 m in 3.5 s
+    g.add(2, _unit(1, 0, 0), (0.0, 10.0), last_seen_frame=0, lost_frame=29)
+    assert g.match(_unit(1, 0, 0)[None], np.array([[3.5, 10.0]]), frame=40) == []  # 11 frames after the loss

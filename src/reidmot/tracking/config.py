@@ -135,8 +135,8 @@ class TrackerConfig:
             track's prediction lies within this bird's-eye distance (metres, x–z) of its detection; ``None``: never
             for that reason.
     Where appearance can win (issue 19, :mod:`reidmot.tracking.gallery`)
-        lost_gallery_frames: a deleted confirmed track keeps its appearance this many frames after it was last
-            matched (0: off); a new detection re-takes its identity when the cosine similarity is ≥
+        lost_gallery_frames: a deleted confirmed track keeps its appearance this many frames after its deletion
+            (0: off); a new detection re-takes its identity when the cosine similarity is ≥
             ``lost_gallery_threshold`` and it lies within ``lost_gallery_max_speed`` (m/s) × elapsed seconds
             (0.1 s per frame) + ``lost_gallery_slack`` (metres, bird's-eye) of where the track was lost.
         appearance_when_ambiguous: the geometric stage consults appearance only for the feasible pairs

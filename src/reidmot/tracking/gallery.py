@@ -38,7 +38,7 @@ class LostTrackGallery:
     """The appearance of dead tracks, kept for a few seconds, and the rule that lets a detection re-take one.
 
     Args:
-        keep_frames: frames a lost track stays re-takeable after it was last seen (e.g. 50 = 5 s at 10 Hz).
+        keep_frames: frames a lost track stays re-takeable after it was lost (deleted; e.g. 50 = 5 s at 10 Hz).
         threshold: least cosine similarity between a detection's embedding and the lost track's.
         max_speed_mps: the fastest walking speed believed (m/s): the motion-plausibility bound.
         frame_dt: seconds per frame (KITTI: 0.1).
@@ -63,6 +63,7 @@ class LostTrackGallery:
         self._emb: np.ndarray | None = None  # (G, d)
         self._pos = np.zeros((0, 2))
         self._seen = np.zeros(0, dtype=np.int64)  # frame index a lost track was last seen (matched)
+        self._lost = np.zeros(0, dtype=np.int64)  # frame index it was lost (entered the gallery)
 
     def __len__(self) -> int:
         return len(self._ids)
@@ -71,9 +72,11 @@ class LostTrackGallery:
     def track_ids(self) -> np.ndarray:
         return self._ids.copy()
 
-    def add(self, track_id: int, embedding: np.ndarray, position_xz, last_seen_frame: int) -> None:
+    def add(self, track_id: int, embedding: np.ndarray, position_xz, last_seen_frame: int,
+            lost_frame: int | None = None) -> None:
         """Keep a dying track: its appearance ``(d,)`` (or ``(k, d)`` gallery rows, averaged and normalised),
-        bird's-eye position ``(x, z)`` in metres, and the frame it was last matched in."""
+        bird's-eye position ``(x, z)`` in metres, the frame it was last matched in (the walking bound counts from
+        there) and the frame it was lost in (default: the same; ``keep_frames`` counts from there)."""
         e = np.asarray(embedding, dtype=np.float32)
         if e.ndim == 2:
             e = e.mean(axis=0)
@@ -93,18 +96,19 @@ class LostTrackGallery:
         self._emb = e[None] if self._emb is None or len(self._emb) == 0 else np.vstack([self._emb, e[None]])
         self._pos = np.vstack([self._pos, pos[None]])
         self._seen = np.append(self._seen, int(last_seen_frame))
+        self._lost = np.append(self._lost, int(last_seen_frame if lost_frame is None else lost_frame))
 
     def remove(self, track_id: int) -> None:
         self._keep(self._ids != int(track_id))
 
     def expire(self, frame: int) -> None:
-        """Forget the lost tracks last seen more than ``keep_frames`` frames before ``frame``."""
-        self._keep(frame - self._seen <= self.keep_frames)
+        """Forget the lost tracks lost more than ``keep_frames`` frames before ``frame``."""
+        self._keep(frame - self._lost <= self.keep_frames)
 
     def _keep(self, mask: np.ndarray) -> None:
         if mask.all():
             return
-        self._ids, self._pos, self._seen = self._ids[mask], self._pos[mask], self._seen[mask]
+        self._ids, self._pos, self._seen, self._lost = self._ids[mask], self._pos[mask], self._seen[mask], self._lost[mask]
         if self._emb is not None:
             self._emb = self._emb[mask]
 

@@ -452,7 +452,8 @@ class Tracker:
         for i in np.flatnonzero(dying & (t[:, _CONFIRMED] > 0)):
             desc = track_descriptor(self.memory, int(i))
             if desc is not None and np.isfinite(desc).all() and np.linalg.norm(desc) > 0:
-                self.lost_gallery.add(int(t[i, _ID]), desc, t[i, [0, 2]], self.frame_count - int(t[i, _TSU]))
+                self.lost_gallery.add(int(t[i, _ID]), desc, t[i, [0, 2]], self.frame_count - int(t[i, _TSU]),
+                                      lost_frame=self.frame_count)
 
     def _retake_lost(self, new: np.ndarray, det_boxes: np.ndarray, emb_rows: np.ndarray, born_at: int) -> None:
         """Tracks just born from detections ``new`` (rows ``born_at…``) whose detection re-takes a lost identity
