@@ -328,7 +328,8 @@ def study_header(cfg, out: Path, runs: list[dict], n_cells: int) -> str:
     if cfg.tuning is not None:
         lines.append(tuning_summary(cfg, out))
     for m in cfg.models:
-        done = read_json(out / "models" / m.label / "done.json") or {}
+        # a model the study neither trains nor calibrates has no done.json of its own (an old one is stale)
+        done = (read_json(out / "models" / m.label / "done.json") or {}) if (m.train or m.calibrate) else {}
         desc = f"`{m.label}`: {m.model}" + (f" (d = {m.dim})" if m.dim else "")
         if m.train:
             t = m.train
