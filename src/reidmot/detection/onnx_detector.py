@@ -37,13 +37,11 @@ META_KEY = "reidmot_config"
 def export_detector_onnx(model, path=None, opset: int = 17) -> bytes:
     """The ONNX graph of ``model`` (a :class:`~reidmot.detection.pointpillars.PointPillars`): network + decoding,
     with its configuration as metadata (module docstring); also written to ``path`` (atomically) if given."""
-    import io
-    import warnings
 
     import onnx
     import torch
 
-    from reidmot.detection.runtime import _WholeNetwork
+    from reidmot.detection.runtime import _WholeNetwork, traced_onnx_graph
 
     class _Decoded(torch.nn.Module):
         def __init__(self, m):
@@ -54,22 +52,8 @@ def export_detector_onnx(model, path=None, opset: int = 17) -> bytes:
             cls, box, dirs = self.net(points, num_points, coords)
             return cls, self.m.decode(box, dirs)
 
-    was_training = model.training
-    model.eval()
     cfg = model.cfg
-    s, c = cfg.max_points_per_pillar, cfg.num_point_features
-    dummy = (torch.rand(8, s, c), torch.full((8,), s, dtype=torch.long),
-             torch.stack([torch.zeros(8, dtype=torch.long), torch.zeros(8, dtype=torch.long),
-                          torch.arange(8), torch.arange(8)], dim=1))
-    buf = io.BytesIO()
-    try:
-        with torch.no_grad(), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            torch.onnx.export(_Decoded(model), dummy, buf, input_names=list(INPUTS), output_names=list(OUTPUTS),
-                              dynamic_axes={k: {0: "pillars"} for k in INPUTS}, opset_version=opset, dynamo=False)
-    finally:
-        model.train(was_training)
-    graph = onnx.load_from_string(buf.getvalue())
+    graph = onnx.load_from_string(traced_onnx_graph(_Decoded(model), model, opset, OUTPUTS))
     entry = graph.metadata_props.add()
     entry.key, entry.value = META_KEY, json.dumps(cfg.to_dict())
     data = graph.SerializeToString()

@@ -53,8 +53,10 @@ class _WholeNetwork(nn.Module):
         return m.dense_head(m.backbone_2d(bev))
 
 
-def export_onnx(model: PointPillars, path=None, opset: int = 17) -> bytes:
-    """The ONNX graph of ``model``'s whole network (module docstring); also written to ``path`` if given."""
+def traced_onnx_graph(module, model: PointPillars, opset: int = 17, output_names=OUTPUTS) -> bytes:
+    """``module`` (a wrapper of ``model``'s network taking ``(points, num_points, coords)``, returning
+    ``output_names``) exported to ONNX with the pillar axis dynamic, ``model`` in eval mode while tracing (its
+    mode restored afterwards)."""
     was_training = model.training
     model.eval()
     cfg = model.cfg
@@ -66,14 +68,16 @@ def export_onnx(model: PointPillars, path=None, opset: int = 17) -> bytes:
     try:
         with torch.no_grad(), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation and folding notes
-            torch.onnx.export(
-                _WholeNetwork(model), dummy, buf, input_names=list(INPUTS), output_names=list(OUTPUTS),
-                dynamic_axes={"points": {0: "pillars"}, "num_points": {0: "pillars"}, "coords": {0: "pillars"}},
-                opset_version=opset, dynamo=False,
-            )
+            torch.onnx.export(module, dummy, buf, input_names=list(INPUTS), output_names=list(output_names),
+                              dynamic_axes={k: {0: "pillars"} for k in INPUTS}, opset_version=opset, dynamo=False)
     finally:
         model.train(was_training)
-    data = buf.getvalue()
+    return buf.getvalue()
+
+
+def export_onnx(model: PointPillars, path=None, opset: int = 17) -> bytes:
+    """The ONNX graph of ``model``'s whole network (module docstring); also written to ``path`` if given."""
+    data = traced_onnx_graph(_WholeNetwork(model), model, opset)
     if path is not None:
         from reidmot.data.atomic import atomic_write_bytes
 

@@ -625,32 +625,29 @@ def summarise_timing(per_seq: dict) -> dict:
 EVAL_CLASSES = ("pedestrian", "car", "cyclist")  # Kitti2DBox (car, pedestrian) and its cyclist extension (eval/kitti.py)
 
 
-def recorded_split(out_dir) -> str | None:
-    """The split a results folder was tracked on (``run.split`` of its ``config.yaml``), or ``None``."""
+def _recorded_run(out_dir) -> dict:
+    """The ``run`` section of a results folder's ``config.yaml`` (``{}`` without the file or the section)."""
     p = Path(out_dir) / "config.yaml"
     if not p.is_file():
-        return None
+        return {}
     try:
         data = yaml.safe_load(p.read_text()) or {}
     except yaml.YAMLError as err:
         raise ValueError(f"{p}: not valid YAML ({str(err).splitlines()[0]})") from None
     run = data.get("run") if isinstance(data, dict) else None
-    split = run.get("split") if isinstance(run, dict) else None
+    return run if isinstance(run, dict) else {}
+
+
+def recorded_split(out_dir) -> str | None:
+    """The split a results folder was tracked on (``run.split`` of its ``config.yaml``), or ``None``."""
+    split = _recorded_run(out_dir).get("split")
     return None if split is None else str(split)
 
 
 def recorded_eval_classes(out_dir) -> tuple[str, ...] | None:
     """The evaluation classes (``pedestrian``, ``car``, ``cyclist``) of the detection classes a results folder
     tracked (``run.classes`` of its ``config.yaml``), or ``None`` when the folder does not record them."""
-    p = Path(out_dir) / "config.yaml"
-    if not p.is_file():
-        return None
-    try:
-        data = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as err:
-        raise ValueError(f"{p}: not valid YAML ({str(err).splitlines()[0]})") from None
-    run = data.get("run") if isinstance(data, dict) else None
-    tracked = run.get("classes") if isinstance(run, dict) else None
+    tracked = _recorded_run(out_dir).get("classes")
     if not tracked:
         return None
     return tuple(str(c).lower() for c in tracked if str(c).lower() in EVAL_CLASSES)
