@@ -3,7 +3,9 @@ pyproject.toml declares for the extras `make test` installs, at a version inside
 the suite runs in must hold exactly those versions (a package installed by hand, or a dependency added to
 pyproject.toml without `make lock`, would make CI differ from a fresh machine)."""
 
+import os
 import re
+import sys
 import tomllib
 from importlib import metadata
 from pathlib import Path
@@ -14,7 +16,9 @@ from packaging.utils import canonicalize_name
 from packaging.version import Version
 
 ROOT = Path(__file__).resolve().parents[1]
-LOCK = ROOT / "requirements.lock"
+# `make lock` (scripts/refresh_lock.sh) runs the suite in its throw-away venv against the candidate lock it froze
+# from that venv: REIDMOT_LOCK names the candidate, and the venv check below then applies to that venv.
+LOCK = Path(os.environ.get("REIDMOT_LOCK", ROOT / "requirements.lock"))
 EXTRAS = ("reid", "dev", "bag", "viz", "ros", "study", "openvino", "lidar")  # what `make test` installs (Makefile, .full-stamp)
 BOOTSTRAP = {"pip", "setuptools", "wheel"}  # put there by `python -m venv` / pip itself; pip freeze leaves them out
 
@@ -53,7 +57,7 @@ def test_lock_pins_every_declared_dependency_inside_its_range():
 
 
 def test_the_running_venv_holds_the_locked_versions():
-    if not (ROOT / ".venv").exists() or not Path(metadata.distribution("pytest").locate_file("")).is_relative_to(ROOT):
+    if "REIDMOT_LOCK" not in os.environ and Path(sys.prefix).resolve() != (ROOT / ".venv").resolve():
         pytest.skip("not running from the project's .venv (make test builds it from the lock)")
     pins = read_lock()
     installed = {canonicalize_name(d.metadata["Name"]): Version(d.version) for d in metadata.distributions()}
