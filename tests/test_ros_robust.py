@@ -365,3 +365,23 @@ def test_images_are_not_subscribed_without_an_embedder(make_node):
     """Only the appearance branch reads images: without reid_model the node does not decode 1.4 MB per frame."""
     assert "image" not in make_node(image_topic=f"{NS}/image")._subs
     assert "image" in make_node(image_topic=f"{NS}/image", reid_model="color_histogram", association="two_step")._subs
+
+
+def test_track_covariances_of_several_classes_are_keyed_by_the_reported_ids():
+    from reidmot.tracking.config import get_preset
+    from reidmot.tracking.multiclass import MultiClassTracker
+
+    tracker = MultiClassTracker(get_preset("default").replace(min_hits=1, ego_motion=False, box2d_source="detection"),
+                                ("Car", "Pedestrian"))
+    boxes = np.array([[2.0, 1.6, 15.0, 0.0, 4.0, 1.8, 1.5], [-2.0, 1.6, 10.0, 0.0, 0.8, 0.6, 1.7]])
+    for f in range(3):
+        b = boxes.copy()
+        b[:, 0] += 0.05 * f
+        dets = Detections3D(b, scores=np.full(2, 5.0), labels=np.array(["Car", "Pedestrian"]))
+        tracks = tracker.update(dets)
+    cov = M.track_covariances(tracker)
+    # each class's tracker numbers its own track 1; the table needs the IDs the tracker reported
+    assert sorted(cov) == sorted(t.track_id for t in tracks) and len(cov) == 2
+    for c, t in tracker.trackers.items():
+        (P,) = t.P
+        assert cov[tracker.reported_id(c, int(t.ids[0]))] == (float(P[0, 0]), float(P[0, 7]), float(P[7, 7]))

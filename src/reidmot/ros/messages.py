@@ -237,11 +237,11 @@ def track_covariances(tracker) -> dict:
 
     out = {}
     if isinstance(tracker, MultiClassTracker):
-        ids = tracker._global_ids  # (class, per-class ID) -> reported ID (no public accessor yet)
         for c, t in tracker.trackers.items():
             for tid, P in zip(t.ids.tolist(), t.P, strict=True):
-                if (c, tid) in ids:
-                    out[ids[(c, tid)]] = (float(P[0, 0]), float(P[0, 7]), float(P[7, 7]))
+                gid = tracker.reported_id(c, tid)
+                if gid is not None:
+                    out[gid] = (float(P[0, 0]), float(P[0, 7]), float(P[7, 7]))
     else:
         for tid, P in zip(tracker.ids.tolist(), tracker.P, strict=True):
             out[int(tid)] = (float(P[0, 0]), float(P[0, 7]), float(P[7, 7]))

@@ -86,6 +86,10 @@ class MultiClassTracker:
                     total[k] = total.get(k, 0) + v
         return total
 
+    def reported_id(self, cls: str, track_id: int) -> int | None:
+        """The ID ``update`` reports for ``cls``'s per-class track ``track_id`` (``None``: not reported yet)."""
+        return self._global_ids.get((cls, int(track_id)))
+
     def reset(self) -> None:
         """Forget every track of every class and restart ID allocation (a new sequence)."""
         self.__init__(self.config, self.classes, self.P2, self.image_size, self._kalman)
