@@ -105,3 +105,26 @@ def test_demo_from_sensors_tracks_the_shipped_detectors_people(tmp_path, capsys)
     assert rc == 0 and "OnnxPointPillarsDetector" in out and "detector per scan (24 scans" in out
     rows = [line for line in out.splitlines() if line.startswith("default")]
     assert len(rows) == 2 and all(float(r.split()[-5]) > 0 for r in rows), out  # DetA of both runs
+
+
+@pytest.mark.parametrize("extra, expected", [
+    ([], "tuned"),  # the preset's 2.0 is on PointRCNN's scale: the shipped detector's tuned value replaces it
+    (["--set", "output_min_score=1.5"], 1.5),  # the user's own value wins
+    (["--set", "Pedestrian.output_min_score=1.0"], 2.0),  # a per-class value is the user's choice too
+    (["--checkpoint", "other.pth"], 2.0),  # another detector keeps the preset's
+])
+def test_shipped_detector_gets_its_tuned_output_min_score(extra, expected, caplog):
+    """``reidmot run --detector pointpillars --checkpoint sim-pedestrian`` with a preset: the provenance's
+    ``tracker.output_min_score`` (HOTA 70 vs 8 at the preset's 2.0 on its validation seeds), with one warning."""
+    from reidmot.cli import build_parser
+    from reidmot.commands.tracking import _shipped_output_min_score, config_from_args
+    from reidmot.detection.shipped import tuned_output_min_score
+
+    tuned = tuned_output_min_score()
+    assert tuned is not None and tuned < 2.0
+    args = build_parser().parse_args(["run", "--kitti-root", "K", "--out", "O", "--detector", "pointpillars",
+                                      "--checkpoint", SHIPPED_NAME, *extra])
+    cfg = _shipped_output_min_score(args, config_from_args(args))
+    assert cfg.output_min_score == (tuned if expected == "tuned" else expected)
+    warned = [r for r in caplog.records if "tuned for the shipped detector" in r.getMessage()]
+    assert len(warned) == (1 if expected == "tuned" else 0)

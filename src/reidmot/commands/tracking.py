@@ -243,6 +243,28 @@ def _check_torch_inputs(args, cfg: TrackerConfig, classes=None) -> None:
         check_weights(args.checkpoint, "detector checkpoint")
 
 
+def _shipped_output_min_score(args, cfg: TrackerConfig) -> TrackerConfig:
+    """With the shipped detector (``--checkpoint sim-pedestrian``), the preset's ``output_min_score`` (PointRCNN's
+    logit scale) is replaced by the one tuned for it on its validation seeds, unless the user set the field
+    (``--config``, ``--set [Class.]output_min_score=``); one line says so."""
+    from reidmot.detection.shipped import SHIPPED_NAME, tuned_output_min_score
+
+    if args.checkpoint != SHIPPED_NAME or getattr(args, "config", None):
+        return cfg
+    if any(split_class_key(item.split("=", 1)[0])[1] == "output_min_score" for item in getattr(args, "set", None) or []):
+        return cfg
+    tuned = tuned_output_min_score()
+    if tuned is None or tuned == cfg.output_min_score:
+        return cfg
+    from reidmot.log import get_logger
+
+    get_logger(__name__).warning(
+        f"output_min_score {cfg.output_min_score} -> {tuned}: the value tuned for the shipped detector "
+        f"{SHIPPED_NAME} on its validation seeds (the preset's is on PointRCNN's score scale); "
+        "--set output_min_score=... overrides it")
+    return cfg.replace(output_min_score=tuned)
+
+
 def _run_track(args, before_commit=None) -> dict:
     from reidmot.commands.common import parse_classes
     from reidmot.online.run import RunSettings, track_run
@@ -267,6 +289,7 @@ def _run_track(args, before_commit=None) -> dict:
 
         detection_folders(settings.detections, settings.classes)  # a missing class folder fails before any work
     if args.detector == "pointpillars":
+        cfg = _shipped_output_min_score(args, cfg)
         from reidmot.detection.detector import PointPillarsDetector
 
         detector = PointPillarsDetector(checkpoint=args.checkpoint, device=args.device, classes=settings.classes,

@@ -45,6 +45,14 @@ def shipped_provenance() -> dict:
     return json.loads(SHIPPED_PROVENANCE.read_text())
 
 
+def tuned_output_min_score() -> float | None:
+    """The tracker's ``output_min_score`` tuned for the shipped detector on its validation seeds (provenance
+    ``tracker``), ``None`` when the record has none. Its scores are not PointRCNN's: the presets' 2.0 reports
+    almost no tracks with it."""
+    value = shipped_provenance().get("tracker", {}).get("output_min_score")
+    return None if value is None else float(value)
+
+
 def untrained_reason(checkpoint, ckpt: Mapping | None) -> str | None:
     """Why a detector built from ``checkpoint`` (as given) / ``ckpt`` (as read) has random weights, else ``None``.
 
