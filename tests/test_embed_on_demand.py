@@ -359,3 +359,14 @@ def test_consumers_are_asked_once_per_frame_even_when_nothing_is_embedded():
         d, rows = strip(people([[0.05 * f, 10]]))
         tracker.update(d, embed=lambda idx, _r=rows: _r[np.asarray(idx)])
     assert calls == [1, 2, 3, 4] and tracker.embed_stats["crops"] == 1  # frames 2–4 embed nothing
+
+
+def test_ambiguity_only_two_step_on_demand_gets_its_embeddings():
+    """appearance_when_ambiguous consults appearance inside the geometric stage, before the on-demand hook of
+    ``two_step`` would run: on demand it is asked for before association, and tracks as with every detection."""
+    cfg = get_preset("paper_2_step").replace(appearance_when_ambiguous=True)
+    seq = crowd_sequence(frames=40)
+    every, _ = run(cfg, seq, mode="callable")
+    on_demand, tracker = run(cfg.replace(embed_policy="on_demand"), seq, mode="callable")
+    assert tracker.embed_stats["embedded"] == tracker.embed_stats["detections"]
+    assert digest(on_demand) == digest(every)

@@ -360,7 +360,7 @@ class Tracker:
                         return self.memory.similarity(_emb[d_idx], tracks=t_idx).T
                 else:
                     similarity = self.memory.similarity(emb).T  # (n_det, T)
-            elif cfg.association == "two_step":
+            elif cfg.association == "two_step" and not cfg.appearance_when_ambiguous:
                 def on_geometric(geo, _boxes=det_boxes, _rec=recoverable):
                     self._request_two_step(fe, geo, _boxes, tracks, _rec)
 
@@ -369,7 +369,7 @@ class Tracker:
                     if emb is None:
                         return np.full((len(d_idx), len(t_idx)), np.nan)
                     return self.memory.similarity(emb[d_idx], tracks=t_idx).T
-            else:  # wsum / emb: the detections with a geometrically plausible pair, then births
+            else:  # wsum / emb / appearance_when_ambiguous (needs the similarity before its geometric stage)
                 aff = geometry_affinity(det_boxes, tracks[:, _BOX], cfg.geometry_metric)
                 self._request_fused(fe, aff, detections.scores)
                 emb = fe.resolve()
@@ -529,8 +529,8 @@ class Tracker:
         appearance-only pair has no geometric gate), then the other detections that may start a track."""
         cfg = self.config
         n_det = aff.shape[0]
-        if cfg.association == "emb":
-            need = np.ones(n_det, dtype=bool)
+        if cfg.association in ("emb", "two_step"):  # two_step here: appearance_when_ambiguous, whose appearance
+            need = np.ones(n_det, dtype=bool)  # round may compare any leftover detection
         else:
             thr = cfg.geometry_threshold
             gate = thr if cfg.wsum_geometry_gate is None else cfg.wsum_geometry_gate
