@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from test_embed_on_demand import StripeEmbedder
 
 from reidmot.data.detections import Detections3D
 from reidmot.geometry.frames import Calibration
@@ -18,23 +19,8 @@ from reidmot.tracking.warmup import warm_up_tracker
 P2 = np.array([[700.0, 0.0, 600.0, 0.0], [0.0, 700.0, 180.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
 
 
-class CountingEmbedder:
-    """A torch-free embedder that records the batch sizes it was given."""
-
-    name, backend, embedding_dim, batch_size, trained = "counting", "numpy", 4, 8, True
-
-    def __init__(self):
-        self.batches = []
-
-    def embed(self, crops):
-        self.batches.append(len(crops))
-        out = np.zeros((len(crops), 4), dtype=np.float32)
-        out[:, 0] = 1.0
-        return out
-
-
 def test_warm_up_runs_tracker_and_embedder_once_and_leaves_the_pipeline_untouched():
-    emb = CountingEmbedder()
+    emb = StripeEmbedder()  # records the batch sizes it was given
     pipe = Pipeline(get_preset("paper_2_step"), calib=Calibration(P2=P2), image_size=(1242, 375), embedder=emb)
     first = pipe.warm_up()
     assert set(first) == {"tracker", "embedder", "detector", "total"} and first["total"] >= first["tracker"] > 0
