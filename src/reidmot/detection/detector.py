@@ -22,10 +22,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from reidmot.data.detections import Detections3D, SequenceDetections, logit
-from reidmot.data.kitti import Sequence, read_velodyne
+from reidmot.data.kitti import Sequence
 from reidmot.detection.checkpoint import config_from_checkpoint, load_weights, read_checkpoint
 from reidmot.detection.config import PointPillarsConfig
 from reidmot.detection.nms import nms_rotated_bev
@@ -33,6 +32,7 @@ from reidmot.detection.pillars import pillarize
 from reidmot.detection.pointpillars import PointPillars
 from reidmot.detection.scan import (  # noqa: F401  (fov_mask, near_grid_mask: part of this module's API)
     StageTimes,
+    detect_sequence,
     fov_mask,
     image_size_of,
     lidar_boxes_to_detections,
@@ -291,16 +291,7 @@ class PointPillarsDetector:
         Frames without a scan raise ``FileNotFoundError``; frames without an image use
         ``default_image_size``.
         """
-        calib = seq.calibration()
-        frame_list = list(range(seq.num_frames())) if frames is None else [int(f) for f in frames]
-        out: dict[int, Detections3D] = {}
-        size = None  # the frames of a sequence share one image size: read it from the first image found
-        for f in tqdm(frame_list, desc=f"PointPillars {seq.name}", disable=None if progress else True, unit="scan"):
-            points = read_velodyne(seq.velodyne_path(f))
-            if size is None:
-                size = image_size_of(seq, f)
-            out[f] = self.detect_scan(points, calib, size or self.default_image_size, source=f"{seq.name} frame {f}")
-        return SequenceDetections(out, path=str(seq.root / "velodyne" / seq.name))
+        return detect_sequence(self, seq, frames, progress)
 
     def __repr__(self) -> str:
         return (

@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from reidmot.data.detections import Detections3D, SequenceDetections, logit
-from reidmot.data.kitti import Sequence, read_velodyne
+from reidmot.data.kitti import Sequence
 from reidmot.detection.config import PointPillarsConfig
 from reidmot.detection.nms import nms_rotated_bev
-from reidmot.detection.scan import StageTimes, fov_mask, image_size_of, lidar_boxes_to_detections, near_grid_mask
+from reidmot.detection.scan import StageTimes, detect_sequence, fov_mask, lidar_boxes_to_detections, near_grid_mask
 
 INPUTS = ("points", "num_points", "coords")
 OUTPUTS = ("cls", "boxes")
@@ -214,16 +214,7 @@ class OnnxPointPillarsDetector:
     def detect_sequence(self, seq: Sequence, frames: Iterable[int] | None = None,
                         progress: bool = True) -> SequenceDetections:
         """Detect in every frame (or ``frames``) of a KITTI tracking sequence with velodyne scans."""
-        calib = seq.calibration()
-        frame_list = list(range(seq.num_frames())) if frames is None else [int(f) for f in frames]
-        out: dict[int, Detections3D] = {}
-        size = None
-        for f in frame_list:
-            pts = read_velodyne(seq.velodyne_path(f))
-            if size is None:
-                size = image_size_of(seq, f)
-            out[f] = self.detect_scan(pts, calib, size or self.default_image_size, source=f"{seq.name} frame {f}")
-        return SequenceDetections(out, path=str(seq.root / "velodyne" / seq.name))
+        return detect_sequence(self, seq, frames, progress)
 
     def __repr__(self) -> str:
         return (f"OnnxPointPillarsDetector({self.path.name}, classes={self.classes}, grid={self.cfg.grid_size[:2]}, "

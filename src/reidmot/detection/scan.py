@@ -128,3 +128,25 @@ def image_size_of(seq: Sequence, frame: int) -> tuple[int, int] | None:
 
     with Image.open(p) as im:
         return im.size
+
+
+def detect_sequence(detector, seq: Sequence, frames=None, progress: bool = True):
+    """``detector.detect_scan`` on every frame (or ``frames``) of a KITTI tracking sequence's velodyne scans →
+    :class:`SequenceDetections`. Frames without a scan raise ``FileNotFoundError``; the frames share one image size,
+    read from the first image found, else ``detector.default_image_size``."""
+    from tqdm import tqdm
+
+    from reidmot.data.detections import SequenceDetections
+    from reidmot.data.kitti import read_velodyne
+
+    calib = seq.calibration()
+    frame_list = list(range(seq.num_frames())) if frames is None else [int(f) for f in frames]
+    out: dict[int, Detections3D] = {}
+    size = None
+    for f in tqdm(frame_list, desc=f"PointPillars {seq.name}", disable=None if progress else True, unit="scan"):
+        points = read_velodyne(seq.velodyne_path(f))
+        if size is None:
+            size = image_size_of(seq, f)
+        out[f] = detector.detect_scan(points, calib, size or detector.default_image_size,
+                                      source=f"{seq.name} frame {f}")
+    return SequenceDetections(out, path=str(seq.root / "velodyne" / seq.name))
