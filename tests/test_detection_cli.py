@@ -126,3 +126,12 @@ def test_detect_train_and_eval_share_the_layout_option():
             parser.parse_args(["detect", cmd, "--data", "d", *extra, "--layout", "objects"])
     assert not hasattr(parser.parse_args(["detect", "run", "--data", "d", "--checkpoint", "c", "--out", "o"]),
                        "layout")
+
+
+def test_tune_refuses_the_detector_flags_it_would_ignore(tmp_path, capsys):
+    """``reidmot tune`` tracks detection files only: ``--detector pointpillars`` is one error (exit 2), not a run
+    on whatever ``--detections`` holds."""
+    rc = main(["tune", "--kitti-root", str(tmp_path), "--detections", str(tmp_path), "--out", str(tmp_path / "t"),
+               "--detector", "pointpillars", "--checkpoint", "sim-pedestrian"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "reidmot detect run" in err and "--detector pointpillars" in err

@@ -418,6 +418,9 @@ def cmd_demo(args) -> int:
 def cmd_tune(args) -> int:
     from reidmot.online.tune import TUNABLE, tune_thresholds
 
+    if args.detector != "file":  # tune_thresholds reads detection files; the detector flags would be ignored
+        raise ValueError(f"reidmot tune reads --detections files, not --detector {args.detector}: write them first "
+                         "with reidmot detect run --checkpoint ... --score-format logit")
     cfg = config_from_args(args)
     from reidmot.online.run import RunSettings
 
