@@ -144,7 +144,7 @@ class OnnxPointPillarsDetector:
             import onnxruntime as ort
         except ImportError as err:
             raise ImportError("the ONNX PointPillars needs onnxruntime: pip install onnxruntime "
-                              "(or 'reidmot[reid]')") from err
+                              "(or 'reidmot[lidar]')") from err
         if score_format not in ("probability", "logit"):
             raise ValueError(f"score_format must be 'probability' or 'logit', got {score_format!r}")
         path = Path(path)
