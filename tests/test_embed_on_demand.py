@@ -333,6 +333,9 @@ def test_pipeline_milliseconds_budget_becomes_a_crop_budget():
     pipe._seconds_per_crop = 0.001  # 1 ms per crop, as if measured by warm_up(): 2 crops fit
     res = pipe.step(_pipeline_frames(1)[0])
     assert emb.batches == [2] and res.crops == 2
+    pipe._seconds_per_crop = 1.0  # one slow frame: still one crop, so the running mean is measured again
+    res = pipe.step(_pipeline_frames(2)[1])
+    assert emb.batches == [2, 1] and res.crops == 1 and pipe._seconds_per_crop < 1.0
 
 
 def test_periodic_refreshes_over_budget_go_oldest_first():

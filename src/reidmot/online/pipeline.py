@@ -123,7 +123,7 @@ class Pipeline:
             and track ages stay in frames.
         embed_budget_ms: milliseconds of embedding allowed per frame (``None``: no budget): turned into the
             tracker's ``max_crops`` for the frame from the embedder's measured milliseconds per crop (running mean;
-            first from :meth:`warm_up`), on top of ``TrackerConfig.embed_max_crops``.
+            first from :meth:`warm_up`; at least 1), on top of ``TrackerConfig.embed_max_crops``.
 
     Embeddings on demand: the tracker is handed a callable that cuts and embeds the crops of the detections it
     asks for (``TrackerConfig.embed_policy``: every detection, or only those association and memory need), in
@@ -301,10 +301,11 @@ class Pipeline:
                            status == "used", status, crops)
 
     def _crop_budget(self) -> int | None:
-        """This frame's ``max_crops`` from ``embed_budget_ms`` and the measured milliseconds per crop."""
+        """This frame's ``max_crops`` from ``embed_budget_ms`` and the measured milliseconds per crop; at least one
+        crop, so that the running mean keeps being measured (at 0 one slow frame would stop embedding for good)."""
         if self.embed_budget_ms is None or self._seconds_per_crop is None:
             return None
-        return int(self.embed_budget_ms / (1000.0 * self._seconds_per_crop))
+        return max(int(self.embed_budget_ms / (1000.0 * self._seconds_per_crop)), 1)
 
     def _check_unapplied_class_settings(self, dets: Detections3D) -> None:
         """Without ``classes`` one tracker with the base settings tracks every detection: a class whose
