@@ -14,7 +14,6 @@ one thread: ``--runtime onnx`` (NumPy + ONNX Runtime, the default) or ``torch`` 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -32,8 +31,9 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=Path("results/bench_lidar_pipeline"))
     ap.add_argument("--runtime", choices=("onnx", "torch"), default="onnx")
     a = ap.parse_args()
+    from reidmot.data.atomic import atomic_write_json
     from reidmot.data.shared import shared_data_dir
-    from reidmot.detection.shipped import shipped_detector, shipped_provenance
+    from reidmot.detection.shipped import shipped_detector, tuned_output_min_score
     from reidmot.online.appearance import AppearanceSettings
     from reidmot.online.pipeline import Pipeline, SensorFrame
     from reidmot.tracking.config import ON_DEMAND_DEFAULT, get_preset
@@ -46,7 +46,9 @@ def main() -> int:
     size = (images[0].shape[1], images[0].shape[0])
     app = AppearanceSettings(model="osnet_x0_25", weights=weights, backend="onnx", allow_untrained=weights is None)
     base = get_preset("paper_2_step").replace(**ON_DEMAND_DEFAULT)
-    threshold = shipped_provenance().get("tracker", {}).get("output_min_score")
+    threshold = tuned_output_min_score()
+    if threshold is None:
+        raise SystemExit("the shipped detector's provenance records no tuned output_min_score")
     detector = shipped_detector(runtime=a.runtime, score_format="logit", threads=1)
     pipes = {
         "precomputed detections": Pipeline(base, calib=calib, image_size=size, embedder=bo.make_embedder(weights, None),
@@ -74,7 +76,7 @@ def main() -> int:
     rec = {"frames": a.frames, "runtime": a.runtime, "detector": repr(detector), "load": [load0, load1],
            "reid_weights": weights, "policy": ON_DEMAND_DEFAULT, "results": out}
     a.out.mkdir(parents=True, exist_ok=True)
-    (a.out / "bench_lidar_pipeline.json").write_text(json.dumps(rec, indent=2, default=str))
+    atomic_write_json(a.out / "bench_lidar_pipeline.json", rec, default=str)
     print(f"crowd, {a.frames} frames, CPU ms per frame (process time), load {load0[0]:.1f} → {load1[0]:.1f}; "
           f"detector {detector!r}")
     for name, r in out.items():
