@@ -49,6 +49,8 @@ def _write(tmp_path, text):
      r"field models\[0\].train.seeds: seeds \[7\] are validation seeds"),
     ("seeds: [1]\nreplication_seeds: [5]\nmodels: [{label: h, model: color_histogram, calibrate: {seeds: [5]}}]\n",
      r"field models\[0\].calibrate.seeds: seeds \[5\] are replication seeds"),
+    ("seeds: [1]\nmodels: [{label: r, model: resnet18, train: {epochs: 1}}]\n",
+     r"field models\[0\].train.seeds: must list the seeds"),
     ("tuning: {trials: 4}\n", r"field tuning: needs validation_seeds"),
     ("validation_seeds: [9]\ntuning: {trials: 0}\n", r"field tuning.trials: must be an integer ≥ 1"),
     ("validation_seeds: [9]\ntuning: {designs: [gallery/lstm]}\n", r"field tuning.designs: unknown design"),

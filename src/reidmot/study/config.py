@@ -14,6 +14,16 @@ from reidmot.online.appearance import AppearanceSettings
 from reidmot.study.grid import strategy_memory_grid
 from reidmot.tracking.config import TrackerConfig, get_preset
 
+#: the keys the quick and full defaults share: statistics, no replication/validation block, no tuned family
+_SHARED_DEFAULTS: dict = {
+    "bootstrap": {"resamples": 10000, "seed": 0},
+    "statistics": {"interval": "t", "alpha": 0.05},
+    "replication_seeds": [],
+    "validation_seeds": [],
+    "tuning": None,
+    "reid_eval": True,
+}
+
 #: ``--quick``: 2 scenarios × 3 seeds, the colour-histogram descriptor (no training): minutes on a laptop.
 QUICK_CONFIG: dict = {
     "name": "quick",
@@ -26,12 +36,7 @@ QUICK_CONFIG: dict = {
     "memories": ["cma"],
     "windows": [10],
     "models": [{"label": "hist", "model": "color_histogram"}],
-    "bootstrap": {"resamples": 10000, "seed": 0},
-    "statistics": {"interval": "t", "alpha": 0.05},
-    "replication_seeds": [],
-    "validation_seeds": [],
-    "tuning": None,
-    "reid_eval": True,
+    **_SHARED_DEFAULTS,
     "figures": "quick",  # QUICK_FIGURES of reidmot.study.figure_config: the paper's three figures, tiny
 }
 
@@ -47,12 +52,7 @@ FULL_CONFIG: dict = {
     "memories": ["cma", "ema", "window"],
     "windows": [1, 10, 50],
     "models": [{"label": "hist", "model": "color_histogram"}],
-    "bootstrap": {"resamples": 10000, "seed": 0},
-    "statistics": {"interval": "t", "alpha": 0.05},
-    "replication_seeds": [],
-    "validation_seeds": [],
-    "tuning": None,
-    "reid_eval": True,
+    **_SHARED_DEFAULTS,
     "figures": None,  # the paper's figures (reidmot.study.figure_config); docs/study_full.yaml has them
 }
 
@@ -160,9 +160,9 @@ def load_study_config(path=None, quick: bool = False, overrides: dict | None = N
             extra = sorted(set(m["train"]) - _TRAIN_KEYS)
             if extra:
                 raise bad(f"models[{i}].train", f"unknown key(s) {', '.join(extra)}")
-            overlap = set(m["train"].get("seeds", ())) & set(cfg["seeds"])
-            if overlap:
-                raise bad(f"models[{i}].train.seeds", f"seeds {sorted(overlap)} are test seeds: train on other seeds")
+            if not m["train"].get("seeds"):
+                raise bad(f"models[{i}].train.seeds", "must list the seeds to train on (disjoint from every other "
+                                                      "seed list)")
         if m.get("calibrate") is not None:
             if m.get("train") is not None:
                 raise bad(f"models[{i}].calibrate", "a model the study trains is calibrated on its own held-out "
@@ -174,10 +174,6 @@ def load_study_config(path=None, quick: bool = False, overrides: dict | None = N
             if extra:
                 raise bad(f"models[{i}].calibrate", f"unknown key(s) {', '.join(extra)} "
                                                     f"(known: {', '.join(sorted(_CALIBRATE_KEYS))})")
-            overlap = set(c["seeds"]) & set(cfg["seeds"])
-            if overlap:
-                raise bad(f"models[{i}].calibrate.seeds", f"seeds {sorted(overlap)} are test seeds: calibrate on "
-                                                          "other seeds")
             unknown_sc = [x for x in c.get("scenarios", ()) if x not in SCENARIOS]
             if unknown_sc:
                 raise bad(f"models[{i}].calibrate.scenarios", f"unknown scenario(s) {', '.join(map(str, unknown_sc))}")
@@ -217,10 +213,6 @@ def load_study_config(path=None, quick: bool = False, overrides: dict | None = N
         from reidmot.study.figure_config import QUICK_FIGURES, load_figures_config
 
         fig = load_figures_config(QUICK_FIGURES if cfg["figures"] == "quick" else cfg["figures"], where)
-        if fig is not None:
-            overlap = set(fig["train"]["seeds"]) & set(cfg["seeds"])
-            if overlap:
-                raise bad("figures.train.seeds", f"seeds {sorted(overlap)} are test seeds: train on other seeds")
     stats = _check_statistics(cfg["statistics"], bad)
     replication = _seed_list(cfg["replication_seeds"], "replication_seeds", bad)
     validation = _seed_list(cfg["validation_seeds"], "validation_seeds", bad)
