@@ -42,19 +42,11 @@ DEFAULT_RESAMPLES = 10000
 
 
 def paired_difference(a, b, confidence: float = 0.95) -> dict:
-    """Mean of ``b − a`` over paired values with a Student-t interval; ``n`` pairs."""
-    from scipy import stats
-
+    """Mean of ``b − a`` over paired values with a Student-t interval (:func:`t_interval`); ``n`` pairs."""
     a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
     if a.shape != b.shape:  # NumPy would broadcast one value against all of the others: a wrong mean, silently
         raise ValueError(f"paired_difference: {len(a)} baseline values but {len(b)} paired values")
-    d = b - a
-    n = len(d)
-    mean = float(d.mean()) if n else math.nan
-    if n < 2:
-        return {"n": n, "mean": mean, "lo": math.nan, "hi": math.nan}
-    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1) * d.std(ddof=1) / math.sqrt(n))
-    return {"n": n, "mean": mean, "lo": mean - half, "hi": mean + half}
+    return t_interval(b - a, confidence)
 
 
 def _resample_indices(n: int, resamples: int, seed: int) -> np.ndarray:
