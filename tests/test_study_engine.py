@@ -476,5 +476,9 @@ def test_a_task_with_a_finished_result_of_the_same_key_does_no_work(tmp_path):
     assert export_crops_task(spec) == {"key": "k1", "counts": {"query": 3}}  # no export attempted
     with pytest.raises(FileNotFoundError, match="no-such-simulation"):
         export_crops_task({**spec, "key": "k2"})
+    from reidmot.study.tasks import direct_eval_task, kitti_crops_task, train_point_task
+
+    for task in (kitti_crops_task, train_point_task, direct_eval_task):  # the figures' tasks: the same rule
+        assert task({"out": str(out), "key": "k1"}) == {"key": "k1", "counts": {"query": 3}}
     (out / "done.json").write_text('{"key": "k1", "cou')
     assert finished_result(out / "done.json", "k1") is None

@@ -366,8 +366,8 @@ def kitti_crops_task(spec: dict) -> dict:
     from reidmot.reid.datasets import load_reid_split
 
     out = Path(spec["out"])
-    done = read_json(out / "done.json")
-    if done and done.get("key") == spec["key"]:
+    done = finished_result(out / "done.json", spec["key"])
+    if done:
         return done
     split = load_reid_split(spec["root"], "kitti", cache_dir=out, eval_sequences=tuple(spec["seqs"]), progress=False)
     rec = {"key": spec["key"], "query": len(split.query), "gallery": len(split.gallery)}
@@ -403,8 +403,8 @@ def train_point_task(spec: dict) -> dict:
     from reidmot.reid.training import TrainConfig, train
 
     out = Path(spec["out"])
-    done = read_json(out / "done.json")
-    if done and done.get("key") == spec["key"]:
+    done = finished_result(out / "done.json", spec["key"])
+    if done:
         return done
     torch.set_num_threads(1)
     t0 = time.perf_counter()
@@ -431,8 +431,8 @@ def direct_eval_task(spec: dict) -> dict:
     from reidmot.reid.embedder import build_embedder
 
     out = Path(spec["out"])
-    done = read_json(out / "done.json")
-    if done and done.get("key") == spec["key"]:
+    done = finished_result(out / "done.json", spec["key"])
+    if done:
         return done
     torch.set_num_threads(1)
     emb = build_embedder(spec["model"], weights=spec["init"], backend="torch", num_threads=1,
