@@ -12,8 +12,8 @@ unchanged), on the same test sequences (same scenarios, seeds, frames, ground tr
 Every test sequence is simulated once, with camera images and LiDAR, under the study's root names and markers;
 both families read the same ground truth, images and scans.
 
-Printed (and written to ``OUT/detector_in_loop.md``): each appearance row − the geometry baseline, both families
-side by side, mean paired difference and its 95 % interval over the sequences, and the verdicts.
+Printed (and written to ``OUT/detector_in_loop.md``; ``OUT/detector-tuned_in_loop.md`` with
+``--detector-tracker``): each appearance row − the geometry baseline, both families side by side, mean paired difference and its 95 % interval over the sequences, and the verdicts.
 
     .venv/bin/python benchmarks/study_detector_in_loop.py --out results/study_detector [--seeds 100-109]
         [--scenarios crossing,long_occlusion] [--frames 30] [--workers 1]
