@@ -13,7 +13,8 @@ Every test sequence is simulated once, with camera images and LiDAR, under the s
 both families read the same ground truth, images and scans.
 
 Printed (and written to ``OUT/detector_in_loop.md``; ``OUT/detector-tuned_in_loop.md`` with
-``--detector-tracker``): each appearance row − the geometry baseline, both families side by side, mean paired difference and its 95 % interval over the sequences, and the verdicts.
+``--detector-tracker``): each appearance row − the geometry baseline, both families side by side, mean paired
+difference and its 95 % interval over the sequences, and the verdicts.
 
     .venv/bin/python benchmarks/study_detector_in_loop.py --out results/study_detector [--seeds 100-109]
         [--scenarios crossing,long_occlusion] [--frames 30] [--workers 1]
