@@ -143,7 +143,10 @@ def test_malformed_messages_keep_the_node_running_with_one_line_each_and_it_reco
     feed(node, "image", b"\x00\x01\x00\x00")
     feed(node, "camera_info", b"\x00\x01\x00\x00")
     frame(node, f, dets=Detections3D(np.zeros((0, 7)), scores=np.zeros(0)))
-    assert node.counts["dropped_invalid"] == 1 and node.counts["tracked"] == 12
+    # the garbage and the table without box fields: counted drops (every received frame tracked or dropped)
+    assert node.counts["dropped_invalid"] == 2 and node.counts["tracked"] == 12
+    dropped = sum(v for k, v in node.counts.items() if k.startswith("dropped_"))
+    assert node.counts["received"] == node.counts["tracked"] + dropped
     # recovery: a good frame uses its image again
     f += 1
     frame(node, f)
@@ -164,7 +167,8 @@ def test_malformed_messages_keep_the_node_running_with_one_line_each_and_it_reco
                     "detection rows dropped", "no field", "camera calibration changed"):
         assert log_lines(text, pattern) == 1, (pattern, text)
     assert log_lines(text, r"\.callback|Traceback") == 0, text
-    assert log_lines(text, "message dropped: ") == 3, text  # garbage bytes on three topics: one condition each
+    assert log_lines(text, "message dropped: ") == 2, text  # garbage bytes on image, camera info: one line each
+    assert log_lines(text, r"dropped: /reidmot_robust_\d+/dets: not a PointCloud2") == 1, text
 
 
 def test_time_jumps_reset_the_tracker_and_gaps_are_logged_every_time(make_node, capfd):

@@ -425,7 +425,8 @@ class TrackerNode(Node):
         self.counts[f"dropped_{cause}"] += 1
         if stamp is not None:
             self.dropped_stamps.append((cause, int(stamp)))
-        self.conditions.report(f"drop:{cause}", f"frame {'' if stamp is None else f'{stamp * 1e-9:.3f} s '}"
+        # throttled per cause *and* reason: a second kind of bad input is logged even while the first repeats
+        self.conditions.report(f"drop:{cause}:{condition_key(why)}", f"frame {'' if stamp is None else f'{stamp * 1e-9:.3f} s '}"
                                f"dropped: {why} (dropped so far: {self.counts[f'dropped_{cause}']})")
 
     # ------------------------------------------------------------------ callbacks (executor thread)
@@ -507,9 +508,14 @@ class TrackerNode(Node):
     def _on_driving(self, raw) -> None:
         self.rates["driving"].tick()
         arrival = time.monotonic()
-        msg = M.deserialize(raw, M.POINTCLOUD2)
-        stamp = M.stamp_ns(msg)
         self.counts["received"] += 1
+        try:  # an undecodable message is a counted drop too: received = tracked + dropped
+            msg = M.deserialize(raw, M.POINTCLOUD2)
+        except Exception as err:  # noqa: BLE001  (rosbags raises several types on truncated CDR)
+            self._drop("invalid", None, f"{self.driving}: not a PointCloud2 ({type(err).__name__}: "
+                       f"{' '.join(str(err).split())})")
+            return
+        stamp = M.stamp_ns(msg)
         try:
             if self.uses_detections:
                 payload, bad = M.detections_from_cloud_checked(msg, source=f"{self.driving} @ {stamp} ns")
