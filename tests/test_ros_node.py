@@ -66,6 +66,20 @@ def offline_tracks(cfg, embedder=None, info=None):
     return out
 
 
+def stop_node_process(client_node, proc, log, sig) -> None:
+    """End a test's rclpy client, then send ``sig`` to the node process (killed after 20 s) and close its log."""
+    import rclpy
+
+    client_node.destroy_node()
+    rclpy.shutdown()
+    proc.send_signal(sig)
+    try:
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+    log.close()
+
+
 @pytest.fixture
 def ros_env(monkeypatch):
     env = {"ROS_DOMAIN_ID": str(100 + os.getpid() % 100), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
@@ -142,14 +156,7 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
         spin_until(lambda: False, 0.5)
         assert len(got) == n_before
     finally:
-        node.destroy_node()
-        rclpy.shutdown()
-        node_proc.send_signal(signal.SIGINT)
-        try:
-            node_proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            node_proc.kill()
-        log.close()
+        stop_node_process(node, node_proc, log, signal.SIGINT)
     assert node_proc.returncode == 130, (tmp_path / "node.log").read_text()  # Ctrl-C: summary, then exit 130
 
     tables = [got[BASE + f * 100_000_000] for f in range(FRAMES)]
@@ -347,13 +354,6 @@ def test_the_shipped_launch_description_starts_the_node_with_the_shipped_paramet
         rclpy.spin_until_future_complete(node, get, timeout_sec=30)
         assert [v.integer_value for v in get.result().values][:1] == [12] and get.result().values[1].string_value == "cma"
     finally:
-        node.destroy_node()
-        rclpy.shutdown()
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        log.close()
+        stop_node_process(node, proc, log, signal.SIGTERM)
     text = (tmp_path / "node.log").read_text()
     assert proc.returncode == 143 and "parameters max_age=12: applied from the next frame" in text, text
