@@ -348,16 +348,17 @@ def test_latest_frame_worker_keeps_the_newest_and_returns_what_it_dropped():
 
     from reidmot.ros.worker import LatestFrameWorker
 
-    gate = threading.Event()
+    gate, started = threading.Event(), threading.Event()
     done: list[int] = []
 
     def process(i):
+        started.set()
         gate.wait(5)
         done.append(i)
 
     w = LatestFrameWorker(process, lambda item, exc: None, depth=1)
     assert w.submit(0) == []
-    time.sleep(0.05)  # 0 is in progress
+    assert started.wait(5)  # 0 is in progress (an event, not a sleep: the thread may start late under load)
     assert w.submit(1) == [] and w.submit(2) == [1] and w.submit(3) == [2]
     gate.set()
     assert w.wait_idle(5) and done == [0, 3]
