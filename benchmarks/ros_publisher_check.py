@@ -26,6 +26,7 @@ Phases (each printed with its numbers, all in one JSON with ``--json``):
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import random
@@ -257,7 +258,7 @@ def summary_counts(text: str) -> dict:
                   r"without image (\d+), resets (\d+)", text)
     if not m:
         return {}
-    return {"received": int(m[1]), "tracked": int(m[2]), "dropped": int(m[3]), "dropped_by_cause": eval(m[4]),  # noqa: S307
+    return {"received": int(m[1]), "tracked": int(m[2]), "dropped": int(m[3]), "dropped_by_cause": ast.literal_eval(m[4]),
             "missing_upstream": int(m[5]), "without_image": int(m[6]), "resets": int(m[7])}
 
 
