@@ -251,6 +251,24 @@ def test_runtime_parameters_apply_from_the_next_frame_or_are_refused_with_the_re
     assert node.get_parameter("max_age").value == 3  # a refused value is not stored either
 
 
+def test_an_unexpected_error_checking_a_parameter_is_a_refusal_not_the_end_of_the_node(make_node, monkeypatch):
+    from rclpy.parameter import Parameter
+
+    import reidmot.ros.node as node_module
+
+    node = make_node(box2d_source="detection")
+    frame(node, 0, image=None)
+
+    def broken(*a, **kw):
+        raise KeyError("boom")
+
+    monkeypatch.setattr(node_module, "refusal", broken)
+    (res,) = node.set_parameters([Parameter("max_age", value=4)])
+    assert not res.successful and res.reason == "KeyError: 'boom'", res.reason
+    frame(node, 1, image=None)
+    assert node.counts["tracked"] == 2 and node.get_parameter("max_age").value != 4
+
+
 def test_outputs_in_the_output_frame_with_class_velocity_covariance_and_marker_lifetime(make_node):
     # base_link <- camera_rect: x forward = z_cam, y left = -x_cam, z up = -y_cam, camera 1.5 m above base_link
     T = np.array([[0.0, 0, 1, 0.2], [-1, 0, 0, 0], [0, -1, 0, 1.5]])

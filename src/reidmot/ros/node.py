@@ -689,6 +689,8 @@ class TrackerNode(Node):
                     return SetParametersResult(successful=False, reason=why)
         except (TypeError, ValueError) as err:
             return SetParametersResult(successful=False, reason=" ".join(str(err).split()))
+        except Exception as err:  # noqa: BLE001  (an error raised into rclpy here would end the node)
+            return SetParametersResult(successful=False, reason=f"{type(err).__name__}: {' '.join(str(err).split())}")
         if new_cfg is not self.config:
             self._pending_config = new_cfg
         self.runtime = runtime
