@@ -141,7 +141,8 @@ def test_node_tracks_through_an_occlusion_with_persistent_ids(ros_env, tmp_path)
             s = BASE + f * 100_000_000
             pub_info.publish(M.serialize(M.camera_info_msg(calib, (1242, 375), s), M.CAMERA_INFO))
             if not info_sent:  # the node tracks only once it has the calibration (box2d projection needs P2)
-                spin_until(lambda: False, 0.5)
+                assert spin_until(lambda: "camera calibration received" in (tmp_path / "node.log").read_text(), 20), \
+                    (tmp_path / "node.log").read_text()  # a log line, not a fixed wait: the node may be slow under load
                 info_sent = True
             pub_img.publish(M.serialize(M.image_to_msg(image_of(dets), s), M.IMAGE))
             pub_det.publish(M.serialize(M.detections_to_cloud(dets, s), M.POINTCLOUD2))
