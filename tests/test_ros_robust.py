@@ -408,3 +408,18 @@ def test_track_covariances_of_several_classes_are_keyed_by_the_reported_ids():
     for c, t in tracker.trackers.items():
         (P,) = t.P
         assert cov[tracker.reported_id(c, int(t.ids[0]))] == (float(P[0, 0]), float(P[0, 7]), float(P[7, 7]))
+
+
+def test_the_shipped_detector_gets_its_tuned_output_min_score(make_node):
+    """``checkpoint:=sim-pedestrian`` with the preset's output_min_score (2.0, PointRCNN logits): the node tracks
+    with the value tuned for the shipped detector and reports it as the parameter; a value the user set is kept."""
+    from reidmot.detection.shipped import tuned_output_min_score
+
+    tuned = tuned_output_min_score()
+    assert tuned is not None and tuned != 2.0
+    lidar = {"detections_topic": "", "lidar_topic": f"{NS}/points", "checkpoint": "sim-pedestrian"}
+    node = make_node(**lidar)
+    assert node.config.output_min_score == tuned
+    assert node.get_parameter("output_min_score").value == tuned
+    kept = make_node(**lidar, output_min_score=1.5)
+    assert kept.config.output_min_score == 1.5

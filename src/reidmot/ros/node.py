@@ -230,6 +230,7 @@ class TrackerNode(Node):
         self.driving = det_topic or lidar_topic
         if lidar_topic is not None:
             self.detector = self._build_detector()
+            self._apply_shipped_threshold(preset)
         self.uses_detections = det_topic is not None
         rel = p("input_reliability").value
         if rel not in ("auto", "best_effort", "reliable"):
@@ -333,6 +334,25 @@ class TrackerNode(Node):
                                     score_format="logit", backend=p("detector_backend").value,
                                     nms_overlap=p("nms_overlap").value or None,
                                     allow_untrained=bool(p("allow_untrained").value))
+
+    def _apply_shipped_threshold(self, preset: TrackerConfig) -> None:
+        """With the shipped detector (``checkpoint:=sim-pedestrian``) and ``output_min_score`` left at the preset's
+        value (PointRCNN's logit scale: almost no tracks with this detector), the value tuned for it on its
+        validation seeds is applied, to the config and to the parameter, with one log line."""
+        from rclpy.parameter import Parameter
+
+        from reidmot.detection.shipped import SHIPPED_NAME, tuned_output_min_score
+
+        if self.get_parameter("checkpoint").value != SHIPPED_NAME:
+            return
+        tuned = tuned_output_min_score()
+        if tuned is None or self.config.output_min_score != preset.output_min_score or tuned == preset.output_min_score:
+            return
+        self.log.warning(f"output_min_score {preset.output_min_score} -> {tuned}: the value tuned for the shipped "
+                         f"detector {SHIPPED_NAME} on its validation seeds (the preset's is on PointRCNN's score "
+                         "scale); set the parameter output_min_score to another value to override it")
+        self.config = self.config.replace(output_min_score=tuned)
+        self.set_parameters([Parameter("output_min_score", value=tuned)])
 
     def _new_pipeline(self, calib, image_size):
         from reidmot.online.pipeline import Pipeline
